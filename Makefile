@@ -1,0 +1,27 @@
+# Two entry points for a fresh machine with Python >= 3.10: `make demo` and `make test`.
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+
+.PHONY: install lint test demo clean
+
+$(BIN)/.installed: pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	touch $@
+
+install: $(BIN)/.installed
+
+lint: install
+	$(BIN)/ruff check hipad_data tests benchmarks
+	$(BIN)/mypy hipad_data
+
+test: lint
+	PATH="$(abspath $(BIN)):$$PATH" bash scripts/run-tests.sh
+
+demo: install
+	$(BIN)/hipad-data demo --out demo-out
+
+clean:
+	rm -rf $(VENV) demo-out .pytest_cache .mypy_cache .ruff_cache

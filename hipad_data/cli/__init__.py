@@ -1,0 +1,1 @@
+"""Typer apps for the ``hipad-data`` and ``hipad-eval`` console scripts."""

@@ -1,0 +1,151 @@
+"""The conversion driver: units in, clip files and an index out, resumable, parallel, with a progress bar.
+
+A converter provides small picklable work units (each with a ``clip_id`` and a ``fingerprint`` of its input and
+options) and a pure module-level function ``convert(unit) -> Clip``. The driver skips units whose clip is already
+complete with the same fingerprint (resume), runs the rest on an executor, where each worker writes its clip file
+atomically, and commits the index as results arrive. A unit that fails leaves nothing on disk.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol, TypeVar
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from hipad_data.cache.store import ClipStore, IndexRow
+from hipad_data.clip import Clip
+from hipad_data.converters.executors import Executor, make_executor
+from hipad_data.errors import ConversionError, HipadInputError
+
+#: Commit the index at least this often (seconds) while a run is going, so that a crash loses little.
+INDEX_COMMIT_INTERVAL_S = 5.0
+
+
+class WorkUnit(Protocol):
+    """What a converter hands to the driver; it must be picklable and small."""
+
+    @property
+    def clip_id(self) -> str: ...
+
+    @property
+    def fingerprint(self) -> str: ...
+
+
+U = TypeVar("U", bound=WorkUnit)
+
+
+@dataclass(frozen=True, slots=True)
+class UnitFailure:
+    clip_id: str
+    message: str
+    is_input_error: bool  # False: an unexpected exception (a bug), the traceback is in ``detail``
+    detail: str = ""
+
+
+@dataclass(slots=True)
+class ConversionReport:
+    converted: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    failed: list[UnitFailure] = field(default_factory=list)
+    stale_temp_files_removed: int = 0
+    seconds: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class _Task:
+    convert: Callable[[Any], Clip]
+    unit: WorkUnit
+    store_root: str
+
+
+def _run_task(task: _Task) -> IndexRow | UnitFailure:
+    """Runs in a worker: convert one unit and write its clip. Errors come back as values, never half-files."""
+    try:
+        clip = task.convert(task.unit)
+        if clip.clip_id != task.unit.clip_id:
+            raise HipadInputError(f"converter produced clip id {clip.clip_id!r}", record=task.unit.clip_id)
+        return ClipStore(task.store_root, create=True).write_clip(clip, task.unit.fingerprint)
+    except HipadInputError as e:
+        return UnitFailure(task.unit.clip_id, str(e), True)
+    except Exception as e:  # a bug in a converter: report it with its traceback, keep the run's state sane
+        return UnitFailure(task.unit.clip_id, f"{type(e).__name__}: {e}", False, traceback.format_exc())
+
+
+def run_conversion(
+    convert: Callable[[U], Clip],
+    units: Sequence[U],
+    out: str | Path,
+    *,
+    workers: int = 1,
+    executor: str | Executor = "process",
+    overwrite: bool = False,
+    keep_going: bool = False,
+    console: Console | None = None,
+    description: str = "converting",
+) -> ConversionReport:
+    """Convert ``units`` into the cache at ``out``.
+
+    Raises :class:`ConversionError` at the first failed unit unless ``keep_going``; clips finished before that
+    stay in the cache (and are indexed), so a rerun resumes.
+    """
+    console = console or Console(stderr=True)
+    store = ClipStore(out, create=True)
+    report = ConversionReport()
+    t_start = time.perf_counter()
+    ids = [u.clip_id for u in units]
+    if len(set(ids)) != len(ids):
+        dup = next(i for i in ids if ids.count(i) > 1)
+        raise HipadInputError("two work units produce the same clip id", record=dup)
+    with store.lock():
+        report.stale_temp_files_removed = store.remove_temp_files()
+        recovered = store.reconcile()
+        if recovered:
+            store.commit(recovered)
+        rows = store.rows()
+        todo: list[U] = []
+        for u in units:
+            row = rows.get(u.clip_id)
+            complete = row is not None and row.fingerprint == u.fingerprint and store.clip_path(u.clip_id).exists()
+            if complete and not overwrite:
+                report.skipped.append(u.clip_id)
+            else:
+                todo.append(u)
+        ex = make_executor(executor, workers) if isinstance(executor, str) else executor
+        pending_rows: list[IndexRow] = []
+        last_commit = time.monotonic()
+        cancelled = False
+        progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                            TimeElapsedColumn(), TimeRemainingColumn(), console=console,
+                            disable=not console.is_terminal)
+        try:
+            with progress:
+                bar = progress.add_task(description, total=len(todo))
+                tasks = [_Task(convert, u, str(store.root)) for u in todo]
+                for _, result in ex.map_unordered(_run_task, tasks):
+                    progress.advance(bar)
+                    if isinstance(result, UnitFailure):
+                        report.failed.append(result)
+                        if not keep_going:
+                            cancelled = True
+                            break
+                        continue
+                    report.converted.append(result.clip_id)
+                    pending_rows.append(result)
+                    if time.monotonic() - last_commit > INDEX_COMMIT_INTERVAL_S:
+                        store.commit(pending_rows)
+                        pending_rows, last_commit = [], time.monotonic()
+        finally:
+            ex.close(cancel=cancelled)
+            # Clips that finished while the pool shut down are complete on disk: index them too.
+            store.commit([*pending_rows, *store.reconcile()])
+    report.seconds = time.perf_counter() - t_start
+    if report.failed and not keep_going:
+        f = report.failed[0]
+        raise ConversionError(f.message, detail=f.detail, report=report)
+    return report

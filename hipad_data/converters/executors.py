@@ -1,0 +1,74 @@
+"""Executors run a picklable function over picklable items and yield results as they complete.
+
+The conversion driver only needs :class:`Executor`; a Ray backend implements the same two methods
+(``map_unordered`` over ``ray.remote`` tasks, ``close``) without any change to converters or the driver.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from typing import Any, Protocol, TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+class Executor(Protocol):
+    """Runs ``fn(item)`` for each item; yields ``(position, result)`` in completion order."""
+
+    def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]: ...
+
+    def close(self, cancel: bool = False) -> None: ...
+
+
+class SerialExecutor:
+    """In-process, in order: for ``--workers 1`` and for debugging."""
+
+    def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
+        for i, item in enumerate(items):
+            yield i, fn(item)
+
+    def close(self, cancel: bool = False) -> None:
+        return None
+
+
+class ProcessExecutor:
+    """A process pool. At most ``2 * workers`` items are in flight, so memory stays bounded on long unit lists.
+
+    Workers start with ``forkserver`` (a clean interpreter: no inherited threads such as the progress bar's, no
+    copy of the parent's loaded tables) and are recycled after ``max_tasks_per_child`` units to cap leaks.
+    """
+
+    def __init__(self, workers: int, max_tasks_per_child: int | None = 64) -> None:
+        ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
+        kwargs: dict[str, Any] = {"max_workers": workers, "mp_context": ctx}
+        if sys.version_info >= (3, 11) and max_tasks_per_child:
+            kwargs["max_tasks_per_child"] = max_tasks_per_child
+        self._pool = ProcessPoolExecutor(**kwargs)
+        self._window = 2 * workers
+
+    def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
+        pending: dict[Future[R], int] = {}
+        next_i = 0
+        while next_i < len(items) or pending:
+            while next_i < len(items) and len(pending) < self._window:
+                pending[self._pool.submit(fn, items[next_i])] = next_i
+                next_i += 1
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                yield pending.pop(fut), fut.result()
+
+    def close(self, cancel: bool = False) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=cancel)
+
+
+def make_executor(kind: str, workers: int) -> Executor:
+    """``process`` (default; serial when workers == 1) or ``serial``. ``ray`` is reserved for the Ray backend."""
+    if kind == "serial" or (kind == "process" and workers <= 1):
+        return SerialExecutor()
+    if kind == "process":
+        return ProcessExecutor(workers)
+    raise ValueError(f"unknown executor {kind!r} (choose process or serial)")

@@ -1,0 +1,93 @@
+"""Seeded, valid :class:`~hipad_data.clip.Clip` objects built directly (no source format), for cache tests."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hipad_data._arrays import strings
+from hipad_data.categories import DETECTION_CLASSES
+from hipad_data.clip import Agents, CameraRig, Clip, EgoTrack, Keyframes, MapElements, Provenance
+from hipad_data.geometry import matrix_from_pose, quat_from_yaw
+
+
+def make_clip(
+    seed: int = 0, *, clip_id: str | None = None, n_frames: int = 8, agents_per_frame: int = 5,
+    n_cameras: int = 2, with_map: bool = True, with_lidar: bool = True,
+) -> Clip:
+    """A random but valid clip: an ego on a gentle curve at 2 Hz keyframes / 20 Hz poses, boxes, map, cameras."""
+    rng = np.random.default_rng(seed)
+    t0 = 1_532_402_927_647_951_000 + int(rng.integers(0, 10**9))
+    kf_t = t0 + np.arange(n_frames, dtype=np.int64) * 500_000_000 + rng.integers(-5_000_000, 5_000_000, n_frames)
+    kf_t = np.sort(kf_t).astype(np.int64)
+    speed, yaw_rate = rng.uniform(2, 12), rng.uniform(-0.1, 0.1)
+
+    def pose(t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = (t_ns - t0) * 1e-9
+        yaw = yaw_rate * s
+        xy = np.stack([speed * s * np.cos(yaw / 2), speed * s * np.sin(yaw / 2)], axis=-1)
+        xyz = np.concatenate([xy + np.array([600.0, 1600.0]), np.zeros((len(s), 1))], axis=-1)
+        return xyz, quat_from_yaw(yaw), yaw
+
+    ego_t = np.arange(kf_t[0] - 200_000_000, kf_t[-1] + 200_000_000, 50_000_000, dtype=np.int64)
+    ego_xyz, ego_q, ego_yaw = pose(ego_t)
+    vel = np.stack([speed * np.cos(ego_yaw), speed * np.sin(ego_yaw), np.zeros_like(ego_yaw)], axis=-1)
+    acc = np.full_like(vel, np.nan)
+    acc[1:-1] = (vel[2:] - vel[:-2]) / 0.1
+    ego = EgoTrack(ego_t, strings([f"pose{i:05d}" for i in range(len(ego_t))]), ego_xyz, ego_q, vel, acc,
+                   np.full(len(ego_t), yaw_rate))
+    kf_xyz, kf_q, _ = pose(kf_t)
+    keyframes = Keyframes(kf_t, strings([f"{seed:04d}sample{i:04d}" for i in range(n_frames)]), kf_xyz, kf_q,
+                          extra={"command": rng.integers(0, 3, n_frames).astype(np.int64),
+                                 "can_speed_mps": np.full(n_frames, speed)})
+
+    m = n_frames * agents_per_frame
+    frame_index = np.repeat(np.arange(n_frames, dtype=np.int32), agents_per_frame)
+    track = np.tile(np.arange(agents_per_frame), n_frames)
+    yaw = rng.uniform(-np.pi, np.pi, m)
+    vel2 = rng.normal(0, 3, (m, 2))
+    vel2[rng.random(m) < 0.2] = np.nan
+    cats = np.array(DETECTION_CLASSES)[track % len(DETECTION_CLASSES)]
+    agents = Agents(
+        frame_index=frame_index, track_id=strings([f"inst{seed}_{k}" for k in track]),
+        token=strings([f"ann{i}" for i in range(m)]), category=strings(cats),
+        source_category=strings([f"src.{c}" for c in cats]),
+        center_m=kf_xyz[frame_index] + rng.uniform(-40, 40, (m, 3)) * [1, 1, 0.05],
+        size_m=rng.uniform(0.3, 12, (m, 3)), yaw_rad=yaw, rotation_wxyz=quat_from_yaw(yaw), velocity_mps=vel2,
+        num_lidar_pts=rng.integers(0, 500, m).astype(np.int32), num_radar_pts=rng.integers(-1, 9, m).astype(np.int32),
+        attribute=strings(np.where(rng.random(m) < 0.5, "vehicle.moving", "")),
+        visibility=strings(rng.choice(["1", "2", "3", "4"], m)),
+        extra={"speed_flag": rng.random(m) < 0.5},
+    )
+    if with_map:
+        lens = rng.integers(2, 9, 6)
+        offsets = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+        map_elements = MapElements(
+            strings([f"el{i}" for i in range(6)]),
+            strings(["lane_divider", "road_divider", "ped_crossing", "road_boundary", "lane_centerline",
+                     "lane_divider"]),
+            strings(["", "", "", "", "", "Broken"]), np.array([False, False, True, True, False, False]),
+            offsets, rng.uniform(500, 700, (int(offsets[-1]), 3)))
+    else:
+        map_elements = MapElements.empty()
+    if n_cameras:
+        names = strings([f"CAM_{i}" for i in range(n_cameras)])
+        k = np.tile(np.array([[1266.4, 0, 816.3], [0, 1266.4, 491.5], [0, 0, 1.0]]), (n_cameras, 1, 1))
+        cam_yaw = np.linspace(0, 2 * np.pi, n_cameras, endpoint=False)
+        ego_from_cam = matrix_from_pose(np.tile([1.7, 0.0, 1.5], (n_cameras, 1)), quat_from_yaw(cam_yaw))
+        img_t = kf_t[:, None] + rng.integers(-20_000_000, 20_000_000, (n_frames, n_cameras))
+        xyz, q, _ = pose(img_t.reshape(-1))
+        valid = np.ones((n_frames, n_cameras), bool)
+        valid[-1, -1] = False
+        paths = np.array([[f"samples/{c}/{i:04d}.jpg" for c in names] for i in range(n_frames)])
+        paths[~valid] = ""
+        cameras = CameraRig(names, k, ego_from_cam, np.tile(np.array([1600, 900], np.int32), (n_cameras, 1)),
+                            paths, img_t.astype(np.int64), valid, xyz.reshape(n_frames, n_cameras, 3),
+                            q.reshape(n_frames, n_cameras, 4))
+    else:
+        cameras = CameraRig.empty(n_frames)
+    lidar = matrix_from_pose(np.array([0.94, 0.0, 1.84]), quat_from_yaw(-np.pi / 2)) if with_lidar else None
+    return Clip(
+        clip_id=clip_id or f"synthetic-{seed:04d}",
+        provenance=Provenance("synthetic", "v0", f"scene-{seed:04d}", "test-town", "0.1.0", split="train",
+                              attributes={"weather": "clear"}),
+        keyframes=keyframes, ego=ego, agents=agents, map=map_elements, cameras=cameras, ego_from_lidar=lidar)
