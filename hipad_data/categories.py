@@ -13,3 +13,31 @@ DETECTION_CLASSES: tuple[str, ...] = (
 TRAFFIC_CLASSES: tuple[str, ...] = ("traffic_light", "traffic_sign")
 IGNORE = "ignore"
 UNIFIED_CATEGORIES: frozenset[str] = frozenset((*DETECTION_CLASSES, *TRAFFIC_CLASSES, IGNORE))
+
+#: nuScenes category -> unified class: nuscenes-devkit 1.2.0 ``eval/detection/utils.py:category_to_detection_name``
+#: (every category it does not map becomes ``ignore``). All 23 v1.0 categories are listed.
+NUSCENES_TO_UNIFIED: dict[str, str] = {
+    "animal": IGNORE,
+    "human.pedestrian.adult": "pedestrian",
+    "human.pedestrian.child": "pedestrian",
+    "human.pedestrian.construction_worker": "pedestrian",
+    "human.pedestrian.personal_mobility": IGNORE,
+    "human.pedestrian.police_officer": "pedestrian",
+    "human.pedestrian.stroller": IGNORE,
+    "human.pedestrian.wheelchair": IGNORE,
+    "movable_object.barrier": "barrier",
+    "movable_object.debris": IGNORE,
+    "movable_object.pushable_pullable": IGNORE,
+    "movable_object.trafficcone": "traffic_cone",
+    "static_object.bicycle_rack": IGNORE,
+    "vehicle.bicycle": "bicycle",
+    "vehicle.bus.bendy": "bus",
+    "vehicle.bus.rigid": "bus",
+    "vehicle.car": "car",
+    "vehicle.construction": "construction_vehicle",
+    "vehicle.emergency.ambulance": IGNORE,
+    "vehicle.emergency.police": IGNORE,
+    "vehicle.motorcycle": "motorcycle",
+    "vehicle.trailer": "trailer",
+    "vehicle.truck": "truck",
+}

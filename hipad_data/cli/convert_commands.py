@@ -1,0 +1,64 @@
+"""``hipad-data convert <source>``: build or resume a clip cache."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from hipad_data.cli.common import err, handle_errors, out
+from hipad_data.converters.driver import ConversionReport, run_conversion
+
+app = typer.Typer(no_args_is_help=True, help="Convert a dataset into a clip cache (resumable, parallel).")
+
+OutOpt = Annotated[Path, typer.Option("--out", help="Cache directory to create or resume.")]
+WorkersOpt = Annotated[int, typer.Option(help="Worker processes (1 converts in this process).", min=1)]
+OverwriteOpt = Annotated[bool, typer.Option(help="Reconvert clips that are already complete.")]
+KeepGoingOpt = Annotated[bool, typer.Option(
+    help="Skip clips that fail and report them at the end (default: stop at the first, exit 2).")]
+ExecutorOpt = Annotated[str, typer.Option(help="process or serial.")]
+
+
+def run_and_report(convert: Callable[[Any], Any], units: Sequence[Any], out_dir: Path, workers: int,
+                   overwrite: bool, keep_going: bool, executor: str) -> ConversionReport:
+    report = run_conversion(convert, units, out_dir, workers=workers, overwrite=overwrite, keep_going=keep_going,
+                            executor=executor, console=err)
+    out.print(f"{out_dir}: {len(report.converted)} converted, {len(report.skipped)} already complete, "
+              f"{len(report.failed)} failed ({report.seconds:.1f} s)", markup=False)
+    for f in report.failed:
+        err.print(f"failed {f.clip_id}: {f.message}", markup=False, soft_wrap=True)
+    if report.failed:
+        raise typer.Exit(2)
+    return report
+
+
+@app.command("nuscenes")
+@handle_errors
+def nuscenes(
+    dataroot: Annotated[Path, typer.Option(help="nuScenes root (holds <version>/, maps/, samples/, can_bus/).")],
+    out_dir: OutOpt,
+    version: Annotated[str, typer.Option(help="v1.0-mini, v1.0-trainval or v1.0-test.")] = "v1.0-trainval",
+    split: Annotated[str | None, typer.Option(
+        help="Official split (train, val, test, mini_train, mini_val, ...) or a name from <version>/splits.json."
+    )] = None,
+    scenes: Annotated[str | None, typer.Option(help="Comma-separated scene names, e.g. scene-0061,scene-0103.")] = None,
+    map_margin: Annotated[float, typer.Option(
+        help="Crop map elements to the driven area plus this margin (m).")] = 60.0,
+    with_map: Annotated[bool, typer.Option("--map/--no-map", help="Read maps/expansion/<location>.json.")] = True,
+    workers: WorkersOpt = 1,
+    overwrite: OverwriteOpt = False,
+    keep_going: KeepGoingOpt = False,
+    executor: ExecutorOpt = "process",
+) -> None:
+    """nuScenes JSON tables -> one clip per scene (keyframes, 20 Hz ego track, boxes, cameras, lidar, map, CAN)."""
+    from hipad_data.converters.nuscenes import convert_scene, plan_units
+
+    names = [s.strip() for s in scenes.split(",") if s.strip()] if scenes else None
+    with err.status(f"reading {dataroot / version} ..."):
+        units = plan_units(dataroot, version, split=split, scenes=names, map_margin_m=map_margin, with_map=with_map)
+    if not units:
+        err.print("no scene matches the selection", markup=False)
+        raise typer.Exit(2)
+    run_and_report(convert_scene, units, out_dir, workers, overwrite, keep_going, executor)

@@ -1,0 +1,37 @@
+"""``hipad-data synth <source>``: synthetic data in a source's real on-disk format."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hipad_data.cli.common import handle_errors, out
+
+app = typer.Typer(no_args_is_help=True, help="Write synthetic data in a source's real format (for tests and demos).")
+
+
+@app.command("nuscenes")
+@handle_errors
+def nuscenes(
+    out_dir: Annotated[Path, typer.Option("--out", help="Dataset root to write.")],
+    scenes: Annotated[int, typer.Option(help="Number of scenes (official names are used).", min=1)] = 4,
+    samples_per_scene: Annotated[int, typer.Option(help="Keyframes (2 Hz) per scene.", min=2)] = 40,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    version: Annotated[str, typer.Option(help="v1.0-mini, v1.0-trainval or v1.0-test.")] = "v1.0-mini",
+    tracks_per_scene: Annotated[int, typer.Option(help="Object tracks per scene (plus 4 special ones).")] = 30,
+    with_images: Annotated[bool, typer.Option(help="Render the six keyframe camera JPEGs (needs OpenCV).")] = False,
+    sensor_sweeps: Annotated[bool, typer.Option(
+        help="Also write camera (12 Hz) and radar (13 Hz) sweeps, as the real tables have.")] = False,
+) -> None:
+    """Synthetic nuScenes: all 13 tables, splits.json, map masks, map expansion and CAN bus, in the real layout."""
+    from hipad_data.testing.nuscenes.generator import SynthConfig, generate
+
+    try:
+        specs = generate(out_dir, SynthConfig(version=version, n_scenes=scenes, samples_per_scene=samples_per_scene,
+                                              seed=seed, tracks_per_scene=tracks_per_scene, with_images=with_images,
+                                              sensor_sweeps=sensor_sweeps))
+    except ValueError as e:
+        raise typer.BadParameter(str(e)) from e
+    out.print(f"wrote {len(specs)} scenes ({', '.join(s.kind for s in specs)}) to {out_dir}", markup=False)

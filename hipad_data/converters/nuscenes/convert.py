@@ -1,0 +1,111 @@
+"""``convert_scene(unit) -> Clip``: pure array work on one scene, run in a worker."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hipad_data._arrays import strings
+from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED
+from hipad_data.clip import Agents, CameraRig, Clip, EgoTrack, Keyframes, MapElements, Provenance
+from hipad_data.converters.nuscenes.can_bus import can_bus_columns
+from hipad_data.converters.nuscenes.units import SceneUnit
+from hipad_data.geometry import matrix_from_pose, quat_normalize, yaw_from_quat
+from hipad_data.version import __version__
+
+#: nuscenes-devkit ``NuScenes.box_velocity`` default: one-sided gaps over 1.5 s give NaN, centred ones over 3 s.
+MAX_TIME_DIFF_S = 1.5
+
+
+def box_velocity(translation: NDArray[np.float64], sample_us: NDArray[np.int64], prev: NDArray[np.int64],
+                 nxt: NDArray[np.int64], max_time_diff_s: float = MAX_TIME_DIFF_S) -> NDArray[np.float64]:
+    """(M, 3) velocities exactly as nuscenes-devkit 1.2.0 ``NuScenes.box_velocity``.
+
+    translation: (M, 3) box centres; sample_us: (M,) timestamp of each box's *sample* (microseconds);
+    prev / nxt: (M,) row of the previous / next annotation of the instance, -1 for none. Times are
+    ``1e-6 * timestamp`` before differencing (float64), as the devkit computes them, so borderline gaps
+    resolve identically; the comparison with the limit is strict ``>``.
+    """
+    has_prev, has_next = prev >= 0, nxt >= 0
+    first = np.where(has_prev, prev, np.arange(len(prev)))
+    last = np.where(has_next, nxt, np.arange(len(nxt)))
+    pos_diff = translation[last] - translation[first]
+    t = 1e-6 * sample_us.astype(np.float64)
+    time_diff = t[last] - t[first]
+    limit = np.where(has_prev & has_next, max_time_diff_s * 2, max_time_diff_s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vel = pos_diff / time_diff[:, None]
+    bad = (~has_prev & ~has_next) | (time_diff > limit)
+    vel[bad] = np.nan
+    return np.asarray(vel)
+
+
+def centred_difference(values: NDArray[np.float64], t_s: NDArray[np.float64]) -> NDArray[np.float64]:
+    """d values / dt by centred differences over the neighbours' timestamps, one-sided at the ends.
+
+    v[i] = (x[i+1] - x[i-1]) / (t[i+1] - t[i-1]); NaN for a single sample.
+    """
+    out = np.full(values.shape, np.nan)
+    n = len(t_s)
+    if n < 2:
+        return out
+    lo = np.concatenate([[0], np.arange(n - 2), [n - 2]])
+    hi = np.concatenate([[1], np.arange(2, n), [n - 1]])
+    dt = (t_s[hi] - t_s[lo]).reshape(-1, *([1] * (values.ndim - 1)))
+    return np.asarray((values[hi] - values[lo]) / dt)
+
+
+def _ego_track(u: SceneUnit) -> EgoTrack:
+    t_s = (u.lidar_us - (u.lidar_us[0] if len(u.lidar_us) else 0)) * 1e-6
+    q = quat_normalize(u.lidar_q) if len(u.lidar_q) else u.lidar_q
+    vel = centred_difference(u.lidar_t, t_s)
+    acc = centred_difference(vel, t_s)
+    yaw = np.unwrap(yaw_from_quat(q)) if len(q) else np.zeros(0)
+    return EgoTrack(u.lidar_us * 1000, u.lidar_ego_token, u.lidar_t, q, vel, acc, centred_difference(yaw, t_s))
+
+
+def _agents(u: SceneUnit) -> Agents:
+    a = u.ann
+    m = len(a["token"])
+    if m == 0:
+        return Agents.empty()
+    q = quat_normalize(a["rotation"])
+    box_us = u.sample_us[a["sample_index"]]
+    vel = box_velocity(a["translation"], box_us, a["prev"], a["next"])
+    w, length, h = a["size_wlh"][:, 0], a["size_wlh"][:, 1], a["size_wlh"][:, 2]
+    cat = strings([NUSCENES_TO_UNIFIED.get(c, IGNORE) for c in a["category"]])
+    return Agents(
+        frame_index=a["sample_index"].astype(np.int32), track_id=a["instance"], token=a["token"], category=cat,
+        source_category=a["category"], center_m=a["translation"], size_m=np.stack([length, w, h], axis=1),
+        yaw_rad=yaw_from_quat(q), rotation_wxyz=q, velocity_mps=np.ascontiguousarray(vel[:, :2]),
+        num_lidar_pts=a["num_lidar_pts"].astype(np.int32), num_radar_pts=a["num_radar_pts"].astype(np.int32),
+        attribute=a["attribute"], visibility=a["visibility"])
+
+
+def convert_scene(u: SceneUnit) -> Clip:
+    if u.problems:
+        raise u.problems[0].error()
+    key = u.key_lidar
+    extra, can_status = can_bus_columns(Path(u.dataroot), u.scene_name, u.sample_us)
+    keyframes = Keyframes(u.sample_us * 1000, u.sample_token, u.lidar_t[key], quat_normalize(u.lidar_q[key]),
+                          extra=extra)
+    rig = CameraRig(
+        name=strings(u.cam_names), intrinsics=u.cam_k,
+        ego_from_camera=matrix_from_pose(u.cam_calib_t, u.cam_calib_q), image_size=u.cam_size,
+        image_path=u.img_path, image_timestamp_ns=u.img_us * 1000, image_valid=u.img_valid,
+        image_ego_translation_m=u.img_t, image_ego_rotation_wxyz=np.where(
+            u.img_valid[..., None], quat_normalize(u.img_q), np.array([1.0, 0.0, 0.0, 0.0])))
+    if u.map is not None:
+        mp = u.map
+        map_elements = MapElements(mp.element_id, mp.kind, strings([""] * len(mp.kind)), mp.is_polygon,
+                                   mp.point_offsets, mp.points_m)
+    else:
+        map_elements = MapElements.empty()
+    lidar = None
+    if u.lidar_calib is not None:
+        lidar = matrix_from_pose(np.array(u.lidar_calib[0]), np.array(u.lidar_calib[1]))
+    provenance = Provenance("nuscenes", u.version, u.scene_name, u.location, __version__, split=u.split,
+                            attributes={**u.attributes, "can_bus": can_status})
+    return Clip(u.clip_id, provenance, keyframes, _ego_track(u), _agents(u), map_elements, rig, lidar)
