@@ -19,3 +19,24 @@ def small_cache(tmp_path: Path) -> ClipStore:
 def reference_dir() -> Path | None:
     value = os.environ.get("HIPAD_REFERENCE_DIR")
     return Path(value) if value else None
+
+
+@pytest.fixture(scope="session")
+def synth_nuscenes(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    """(dataroot, scene specs) of a small synthetic v1.0-mini dataset: 5 scenes x 20 samples."""
+    from hipad_data.testing.nuscenes.generator import SynthConfig, generate
+
+    root = tmp_path_factory.mktemp("nuscenes")
+    specs = generate(root, SynthConfig(n_scenes=5, samples_per_scene=20, seed=3, tracks_per_scene=26))
+    return root, specs
+
+
+@pytest.fixture(scope="session")
+def nuscenes_cache(synth_nuscenes, tmp_path_factory: pytest.TempPathFactory) -> ClipStore:  # type: ignore[no-untyped-def]
+    from hipad_data.converters.driver import run_conversion
+    from hipad_data.converters.nuscenes import convert_scene, plan_units
+
+    root, _ = synth_nuscenes
+    out = tmp_path_factory.mktemp("nuscenes-cache")
+    run_conversion(convert_scene, plan_units(root, "v1.0-mini"), out, executor="serial")
+    return ClipStore(out)

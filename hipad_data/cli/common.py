@@ -19,8 +19,8 @@ F = TypeVar("F", bound=Callable[..., Any])
 EXIT_CHECK_FAILED = 1
 EXIT_BAD_INPUT = 2
 
-out = Console()
-err = Console(stderr=True)
+out = Console(soft_wrap=True)
+err = Console(stderr=True, soft_wrap=True)
 
 
 def one_line(message: str) -> str:
