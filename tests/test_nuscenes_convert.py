@@ -117,7 +117,8 @@ def test_category_map_is_complete_and_devkit_exact() -> None:
     assert set(NUSCENES_TO_UNIFIED.values()) <= UNIFIED_CATEGORIES
     mapped = {k for k, v in NUSCENES_TO_UNIFIED.items() if v != IGNORE}
     assert len(mapped) == 14
-    assert NUSCENES_TO_UNIFIED["vehicle.bus.bendy"] == "bus" and NUSCENES_TO_UNIFIED["vehicle.emergency.police"] == IGNORE
+    assert NUSCENES_TO_UNIFIED["vehicle.bus.bendy"] == "bus"
+    assert NUSCENES_TO_UNIFIED["vehicle.emergency.police"] == IGNORE
     assert NUSCENES_TO_UNIFIED["human.pedestrian.stroller"] == IGNORE
 
 
@@ -137,7 +138,7 @@ def test_cameras_and_lidar_calibration(nuscenes_cache: ClipStore, synth_nuscenes
         yaw = CAMERA_MOUNTS[str(name)][1]
         np.testing.assert_allclose(z_axis, [np.cos(yaw), np.sin(yaw), 0.0], atol=1e-9)
     t_us = rig.image_timestamp_ns // 1000
-    xy, h = spec.motion.pose(spec.t_s(t_us.reshape(-1)))
+    xy, _ = spec.motion.pose(spec.t_s(t_us.reshape(-1)))
     np.testing.assert_allclose(rig.image_ego_translation_m.reshape(-1, 3)[:, :2], xy, atol=1e-9)
     assert not np.array_equal(rig.image_timestamp_ns[:, 0], clip.keyframes.timestamp_ns)
     assert all(p.startswith("samples/CAM_") and p.endswith(".jpg") for p in rig.image_path.reshape(-1))
