@@ -19,3 +19,7 @@ app.add_typer(synth_commands.app, name="synth")
 
 def main() -> None:
     app()
+
+
+if __name__ == "__main__":
+    main()
