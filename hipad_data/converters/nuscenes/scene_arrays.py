@@ -116,56 +116,60 @@ def assemble_unit(ctx: _Context, i: int, scene: dict[str, Any], maps: dict[str, 
 
 def _annotation_columns(ctx: _Context, i: int, problems: list[SceneProblem]) -> dict[str, np.ndarray]:
     file = f"{ctx.table_root}/sample_annotation.json"
-    recs = sorted(ctx.ann[i], key=lambda r: r["_sample_index"])
+    c = ctx.ann[i]
+    m = len(c["token"])
+    numbers = np.frombuffer(c["numbers"], dtype=np.float64) if m else np.zeros(0)
+    if numbers.size != 10 * m:
+        problems.append(SceneProblem("translation, size and rotation must have 3, 3 and 4 numbers", file,
+                                     c["token"][0] if m else "", "translation"))
+        numbers = np.zeros(10 * m)
+    numbers = numbers.reshape(m, 10)
+    sample_index = np.array(c["sample_index"], dtype=np.int64)
+    order = np.argsort(sample_index, kind="stable")
+    tokens = [c["token"][k] for k in order]
+    row_of = {t: k for k, t in enumerate(tokens)}
     instances = ctx.instance_index()
     categories = ctx.category_names()
     attributes = ctx.attribute_names()
-    row_of = {r["token"]: k for k, r in enumerate(recs)}
-    m = len(recs)
-    cols: dict[str, Any] = {k: [] for k in ("token", "instance", "category", "attribute", "visibility")}
-    sample_index = np.empty(m, np.int64)
-    num = np.empty((m, 2), np.int64)
-    trans, size, rot = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 4))
+    category, attribute = [], []
     prev, nxt = np.full(m, -1, np.int64), np.full(m, -1, np.int64)
-    for k, r in enumerate(recs):
-        try:
-            tok = r["token"]
-            cols["token"].append(tok)
-            cols["instance"].append(r["instance_token"])
-            inst = instances.get(r["instance_token"])
-            if inst is None:
-                problems.append(SceneProblem("dangling instance token", file, tok, "instance_token"))
-                cols["category"].append("")
-            else:
-                name = categories.get(inst["category_token"])
-                if name is None:
-                    problems.append(SceneProblem("dangling category token", f"{ctx.table_root}/instance.json",
-                                                 inst["token"], "category_token"))
-                cols["category"].append(name or "")
-            attr_tokens = r["attribute_tokens"]
-            if len(attr_tokens) > 1:
-                problems.append(SceneProblem("more than one attribute (the devkit rejects this too)", file, tok,
-                                             "attribute_tokens"))
-            name = attributes.get(attr_tokens[0], None) if attr_tokens else ""
+    for k, src in enumerate(order):
+        tok = tokens[k]
+        inst = instances.get(c["instance"][src])
+        name = None
+        if inst is None:
+            problems.append(SceneProblem("dangling instance token", file, tok, "instance_token"))
+        else:
+            name = categories.get(inst["category_token"])
             if name is None:
-                problems.append(SceneProblem("dangling attribute token", file, tok, "attribute_tokens"))
-            cols["attribute"].append(name or "")
-            cols["visibility"].append(str(r["visibility_token"]))
-            sample_index[k] = r["_sample_index"]
-            trans[k], size[k], rot[k] = r["translation"], r["size"], r["rotation"]
-            num[k] = (r["num_lidar_pts"], r["num_radar_pts"])
-            for key, arr in (("prev", prev), ("next", nxt)):
-                link = r[key]
-                if link:
-                    j = row_of.get(link)
-                    if j is None:
-                        problems.append(SceneProblem(f"dangling {key} token", file, tok, key))
-                    else:
-                        arr[k] = j
-        except (KeyError, ValueError, TypeError) as e:
-            problems.append(SceneProblem(f"malformed record ({e})", file, str(r.get("token", "?")),
-                                         str(e.args[0]) if isinstance(e, KeyError) else ""))
-    out: dict[str, np.ndarray] = {k: np.array(v, dtype=str).reshape(-1) for k, v in cols.items()}
-    out.update(sample_index=sample_index, translation=trans, size_wlh=size, rotation=rot,
-               num_lidar_pts=num[:, 0], num_radar_pts=num[:, 1], prev=prev, next=nxt)
-    return out
+                problems.append(SceneProblem("dangling category token", f"{ctx.table_root}/instance.json",
+                                             inst["token"], "category_token"))
+        category.append(name or "")
+        attr_tokens = c["attribute_tokens"][src]
+        if len(attr_tokens) > 1:
+            problems.append(SceneProblem("more than one attribute (the devkit rejects this too)", file, tok,
+                                         "attribute_tokens"))
+        attr = attributes.get(attr_tokens[0]) if attr_tokens else ""
+        if attr is None:
+            problems.append(SceneProblem("dangling attribute token", file, tok, "attribute_tokens"))
+        attribute.append(attr or "")
+        for key, arr in (("prev", prev), ("next", nxt)):
+            link = c[key][src]
+            if link:
+                j = row_of.get(link)
+                if j is None:
+                    problems.append(SceneProblem(f"dangling {key} token", file, tok, key))
+                else:
+                    arr[k] = j
+
+    def col(name: str, dtype: type | str) -> np.ndarray:
+        return np.array([c[name][k] for k in order], dtype=dtype).reshape(-1)
+
+    numbers = numbers[order]
+    return {"token": np.array(tokens, dtype=str).reshape(-1), "instance": col("instance", str),
+            "category": np.array(category, dtype=str).reshape(-1),
+            "attribute": np.array(attribute, dtype=str).reshape(-1),
+            "visibility": col("visibility", str), "sample_index": sample_index[order],
+            "translation": np.ascontiguousarray(numbers[:, 0:3]), "size_wlh": np.ascontiguousarray(numbers[:, 3:6]),
+            "rotation": np.ascontiguousarray(numbers[:, 6:10]), "num_lidar_pts": col("num_lidar_pts", np.int64),
+            "num_radar_pts": col("num_radar_pts", np.int64), "prev": prev, "next": nxt}

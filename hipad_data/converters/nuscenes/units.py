@@ -8,6 +8,7 @@ travel with its unit and fail only that clip; problems with a whole file fail th
 from __future__ import annotations
 
 import hashlib
+from array import array
 from collections import defaultdict
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -180,7 +181,7 @@ class _Context:
         self.logs = {lg["token"]: lg for lg in small["log"]}
         self.sd: list[dict[str, list[Any]]] = [defaultdict(list) for _ in chosen]
         self.ego: dict[str, tuple[int, list[float], list[float]]] = {}
-        self.ann: list[list[dict[str, Any]]] = [[] for _ in chosen]
+        self.ann: list[dict[str, Any]] = [defaultdict(list) | {"numbers": array("d")} for _ in chosen]
 
     def location_of(self, scene: dict[str, Any]) -> str:
         log = self.logs.get(scene["log_token"])
@@ -234,17 +235,30 @@ class _Context:
                                           field=str(e.args[0])) from None
 
     def read_annotations(self) -> None:
+        """Keep each scene's boxes as columns (strings in lists, numbers in flat float arrays), not as dicts."""
         file = str(self.table_root / "sample_annotation.json")
         for chunk in iter_records(self.table_root, "sample_annotation"):
             for r in chunk:
                 try:
                     hit = self._owner(r, file)
+                    if hit is None:
+                        continue
+                    c = self.ann[hit[0]]
+                    c["token"].append(r["token"])
+                    c["instance"].append(r["instance_token"])
+                    c["attribute_tokens"].append(r["attribute_tokens"] or "")
+                    c["visibility"].append(str(r["visibility_token"]))
+                    c["prev"].append(r["prev"])
+                    c["next"].append(r["next"])
+                    c["sample_index"].append(hit[1])
+                    c["num_lidar_pts"].append(r["num_lidar_pts"])
+                    c["num_radar_pts"].append(r["num_radar_pts"])
+                    c["numbers"].extend(r["translation"])
+                    c["numbers"].extend(r["size"])
+                    c["numbers"].extend(r["rotation"])
                 except KeyError as e:
                     raise HipadInputError("missing field", file=file, record=str(r.get("token", "?")),
                                           field=str(e.args[0])) from None
-                if hit is not None:
-                    r["_sample_index"] = hit[1]
-                    self.ann[hit[0]].append(r)
 
     def build_unit(self, i: int, scene: dict[str, Any], maps: dict[str, Any], margin_m: float) -> SceneUnit:
         from hipad_data.converters.nuscenes.scene_arrays import assemble_unit

@@ -131,6 +131,7 @@ def generate(out: str | Path, cfg: SynthConfig) -> list[SceneSpec]:
     sensor_token = {s["channel"]: s["token"] for s in sensors}
 
     names = scene_names(cfg.version, cfg.n_scenes)
+    shots: dict[int, list[Any]] = {}
     scenes: list[SceneSpec] = []
     per_location: dict[str, int] = {}
     for i, name in enumerate(names):
@@ -177,7 +178,11 @@ def generate(out: str | Path, cfg: SynthConfig) -> list[SceneSpec]:
         scene_recs.append({"token": scene_token, "log_token": log_token, "nbr_samples": len(s_tokens),
                            "first_sample_token": s_tokens[0], "last_sample_token": s_tokens[-1], "name": spec.name,
                            "description": f"synthetic {spec.kind.replace('_', ' ')}, {spec.location}"})
+        first_sd = len(sample_data)
         _sensor_data(spec, cfg, s_tokens, calib, logfile, tok, rng, sample_data, ego_poses)
+        if cfg.with_images:
+            cams = [c for c in cal_sensors[-12:] if c["camera_intrinsic"]]
+            shots[spec.index] = _camera_shots(sample_data[first_sd:], s_tokens, cams)
         _annotations(spec, s_tokens, cat_token, attr_token, tok, anns, instances)
         if spec.has_can_bus:
             _write_can_bus(out / "can_bus", spec)
@@ -204,8 +209,25 @@ def generate(out: str | Path, cfg: SynthConfig) -> list[SceneSpec]:
     if cfg.with_images:
         from hipad_data.testing.nuscenes.render import render_images
 
-        render_images(out, cfg.version)
+        render_images(out, scenes, shots)
     return scenes
+
+
+def _camera_shots(records: list[dict[str, Any]], s_tokens: list[str], cams: list[dict[str, Any]]) -> list[Any]:
+    """The keyframe camera images of one scene, with their calibration, for the renderer."""
+    from hipad_data.testing.nuscenes.render import CameraShot
+
+    by_token = {c["token"]: c for c in cams}
+    index = {t: i for i, t in enumerate(s_tokens)}
+    shots = []
+    for r in records:
+        cal = by_token.get(r["calibrated_sensor_token"])
+        if cal is None or not r["is_key_frame"]:
+            continue
+        shots.append(CameraShot(Path(r["filename"]), int(r["timestamp"]), index[r["sample_token"]],
+                                matrix_from_pose(np.array(cal["translation"]), np.array(cal["rotation"])),
+                                np.array(cal["camera_intrinsic"], dtype=np.float64)))
+    return shots
 
 
 def _sensor_data(spec: SceneSpec, cfg: SynthConfig, s_tokens: list[str], calib: dict[str, str], logfile: str,

@@ -105,13 +105,27 @@ def _make_tracks(motion: Motion, n_samples: int, n_tracks: int, duration: float,
         cls = CATEGORIES[category][1]
         s = rng.uniform(-10.0, s_end + 10.0)
         xy, heading = motion.pose_at_s(np.array([s]))
-        side = rng.choice([-1.0, 1.0])
-        lateral = side * rng.uniform(3.0, 18.0)
+        # Where things are on the synthetic road (see map_writer): vehicles in the left lane (same direction),
+        # the opposing lane or parked on the right shoulder; cyclists at the road edges; pedestrians and static
+        # objects on the walkways. Nothing is placed in the ego's own lane.
+        moving = cls in ("vehicle", "cycle", "ped") and rng.random() < 0.6
+        backwards = False
+        if cls == "vehicle":
+            lane = int(rng.integers(0, 3)) if moving else 2
+            lateral, backwards = [(3.5, False), (7.0, True), (-3.6, False)][lane]
+        elif cls == "cycle":
+            lateral = float(rng.choice([-2.6, 9.6]))
+        elif cls == "ped":
+            lateral = float(rng.choice([-3.25, 10.25]) + rng.uniform(-0.8, 0.8))
+        else:
+            lateral = float(rng.choice([-1.0, 1.0]) * rng.uniform(3.5, 6.0) + (8.75 if rng.random() < 0.5 else 0))
+            lateral = lateral if abs(lateral) > 3.0 else -3.5
         normal = np.array([-np.sin(heading[0]), np.cos(heading[0])])
         anchor_xy = xy[0] + lateral * normal
-        moving = cls in ("vehicle", "cycle", "ped") and rng.random() < 0.6
         speed = {"vehicle": rng.uniform(2, 10), "cycle": rng.uniform(2, 5), "ped": rng.uniform(0.5, 1.6)}.get(cls, 0)
-        direction = heading[0] if cls != "ped" else rng.uniform(-np.pi, np.pi)
+        direction = heading[0] + (np.pi if backwards else 0.0)
+        if cls == "ped":
+            direction += float(rng.choice([0.0, np.pi]))
         vel = np.array([np.cos(direction), np.sin(direction)]) * (speed if moving else 0.0)
         yaw = float(direction if moving else rng.uniform(-np.pi, np.pi))
         first = int(rng.integers(0, max(1, n_samples // 3)))

@@ -1,0 +1,56 @@
+"""``hipad-data demo``: the end-to-end showcase on generated data, growing with every feature."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hipad_data.cli.common import handle_errors, out
+
+
+@handle_errors
+def demo(
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the synthetic data, the cache and outputs.")],
+    scenes: Annotated[int, typer.Option(help="Synthetic nuScenes scenes.", min=1)] = 4,
+    samples_per_scene: Annotated[int, typer.Option(help="Keyframes per scene.", min=2)] = 20,
+    with_images: Annotated[bool, typer.Option(help="Render camera JPEGs (needs OpenCV).")] = True,
+    workers: Annotated[int, typer.Option(help="Conversion workers.", min=1)] = 2,
+) -> None:
+    """Synthesise nuScenes-format data, convert it into a cache, validate, summarise and export it."""
+    from hipad_data.cache.export import export_table
+    from hipad_data.cache.store import ClipStore
+    from hipad_data.cache.validate import validate_cache
+    from hipad_data.cli.cache_commands import info_tables
+    from hipad_data.converters.driver import run_conversion
+    from hipad_data.converters.nuscenes import convert_scene, plan_units
+    from hipad_data.testing.nuscenes.generator import SynthConfig, generate
+
+    try:
+        import cv2  # noqa: F401
+    except ImportError:
+        with_images = False
+    t0 = time.perf_counter()
+    data, cache = out_dir / "nuscenes", out_dir / "cache"
+    specs = generate(data, SynthConfig(n_scenes=scenes, samples_per_scene=samples_per_scene, seed=0,
+                                       with_images=with_images))
+    out.print(f"[1/4] synthesised {len(specs)} nuScenes-format scenes in {data} "
+              f"({', '.join(s.kind for s in specs)}{'; camera JPEGs rendered' if with_images else ''})")
+    units = plan_units(data, "v1.0-mini")
+    report = run_conversion(convert_scene, units, cache, workers=workers)
+    out.print(f"[2/4] converted {len(report.converted)} clips into {cache} "
+              f"({len(report.skipped)} already complete)")
+    findings, n = validate_cache(str(cache))
+    if findings:
+        for f in findings:
+            out.print(str(f), markup=False)
+        raise typer.Exit(1)
+    out.print(f"[3/4] validated {n} clips: every check passes")
+    store = ClipStore(cache)
+    n_rows = {t: export_table(store, t, out_dir / f"{t}.parquet") for t in ("frames", "agents", "map")}
+    out.print("[4/4] exported " + ", ".join(f"{t}.parquet ({r} rows)" for t, r in n_rows.items()))
+    for table in info_tables(store):
+        out.print(table)
+    out.print(f"demo finished in {time.perf_counter() - t0:.1f} s; outputs in {out_dir}")

@@ -1,0 +1,171 @@
+"""Camera JPEGs for the synthetic nuScenes data: sky, ground, road, lane lines and boxes, drawn with OpenCV.
+
+Geometry is projected with the real calibration the tables hold (ego pose at the image timestamp, camera
+extrinsics and intrinsics), with near-plane clipping, so that a model trained on these images sees objects
+exactly where their boxes are.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hipad_data.geometry import invert_rigid, matrix_from_pose, quat_from_yaw
+from hipad_data.testing.nuscenes.constants import CATEGORIES, IMAGE_SIZE
+from hipad_data.testing.nuscenes.map_writer import LANE_W, ROAD
+from hipad_data.testing.nuscenes.scenes import SceneSpec
+
+NEAR_M = 0.5
+F64 = NDArray[np.float64]
+_COLORS = {"vehicle": (60, 60, 220), "cycle": (40, 200, 240), "ped": (60, 200, 60), "static": (200, 140, 40)}
+
+
+@dataclass(frozen=True)
+class CameraShot:
+    """One keyframe image to render."""
+
+    path: Path
+    timestamp_us: int
+    sample_index: int
+    ego_from_camera: F64  # (4, 4)
+    intrinsic: F64  # (3, 3)
+
+
+def _clip_polygon(p: F64) -> F64:
+    """Sutherland-Hodgman against the plane z = NEAR_M (camera frame), for a convex polygon (n, 3)."""
+    out = []
+    n = len(p)
+    for i in range(n):
+        a, b = p[i], p[(i + 1) % n]
+        ina, inb = a[2] >= NEAR_M, b[2] >= NEAR_M
+        if ina:
+            out.append(a)
+        if ina != inb:
+            t = (NEAR_M - a[2]) / (b[2] - a[2])
+            out.append(a + t * (b - a))
+    return np.array(out) if out else np.zeros((0, 3))
+
+
+def _clip_segment(a: F64, b: F64) -> tuple[F64, F64] | None:
+    if a[2] < NEAR_M and b[2] < NEAR_M:
+        return None
+    if a[2] < NEAR_M:
+        a = a + (NEAR_M - a[2]) / (b[2] - a[2]) * (b - a)
+    elif b[2] < NEAR_M:
+        b = b + (NEAR_M - b[2]) / (a[2] - b[2]) * (a - b)
+    return a, b
+
+
+def _project(k: F64, p: F64) -> NDArray[np.int32]:
+    uv = (p @ k.T)[:, :2] / p[:, 2:3]
+    return np.clip(np.round(uv * 4), -(2**28), 2**28).astype(np.int32)  # 2 fractional bits for cv2 shift=2
+
+
+def _band(spec: SceneSpec, s0: float, s1: float, d0: float, d1: float, step: float = 2.0) -> list[F64]:
+    s = np.arange(s0, s1 + step, step)
+    xy, h = spec.motion.pose_at_s(s)
+    n = np.stack([-np.sin(h), np.cos(h)], axis=-1)
+    right, left = xy + d0 * n, xy + d1 * n
+    quads = []
+    for i in range(len(s) - 1):
+        q = np.array([right[i], right[i + 1], left[i + 1], left[i]])
+        quads.append(np.concatenate([q, np.zeros((4, 1))], axis=1))
+    return quads
+
+
+def _line(spec: SceneSpec, s0: float, s1: float, d: float, step: float = 2.0) -> F64:
+    s = np.arange(s0, s1 + step, step)
+    xy, h = spec.motion.pose_at_s(s)
+    pts = xy + d * np.stack([-np.sin(h), np.cos(h)], axis=-1)
+    return np.concatenate([pts, np.zeros((len(s), 1))], axis=1)
+
+
+def _box_corners(center: F64, wlh: tuple[float, float, float], yaw: float) -> F64:
+    w, length, h = wlh
+    x = np.array([1, 1, -1, -1, 1, 1, -1, -1]) * length / 2
+    y = np.array([1, -1, -1, 1, 1, -1, -1, 1]) * w / 2
+    z = np.array([1, 1, 1, 1, -1, -1, -1, -1]) * h / 2
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([center[0] + c * x - s * y, center[1] + s * x + c * y, center[2] + z], axis=1)
+
+
+_EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
+
+
+def render_shot(spec: SceneSpec, shot: CameraShot) -> NDArray[np.uint8]:
+    import cv2
+
+    w, h = IMAGE_SIZE
+    img = np.empty((h, w, 3), np.uint8)
+    horizon = round(float(shot.intrinsic[1, 2]))
+    img[:horizon] = (235, 206, 135)  # sky (BGR)
+    img[horizon:] = (90, 120, 100)  # ground
+    xy, yaw = spec.motion.pose(spec.t_s(np.array([shot.timestamp_us])))
+    world_from_ego = matrix_from_pose(np.array([xy[0, 0], xy[0, 1], 0.0]), quat_from_yaw(yaw[0]))
+    cam_from_world = invert_rigid(world_from_ego @ shot.ego_from_camera)
+    k = shot.intrinsic
+
+    def to_cam(p: F64) -> F64:
+        return np.asarray(p @ cam_from_world[:3, :3].T + cam_from_world[:3, 3])
+
+    s_now = float(spec.motion.arc_length(spec.t_s(np.array([shot.timestamp_us])))[0])
+    s0, s1 = s_now - 60.0, s_now + 120.0
+    for quad in _band(spec, s0, s1, ROAD[0] - 3.0, ROAD[1] + 3.0):
+        poly = _clip_polygon(to_cam(quad))
+        if len(poly) >= 3:
+            cv2.fillConvexPoly(img, _project(k, poly), (150, 150, 150), cv2.LINE_AA, shift=2)
+    for quad in _band(spec, s0, s1, *ROAD):
+        poly = _clip_polygon(to_cam(quad))
+        if len(poly) >= 3:
+            cv2.fillConvexPoly(img, _project(k, poly), (70, 70, 70), cv2.LINE_AA, shift=2)
+    for d, color in ((ROAD[0], (240, 240, 240)), (LANE_W / 2, (240, 240, 240)), (1.5 * LANE_W, (0, 200, 255)),
+                     (ROAD[1], (240, 240, 240))):
+        pts = to_cam(_line(spec, s0, s1, d))
+        for a, b in itertools.pairwise(pts):
+            seg = _clip_segment(a, b)
+            if seg is not None:
+                uv = _project(k, np.stack(seg))
+                cv2.line(img, tuple(uv[0]), tuple(uv[1]), color, 3, cv2.LINE_AA, shift=2)
+    t_s = spec.t_s(np.array([spec.sample_us[shot.sample_index]]))
+    boxes = []
+    for tr in spec.tracks:
+        if shot.sample_index in tr.samples:
+            corners = to_cam(_box_corners(tr.position(t_s)[0], tr.size_wlh, tr.yaw_rad))
+            boxes.append((float(np.mean(corners[:, 2])), corners, _COLORS[CATEGORIES[tr.category][1]]))
+    for _, corners, color in sorted(boxes, key=lambda b: -b[0]):  # far to near
+        if (corners[:, 2] < NEAR_M).all():
+            continue
+        for face in ((4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7), (0, 1, 2, 3)):
+            poly = _clip_polygon(corners[list(face)])
+            if len(poly) >= 3:
+                cv2.fillConvexPoly(img, _project(k, poly), tuple(int(c * 0.7) for c in color), cv2.LINE_AA, shift=2)
+        for i, j in _EDGES:
+            seg = _clip_segment(corners[i], corners[j])
+            if seg is not None:
+                uv = _project(k, np.stack(seg))
+                cv2.line(img, tuple(uv[0]), tuple(uv[1]), color, 2, cv2.LINE_AA, shift=2)
+    return img
+
+
+def render_images(root: Path, specs: list[SceneSpec], shots: dict[int, list[CameraShot]]) -> int:
+    """Write every keyframe camera image; return how many."""
+    try:
+        import cv2
+    except ImportError as e:  # pragma: no cover - depends on the environment
+        raise RuntimeError("--with-images needs OpenCV: pip install 'hipad-data[images]'") from e
+    n = 0
+    for spec in specs:
+        for shot in shots.get(spec.index, []):
+            img = render_shot(spec, shot)
+            path = root / shot.path
+            path.parent.mkdir(parents=True, exist_ok=True)
+            ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 88])
+            if not ok:  # pragma: no cover
+                raise RuntimeError(f"JPEG encoding failed for {path}")
+            path.write_bytes(buf.tobytes())
+            n += 1
+    return n
