@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from pathlib import Path
 from typing import Annotated
 
@@ -34,4 +35,6 @@ def nuscenes(
                                               sensor_sweeps=sensor_sweeps))
     except ValueError as e:
         raise typer.BadParameter(str(e)) from e
-    out.print(f"wrote {len(specs)} scenes ({', '.join(s.kind for s in specs)}) to {out_dir}", markup=False)
+    kinds = Counter(s.kind for s in specs)
+    out.print(f"wrote {len(specs)} scenes ({', '.join(f'{n} {k}' for k, n in kinds.items())}) to {out_dir}",
+              markup=False)
