@@ -11,6 +11,7 @@ from hipad_data._arrays import strings
 from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED
 from hipad_data.clip import Agents, CameraRig, Clip, EgoTrack, Keyframes, MapElements, Provenance
 from hipad_data.converters.nuscenes.can_bus import can_bus_columns
+from hipad_data.converters.nuscenes.scene_arrays import SceneArrays, assemble
 from hipad_data.converters.nuscenes.units import SceneUnit
 from hipad_data.geometry import matrix_from_pose, quat_normalize, yaw_from_quat
 from hipad_data.version import __version__
@@ -57,7 +58,7 @@ def centred_difference(values: NDArray[np.float64], t_s: NDArray[np.float64]) ->
     return np.asarray((values[hi] - values[lo]) / dt)
 
 
-def _ego_track(u: SceneUnit) -> EgoTrack:
+def _ego_track(u: SceneArrays) -> EgoTrack:
     t_s = (u.lidar_us - (u.lidar_us[0] if len(u.lidar_us) else 0)) * 1e-6
     q = quat_normalize(u.lidar_q) if len(u.lidar_q) else u.lidar_q
     vel = centred_difference(u.lidar_t, t_s)
@@ -66,7 +67,7 @@ def _ego_track(u: SceneUnit) -> EgoTrack:
     return EgoTrack(u.lidar_us * 1000, u.lidar_ego_token, u.lidar_t, q, vel, acc, centred_difference(yaw, t_s))
 
 
-def _agents(u: SceneUnit) -> Agents:
+def _agents(u: SceneArrays) -> Agents:
     a = u.ann
     m = len(a["token"])
     if m == 0:
@@ -84,11 +85,10 @@ def _agents(u: SceneUnit) -> Agents:
         attribute=a["attribute"], visibility=a["visibility"])
 
 
-def convert_scene(u: SceneUnit) -> Clip:
-    if u.problems:
-        raise u.problems[0].error()
+def convert_scene(unit: SceneUnit) -> Clip:
+    u = assemble(unit)
     key = u.key_lidar
-    extra, can_status = can_bus_columns(Path(u.dataroot), u.scene_name, u.sample_us)
+    extra, can_status = can_bus_columns(Path(unit.dataroot), unit.scene_name, u.sample_us)
     keyframes = Keyframes(u.sample_us * 1000, u.sample_token, u.lidar_t[key], quat_normalize(u.lidar_q[key]),
                           extra=extra)
     rig = CameraRig(
@@ -97,15 +97,15 @@ def convert_scene(u: SceneUnit) -> Clip:
         image_path=u.img_path, image_timestamp_ns=u.img_us * 1000, image_valid=u.img_valid,
         image_ego_translation_m=u.img_t, image_ego_rotation_wxyz=np.where(
             u.img_valid[..., None], quat_normalize(u.img_q), np.array([1.0, 0.0, 0.0, 0.0])))
-    if u.map is not None:
-        mp = u.map
+    if unit.map is not None:
+        mp = unit.map
         map_elements = MapElements(mp.element_id, mp.kind, strings([""] * len(mp.kind)), mp.is_polygon,
                                    mp.point_offsets, mp.points_m)
     else:
         map_elements = MapElements.empty()
     lidar = None
     if u.lidar_calib is not None:
-        lidar = matrix_from_pose(np.array(u.lidar_calib[0]), np.array(u.lidar_calib[1]))
-    provenance = Provenance("nuscenes", u.version, u.scene_name, u.location, __version__, split=u.split,
-                            attributes={**u.attributes, "can_bus": can_status})
-    return Clip(u.clip_id, provenance, keyframes, _ego_track(u), _agents(u), map_elements, rig, lidar)
+        lidar = matrix_from_pose(u.lidar_calib[0], u.lidar_calib[1])
+    provenance = Provenance("nuscenes", unit.version, unit.scene_name, unit.location, __version__,
+                            split=unit.split, attributes={**unit.attributes, "can_bus": can_status})
+    return Clip(unit.clip_id, provenance, keyframes, _ego_track(u), _agents(u), map_elements, rig, lidar)

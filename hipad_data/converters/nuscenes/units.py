@@ -1,31 +1,31 @@
 """Plan a nuScenes conversion: select scenes first, then read the large tables once and slice them per scene.
 
-The result is one small, picklable :class:`SceneUnit` per scene holding exactly the records it needs as numpy
-arrays, so workers never touch the 1.4 GB of JSON. Problems that concern one scene (a dangling token inside it)
-travel with its unit and fail only that clip; problems with a whole file fail the run before anything is written.
+The large tables (sample_data, ego_pose, sample_annotation) are parsed by Arrow's C++ JSON reader and joined
+with vectorised Arrow kernels; no Python object is created per record. The result is one small, picklable
+:class:`SceneUnit` per scene holding just its rows, so workers never touch the whole dataset. Problems that concern
+one scene (a dangling token inside it) travel with its unit and fail only that clip; problems with a whole file
+fail the run before anything is written.
 """
 
 from __future__ import annotations
 
 import hashlib
-from array import array
-from collections import defaultdict
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+import pyarrow as pa
+import pyarrow.compute as pc
 
 from hipad_data.converters.nuscenes.map_layers import CroppedMap, crop_map, prepare_map
 from hipad_data.converters.nuscenes.splits import scene_split_name, split_scenes
-from hipad_data.converters.nuscenes.tables import TABLES, iter_records, load_table, table_path
+from hipad_data.converters.nuscenes.tables import TABLES, load_table, read_arrow_table, table_path
 from hipad_data.errors import HipadInputError
 from hipad_data.version import __version__
 
-#: Camera order of the unified rig (the order mmdet3d-style pipelines use).
-CAMERA_ORDER = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT")
 DEFAULT_MAP_MARGIN_M = 60.0
+_LIDAR, _CAMERA, _OTHER = 0, 1, 2
 
 
 @dataclass(frozen=True)
@@ -41,59 +41,26 @@ class SceneProblem:
 
 @dataclass(frozen=True, eq=False)
 class SceneUnit:
-    """Everything the converter needs for one scene (arrays indexed by sample, LIDAR_TOP sweep, camera, box)."""
+    """One scene's share of the tables: its samples, sample_data (LIDAR_TOP chain and camera keyframes, with
+    their ego poses joined in), annotations (with category and attribute names joined in), calibrations, and
+    its cropped map. Arrow tables pickle compactly; the worker turns them into arrays."""
 
     clip_id: str
     version: str
     dataroot: str
+    table_root: str
     scene_name: str
     location: str
     split: str
     attributes: dict[str, str]
-    sample_token: NDArray[np.str_]  # (S,)
-    sample_us: NDArray[np.int64]  # (S,)
-    lidar_token: NDArray[np.str_]  # (L,) the LIDAR_TOP sample_data chain, by time
-    lidar_ego_token: NDArray[np.str_]  # (L,) its ego_pose tokens
-    lidar_us: NDArray[np.int64]
-    lidar_t: NDArray[np.float64]  # (L, 3) world_from_ego translation
-    lidar_q: NDArray[np.float64]  # (L, 4)
-    key_lidar: NDArray[np.int64]  # (S,) index of each sample's LIDAR_TOP keyframe in the chain
-    lidar_calib: tuple[tuple[float, ...], tuple[float, ...]] | None  # ego_from_lidar (t, q)
-    cam_names: tuple[str, ...]
-    cam_calib_t: NDArray[np.float64]  # (C, 3)
-    cam_calib_q: NDArray[np.float64]  # (C, 4)
-    cam_k: NDArray[np.float64]  # (C, 3, 3)
-    cam_size: NDArray[np.int32]  # (C, 2)
-    img_path: NDArray[np.str_]  # (S, C)
-    img_us: NDArray[np.int64]  # (S, C)
-    img_valid: NDArray[np.bool_]  # (S, C)
-    img_t: NDArray[np.float64]  # (S, C, 3)
-    img_q: NDArray[np.float64]  # (S, C, 4)
-    ann: dict[str, NDArray[Any]]  # box columns, see ``_annotation_columns``
+    sample_token: tuple[str, ...]
+    sample_us: tuple[int, ...]
+    sample_data: pa.Table  # columns of SCHEMAS["sample_data"] + sample_index, channel, ego_translation, ...
+    annotations: pa.Table  # columns of SCHEMAS["sample_annotation"] + sample_index, category, attribute, ...
+    calibration: dict[str, dict[str, Any]]  # calibrated_sensor token -> record
     map: CroppedMap | None
     problems: tuple[SceneProblem, ...] = ()
     fingerprint: str = field(default="")
-
-
-def _fingerprint(unit: SceneUnit, options: str) -> str:
-    h = hashlib.blake2b(digest_size=16)
-    h.update(f"{__version__};{options}".encode())
-    for f in fields(unit):
-        v = getattr(unit, f.name)
-        if f.name in ("fingerprint", "dataroot"):
-            continue
-        if isinstance(v, np.ndarray):
-            h.update(v.tobytes())
-        elif isinstance(v, dict):
-            for k in sorted(v):
-                h.update(k.encode())
-                h.update(v[k].tobytes() if isinstance(v[k], np.ndarray) else str(v[k]).encode())
-        elif isinstance(v, CroppedMap):
-            for g in fields(v):
-                h.update(getattr(v, g.name).tobytes())
-        else:
-            h.update(repr(v).encode())
-    return h.hexdigest()
 
 
 def select_scenes(version: str, table_root: Path, scenes_table: list[dict[str, Any]], split: str | None,
@@ -113,6 +80,28 @@ def select_scenes(version: str, table_root: Path, scenes_table: list[dict[str, A
     return [by_name[n] for n in wanted]
 
 
+def _first_null_token(table: pa.Table, mask: pa.Array) -> str:
+    row = int(pc.index(mask, True).as_py())
+    return str(table.column("token")[row].as_py())
+
+
+def _check_samples(table: pa.Table, all_samples: pa.Array, file: str) -> None:
+    dangling = pc.invert(pc.is_in(table.column("sample_token"), value_set=all_samples))
+    if pc.any(dangling).as_py():
+        raise HipadInputError("dangling sample token", file=file, record=_first_null_token(table, dangling),
+                              field="sample_token")
+
+
+def _lists(table: pa.Table, name: str, width: int, file: str) -> pa.Table:
+    """Check that a list column has ``width`` numbers in every row (e.g. a translation has 3)."""
+    col = table.column(name)
+    bad = pc.not_equal(pc.list_value_length(col), width)
+    if pc.any(bad).as_py():
+        raise HipadInputError(f"expected {width} numbers", file=file, record=_first_null_token(table, bad),
+                              field=name)
+    return table
+
+
 def plan_units(dataroot: str | Path, version: str, *, split: str | None = None, scenes: list[str] | None = None,
                map_margin_m: float = DEFAULT_MAP_MARGIN_M, with_map: bool = True) -> list[SceneUnit]:
     root = Path(dataroot)
@@ -124,157 +113,196 @@ def plan_units(dataroot: str | Path, version: str, *, split: str | None = None, 
     small = {n: load_table(table_root, n) for n in ("category", "attribute", "sensor", "calibrated_sensor", "log",
                                                     "scene", "instance", "sample", "map", "visibility")}
     chosen = select_scenes(version, table_root, small["scene"], split, scenes)
-    ctx = _Context(root, table_root, version, small, chosen)
-    ctx.read_sample_data()
-    ctx.read_ego_poses()
-    ctx.read_annotations()
+    problems: dict[int, list[SceneProblem]] = {i: [] for i in range(len(chosen))}
+    samples = {s["token"]: s for s in small["sample"]}
+    logs = {lg["token"]: lg for lg in small["log"]}
+
+    # Sample order per scene, by the scene's linked list (the devkit's order).
+    scene_samples: list[list[str]] = []
+    for i, scene in enumerate(chosen):
+        order, tok = [], scene["first_sample_token"]
+        while tok:
+            if tok not in samples:
+                problems[i].append(SceneProblem("dangling sample token", str(table_root / "sample.json"), tok,
+                                                "next"))
+                break
+            order.append(tok)
+            tok = samples[tok]["next"]
+        scene_samples.append(order)
+    sel_tokens = pa.array([t for order in scene_samples for t in order], pa.string())
+    sel_scene = np.array([i for i, order in enumerate(scene_samples) for _ in order], np.int64)
+    sel_order = np.array([k for order in scene_samples for k in range(len(order))], np.int64)
+    all_samples = pa.array(list(samples), pa.string())
+
+    sensors = {s["token"]: s for s in small["sensor"]}
+    cs_tokens, cs_code, cs_channel = [], [], []
+    for c in small["calibrated_sensor"]:
+        s = sensors.get(c["sensor_token"])
+        if s is None:
+            raise HipadInputError("dangling sensor token", file=str(table_root / "calibrated_sensor.json"),
+                                  record=c["token"], field="sensor_token")
+        cs_tokens.append(c["token"])
+        cs_channel.append(s["channel"])
+        cs_code.append(_LIDAR if s["channel"] == "LIDAR_TOP" else _CAMERA if s["modality"] == "camera" else _OTHER)
+    calib = {c["token"]: c for c in small["calibrated_sensor"]}
+
+    sd = _sample_data(table_root, all_samples, sel_tokens, sel_scene, sel_order, cs_tokens, cs_code, cs_channel,
+                      problems)
+    sd = _join_ego_poses(table_root, sd, problems)
+    ann = _annotations(table_root, all_samples, sel_tokens, sel_scene, sel_order, small)
+
     maps = {}
     if with_map:
-        for loc in sorted({ctx.location_of(s) for s in chosen}):
+        for loc in sorted({_location(logs, s, table_root) for s in chosen}):
             path = root / "maps" / "expansion" / f"{loc}.json"
             if path.is_file():
                 maps[loc] = prepare_map(path, loc)
+    sd_groups, ann_groups = _group(sd, len(chosen)), _group(ann, len(chosen))
     options = f"map_margin={map_margin_m};with_map={with_map}"
     units = []
     for i, scene in enumerate(chosen):
-        unit = ctx.build_unit(i, scene, maps, map_margin_m)
-        units.append(_with_fingerprint(unit, options))
+        sdi = sd_groups[i]
+        loc = _location(logs, scene, table_root)
+        cropped = None
+        if loc in maps:
+            lidar = sdi.filter(pc.equal(sdi.column("channel"), "LIDAR_TOP"))
+            lidar = lidar.take(pc.sort_indices(lidar, [("timestamp", "ascending")]))
+            xy = _numbers(lidar.column("ego_translation"), 3)[:, :2]
+            if len(xy):
+                cropped = crop_map(maps[loc], xy, map_margin_m)
+        log = logs[scene["log_token"]]
+        used_cs = set(sdi.column("calibrated_sensor_token").to_pylist())
+        unit = SceneUnit(
+            clip_id=f"nuscenes-{scene['name']}", version=version, dataroot=str(root), table_root=str(table_root),
+            scene_name=scene["name"], location=loc, split=scene_split_name(version, scene["name"]),
+            attributes={"scene_token": scene["token"], "description": str(scene.get("description", "")),
+                        "log_token": log["token"], "logfile": str(log.get("logfile", "")),
+                        "vehicle": str(log.get("vehicle", "")), "date_captured": str(log.get("date_captured", ""))},
+            sample_token=tuple(scene_samples[i]),
+            sample_us=tuple(int(samples[t]["timestamp"]) for t in scene_samples[i]),
+            sample_data=sdi, annotations=ann_groups[i],
+            calibration={t: calib[t] for t in sorted(used_cs) if t in calib}, map=cropped,
+            problems=tuple(problems[i]))
+        object.__setattr__(unit, "fingerprint", _fingerprint(unit, options))
+        units.append(unit)
     return units
 
 
-def _with_fingerprint(unit: SceneUnit, options: str) -> SceneUnit:
-    object.__setattr__(unit, "fingerprint", _fingerprint(unit, options))
-    return unit
+def _location(logs: dict[str, dict[str, Any]], scene: dict[str, Any], table_root: Path) -> str:
+    log = logs.get(scene["log_token"])
+    if log is None:
+        raise HipadInputError("dangling log token", file=str(table_root / "scene.json"), record=scene["token"],
+                              field="log_token")
+    return str(log["location"])
 
 
-class _Context:
-    """The tables of one conversion run, sliced by scene as they stream in."""
+def _numbers(col: pa.ChunkedArray | pa.Array, width: int) -> np.ndarray:
+    arr = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
+    flat = arr.flatten().to_numpy(zero_copy_only=False)
+    return np.asarray(flat, dtype=np.float64).reshape(-1, width)
 
-    def __init__(self, root: Path, table_root: Path, version: str, small: dict[str, list[dict[str, Any]]],
-                 chosen: list[dict[str, Any]]) -> None:
-        self.root, self.table_root, self.version, self.small = root, table_root, version, small
-        self.problems: dict[int, list[SceneProblem]] = defaultdict(list)
-        self.all_samples = {s["token"]: s for s in small["sample"]}
-        self.scene_samples: list[list[str]] = []
-        self.sample_scene: dict[str, tuple[int, int]] = {}
-        sample_file = str(table_root / "sample.json")
-        for i, scene in enumerate(chosen):
-            order: list[str] = []
-            tok = scene["first_sample_token"]
-            while tok:
-                if tok not in self.all_samples:
-                    self.problems[i].append(SceneProblem("dangling sample token", sample_file, tok, "next"))
-                    break
-                self.sample_scene[tok] = (i, len(order))
-                order.append(tok)
-                tok = self.all_samples[tok]["next"]
-            self.scene_samples.append(order)
-        self.channel = {}
-        sensors = {s["token"]: s for s in small["sensor"]}
-        self.calib = {c["token"]: c for c in small["calibrated_sensor"]}
-        for c in small["calibrated_sensor"]:
-            s = sensors.get(c["sensor_token"])
-            if s is None:
-                raise HipadInputError("dangling sensor token", file=str(table_root / "calibrated_sensor.json"),
-                                      record=c["token"], field="sensor_token")
-            self.channel[c["token"]] = (s["channel"], s["modality"])
-        self.logs = {lg["token"]: lg for lg in small["log"]}
-        self.sd: list[dict[str, list[Any]]] = [defaultdict(list) for _ in chosen]
-        self.ego: dict[str, tuple[int, list[float], list[float]]] = {}
-        self.ann: list[dict[str, Any]] = [defaultdict(list) | {"numbers": array("d")} for _ in chosen]
 
-    def location_of(self, scene: dict[str, Any]) -> str:
-        log = self.logs.get(scene["log_token"])
-        if log is None:
-            raise HipadInputError("dangling log token", file=str(self.table_root / "scene.json"),
-                                  record=scene["token"], field="log_token")
-        return str(log["location"])
+def _sample_data(table_root: Path, all_samples: pa.Array, sel_tokens: pa.Array, sel_scene: np.ndarray,
+                 sel_order: np.ndarray, cs_tokens: list[str], cs_code: list[int], cs_channel: list[str],
+                 problems: dict[int, list[SceneProblem]]) -> pa.Table:
+    file = str(table_root / "sample_data.json")
+    sd = read_arrow_table(table_root, "sample_data")
+    _check_samples(sd, all_samples, file)
+    sel = pc.index_in(sd.column("sample_token"), value_set=sel_tokens)
+    sd = sd.filter(pc.is_valid(sel))
+    sel = pc.index_in(sd.column("sample_token"), value_set=sel_tokens).to_numpy(zero_copy_only=False)
+    scene = sel_scene[sel.astype(np.int64)]
+    cs = pc.index_in(sd.column("calibrated_sensor_token"), value_set=pa.array(cs_tokens, pa.string()))
+    cs_np = cs.to_numpy(zero_copy_only=False)
+    dangling = np.isnan(cs_np) if cs_np.dtype.kind == "f" else np.zeros(len(cs_np), bool)
+    for i in np.unique(scene[dangling]):
+        j = int(np.nonzero(dangling & (scene == i))[0][0])
+        problems[int(i)].append(SceneProblem("dangling calibrated_sensor token", file,
+                                             str(sd.column("token")[j].as_py()), "calibrated_sensor_token"))
+    cs_idx = np.where(dangling, 0, np.nan_to_num(cs_np)).astype(np.int64)
+    code = np.where(dangling, _OTHER, np.asarray(cs_code, np.int64)[cs_idx] if cs_code else _OTHER)
+    key = sd.column("is_key_frame").to_numpy(zero_copy_only=False)
+    keep = (code == _LIDAR) | ((code == _CAMERA) & key)
+    sd = sd.filter(pa.array(keep))
+    channel = np.asarray(cs_channel, dtype=object)[cs_idx[keep]] if cs_channel else np.zeros(0, object)
+    sd = sd.append_column("scene", pa.array(scene[keep])).append_column(
+        "sample_index", pa.array(sel_order[sel.astype(np.int64)][keep])).append_column(
+        "channel", pa.array(channel.tolist(), pa.string()))
+    return sd
 
-    def _owner(self, record: dict[str, Any], file: str) -> tuple[int, int] | None:
-        st = record["sample_token"]
-        hit = self.sample_scene.get(st)
-        if hit is None and st not in self.all_samples:
-            raise HipadInputError("dangling sample token", file=file, record=record["token"], field="sample_token")
-        return hit
 
-    def read_sample_data(self) -> None:
-        file = str(self.table_root / "sample_data.json")
-        for chunk in iter_records(self.table_root, "sample_data"):
-            for r in chunk:
-                try:
-                    hit = self._owner(r, file)
-                    if hit is None:
-                        continue
-                    ch = self.channel.get(r["calibrated_sensor_token"])
-                    if ch is None:
-                        self.problems[hit[0]].append(SceneProblem("dangling calibrated_sensor token", file,
-                                                                  r["token"], "calibrated_sensor_token"))
-                        continue
-                    if ch[0] != "LIDAR_TOP" and not (ch[1] == "camera" and r["is_key_frame"]):
-                        continue
-                    d = self.sd[hit[0]]
-                    for k in ("token", "ego_pose_token", "calibrated_sensor_token", "timestamp", "is_key_frame",
-                              "filename", "width", "height"):
-                        d[k].append(r[k])
-                    d["channel"].append(ch[0])
-                    d["sample_index"].append(hit[1])
-                except KeyError as e:
-                    raise HipadInputError("missing field", file=file, record=str(r.get("token", "?")),
-                                          field=str(e.args[0])) from None
+def _join_ego_poses(table_root: Path, sd: pa.Table, problems: dict[int, list[SceneProblem]]) -> pa.Table:
+    file = str(table_root / "ego_pose.json")
+    ego = read_arrow_table(table_root, "ego_pose")
+    ego = ego.filter(pc.is_in(ego.column("token"), value_set=sd.column("ego_pose_token").combine_chunks()))
+    _lists(ego, "translation", 3, file)
+    _lists(ego, "rotation", 4, file)
+    idx = pc.index_in(sd.column("ego_pose_token"), value_set=ego.column("token").combine_chunks())
+    missing = pc.is_null(idx)
+    if pc.any(missing).as_py():
+        scene = sd.column("scene").to_numpy()
+        miss = missing.to_numpy(zero_copy_only=False)
+        for i in np.unique(scene[miss]):
+            j = int(np.nonzero(miss & (scene == i))[0][0])
+            problems[int(i)].append(SceneProblem("dangling ego_pose token", str(table_root / "sample_data.json"),
+                                                 str(sd.column("token")[j].as_py()), "ego_pose_token"))
+        idx = pc.fill_null(idx, 0)
+    if ego.num_rows == 0:
+        zeros = pa.array([[0.0] * 3] * sd.num_rows, pa.list_(pa.float64()))
+        return sd.append_column("ego_translation", zeros).append_column(
+            "ego_rotation", pa.array([[1.0, 0, 0, 0]] * sd.num_rows, pa.list_(pa.float64())))
+    return sd.append_column("ego_translation", ego.column("translation").take(idx)).append_column(
+        "ego_rotation", ego.column("rotation").take(idx))
 
-    def read_ego_poses(self) -> None:
-        needed = {t for d in self.sd for t in d["ego_pose_token"]}
-        file = str(self.table_root / "ego_pose.json")
-        for chunk in iter_records(self.table_root, "ego_pose"):
-            for r in chunk:
-                try:
-                    if r["token"] in needed:
-                        self.ego[r["token"]] = (r["timestamp"], r["translation"], r["rotation"])
-                except KeyError as e:
-                    raise HipadInputError("missing field", file=file, record=str(r.get("token", "?")),
-                                          field=str(e.args[0])) from None
 
-    def read_annotations(self) -> None:
-        """Keep each scene's boxes as columns (strings in lists, numbers in flat float arrays), not as dicts."""
-        file = str(self.table_root / "sample_annotation.json")
-        for chunk in iter_records(self.table_root, "sample_annotation"):
-            for r in chunk:
-                try:
-                    hit = self._owner(r, file)
-                    if hit is None:
-                        continue
-                    c = self.ann[hit[0]]
-                    c["token"].append(r["token"])
-                    c["instance"].append(r["instance_token"])
-                    c["attribute_tokens"].append(r["attribute_tokens"] or "")
-                    c["visibility"].append(str(r["visibility_token"]))
-                    c["prev"].append(r["prev"])
-                    c["next"].append(r["next"])
-                    c["sample_index"].append(hit[1])
-                    c["num_lidar_pts"].append(r["num_lidar_pts"])
-                    c["num_radar_pts"].append(r["num_radar_pts"])
-                    c["numbers"].extend(r["translation"])
-                    c["numbers"].extend(r["size"])
-                    c["numbers"].extend(r["rotation"])
-                except KeyError as e:
-                    raise HipadInputError("missing field", file=file, record=str(r.get("token", "?")),
-                                          field=str(e.args[0])) from None
+def _annotations(table_root: Path, all_samples: pa.Array, sel_tokens: pa.Array, sel_scene: np.ndarray,
+                 sel_order: np.ndarray, small: dict[str, list[dict[str, Any]]]) -> pa.Table:
+    file = str(table_root / "sample_annotation.json")
+    ann = read_arrow_table(table_root, "sample_annotation")
+    _check_samples(ann, all_samples, file)
+    ann = ann.filter(pc.is_in(ann.column("sample_token"), value_set=sel_tokens))
+    for name, width in (("translation", 3), ("size", 3), ("rotation", 4)):
+        _lists(ann, name, width, file)
+    sel = pc.index_in(ann.column("sample_token"), value_set=sel_tokens).to_numpy(zero_copy_only=False)
+    sel = sel.astype(np.int64)
+    categories = {c["token"]: c["name"] for c in small["category"]}
+    inst_tokens = pa.array([r["token"] for r in small["instance"]], pa.string())
+    inst_cat = pa.array([categories.get(r["category_token"]) for r in small["instance"]], pa.string())
+    category = inst_cat.take(pc.index_in(ann.column("instance_token"), value_set=inst_tokens))
+    attr_tokens = pa.array([a["token"] for a in small["attribute"]], pa.string())
+    attr_names = pa.array([a["name"] for a in small["attribute"]], pa.string())
+    n_attr = pc.list_value_length(ann.column("attribute_tokens"))
+    first = pc.list_element(pc.if_else(pc.equal(n_attr, 0), pa.scalar([""], pa.list_(pa.string())),
+                                       ann.column("attribute_tokens")), 0)
+    attribute = pc.if_else(pc.equal(first, ""), "", attr_names.take(pc.index_in(first, value_set=attr_tokens)))
+    return ann.append_column("scene", pa.array(sel_scene[sel])).append_column(
+        "sample_index", pa.array(sel_order[sel])).append_column("category", category).append_column(
+        "attribute", attribute).append_column("n_attributes", n_attr)
 
-    def build_unit(self, i: int, scene: dict[str, Any], maps: dict[str, Any], margin_m: float) -> SceneUnit:
-        from hipad_data.converters.nuscenes.scene_arrays import assemble_unit
 
-        return assemble_unit(self, i, scene, maps, margin_m, crop_map)
+def _group(table: pa.Table, n: int) -> list[pa.Table]:
+    """Split rows by their ``scene`` column into n compact tables (rows keep their file order)."""
+    table = table.combine_chunks()  # take() on a many-chunk table re-concatenates the chunks on every call
+    scene = table.column("scene").to_numpy()
+    order = np.argsort(scene, kind="stable")
+    bounds = np.searchsorted(scene[order], np.arange(n + 1))
+    return [table.take(pa.array(order[bounds[i]:bounds[i + 1]])).drop_columns(["scene"]) for i in range(n)]
 
-    def instance_index(self) -> dict[str, dict[str, Any]]:
-        if not hasattr(self, "_instances"):
-            self._instances = {r["token"]: r for r in self.small["instance"]}
-        return self._instances
 
-    def category_names(self) -> dict[str, str]:
-        return {c["token"]: c["name"] for c in self.small["category"]}
-
-    def attribute_names(self) -> dict[str, str]:
-        return {a["token"]: a["name"] for a in self.small["attribute"]}
-
-    def scene_split(self, name: str) -> str:
-        return scene_split_name(self.version, name)
+def _fingerprint(unit: SceneUnit, options: str) -> str:
+    """A hash of everything the clip is made from: its rows, calibration, map crop and the options."""
+    h = hashlib.blake2b(digest_size=16)
+    h.update(f"{__version__};{options};{unit.clip_id};{unit.split};{unit.location}".encode())
+    h.update(repr((unit.sample_token, unit.sample_us, sorted(unit.attributes.items()))).encode())
+    h.update(repr(sorted((k, repr(v)) for k, v in unit.calibration.items())).encode())
+    for table in (unit.sample_data, unit.annotations):
+        sink = pa.BufferOutputStream()
+        with pa.ipc.new_stream(sink, table.schema) as w:
+            w.write_table(table)
+        h.update(sink.getvalue())
+    if unit.map is not None:
+        for arr in (unit.map.element_id, unit.map.kind, unit.map.is_polygon, unit.map.point_offsets,
+                    unit.map.points_m):
+            h.update(arr.tobytes())
+    h.update(repr([(p.reason, p.record) for p in unit.problems]).encode())
+    return h.hexdigest()
