@@ -138,10 +138,15 @@ def load_config(path: str | Path | None, **overrides: Any) -> GTConfig:
         kw: dict[str, Any] = {}
         try:
             for k, v in data.items():
-                if k == "temporal":
-                    kw[k] = tuple(TemporalSpec(str(t["name"]), float(t["hz"]), int(t["n"])) for t in v)
-                elif k == "spatial":
-                    kw[k] = tuple(SpatialSpec(str(t["name"]), float(t["spacing_m"]), int(t["n"])) for t in v)
+                if k in ("temporal", "spatial"):
+                    keys = {"name", "hz", "n"} if k == "temporal" else {"name", "spacing_m", "n"}
+                    for entry in v:
+                        extra = sorted(set(entry) - keys)
+                        if extra:
+                            raise HipadInputError(f"unknown key(s) {', '.join(extra)} in a [[{k}]] entry",
+                                                  file=str(p), field=f"{k}.{extra[0]}")
+                    kw[k] = tuple(TemporalSpec(str(t["name"]), float(t["hz"]), int(t["n"])) if k == "temporal"
+                                  else SpatialSpec(str(t["name"]), float(t["spacing_m"]), int(t["n"])) for t in v)
                 elif isinstance(v, list):
                     kw[k] = tuple(v)
                 else:

@@ -1,7 +1,8 @@
 """Planning waypoints on arrays: temporal (by timestamp), spatial (arc length or official nearest), offsets.
 
 Every function works on one timestamped track of a reference point (the ego origin, or the LIDAR_TOP origin) and
-K query origins at once; no cache is needed. Shapes: track times (T,) int64 ns, positions (T, 2) world metres,
+K query origins at once; no cache is needed. Shapes: track times (T,) int64 ns, positions (T, D) world metres
+(D = 2 or 3; arc lengths use x and y),
 headings (T,) radians; origins (K,) int64 ns; outputs (K, n, 2) in the world frame plus a (K, n) bool mask.
 Invalid points are 0, never NaN. Frame changes are left to the caller (``to_frame``).
 """
@@ -61,7 +62,7 @@ def temporal_waypoints(t: I64, xy: F64, origins: I64, offsets_s: F64, max_gap_s:
     if len(t) == 0:
         return np.zeros((*q.shape, 2)), np.zeros(q.shape, bool)
     valid = (q <= t[-1]) & (origins[:, None] >= t[0])
-    valid &= ~gaps_between(t, np.broadcast_to(origins[:, None], q.shape), q, int(round(max_gap_s * 1e9)))
+    valid &= ~gaps_between(t, np.broadcast_to(origins[:, None], q.shape), q, round(max_gap_s * 1e9))
     valid = np.logical_and.accumulate(valid, axis=1)
     pts = interpolate(t, xy, q)
     pts[~valid] = 0.0
@@ -83,8 +84,8 @@ def spatial_waypoints_arc(t: I64, xy: F64, heading: F64, origins: I64, spacing_m
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
     cum = np.concatenate([[0.0], np.cumsum(seg_len)])
     fwd = np.stack([np.cos(heading[:-1]), np.sin(heading[:-1])], axis=1)
-    reversing = (seg_len > 0.01) & (np.einsum("ij,ij->i", seg, fwd) < 0)
-    bad = reversing | (np.diff(t) > int(round(max_gap_s * 1e9)))
+    reversing = (seg_len > 0.01) & (np.einsum("ij,ij->i", seg[:, :2], fwd) < 0)
+    bad = reversing | (np.diff(t) > round(max_gap_s * 1e9))
     # first bad segment at or after j (len(bad) when none)
     idx = np.where(bad, np.arange(len(bad)), len(bad))
     next_bad = np.minimum.accumulate(idx[::-1])[::-1]

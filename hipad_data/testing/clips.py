@@ -91,3 +91,27 @@ def make_clip(
         provenance=Provenance("synthetic", "v0", f"scene-{seed:04d}", "test-town", "0.1.0", split="train",
                               attributes={"weather": "clear"}),
         keyframes=keyframes, ego=ego, agents=agents, map=map_elements, cameras=cameras, ego_from_lidar=lidar)
+
+
+def make_ego_clip(t_ns: np.ndarray, xy: np.ndarray, yaw: np.ndarray, keyframe_index: np.ndarray, *,
+                  clip_id: str = "ego-only", with_lidar: bool = True) -> Clip:
+    """A clip with just an ego track (T poses) and keyframes at the given track indices (for GT tests)."""
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    xyz = np.concatenate([np.asarray(xy, dtype=np.float64), np.zeros((len(t_ns), 1))], axis=1)
+    q = quat_from_yaw(np.asarray(yaw, dtype=np.float64))
+    nan3 = np.full((len(t_ns), 3), np.nan)
+    if len(t_ns) > 1:
+        from hipad_data.converters.nuscenes.convert import centred_difference
+
+        ts = (t_ns - t_ns[0]) * 1e-9
+        vel = centred_difference(xyz, ts)
+        acc = centred_difference(vel, ts)
+        yaw_rate = centred_difference(np.unwrap(yaw), ts)
+    else:
+        vel, acc, yaw_rate = nan3, nan3, np.full(len(t_ns), np.nan)
+    ego = EgoTrack(t_ns, strings([f"p{i}" for i in range(len(t_ns))]), xyz, q, vel, acc, yaw_rate)
+    k = np.asarray(keyframe_index, dtype=np.int64)
+    keyframes = Keyframes(t_ns[k], strings([f"kf{i}" for i in range(len(k))]), xyz[k], q[k])
+    lidar = matrix_from_pose(np.array([0.94, 0.0, 1.84]), quat_from_yaw(-np.pi / 2)) if with_lidar else None
+    return Clip(clip_id, Provenance("synthetic", "v0", clip_id, "nowhere", "0.1.0"), keyframes, ego, Agents.empty(),
+                MapElements.empty(), CameraRig.empty(len(k)), lidar)
