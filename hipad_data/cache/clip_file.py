@@ -126,6 +126,32 @@ def _to_numpy(path: Path, field: pa.Field, col: pa.Array) -> NDArray[Any]:
     return arr.reshape(shape)
 
 
+def read_columns(path: Path, names: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Selected columns of a clip file, without building a Clip: numeric ones as zero-copy numpy arrays of
+    their full shape, string ones as flat Arrow arrays (no Python strings are made). Also returns the header."""
+    try:
+        mm = pa.memory_map(str(path))
+        reader = pa.ipc.open_file(mm)
+        header = _check_version(path, reader.schema)
+        batch = reader.get_batch(0)
+        out: dict[str, Any] = {}
+        for name in names:
+            i = batch.schema.get_field_index(name)
+            if i < 0:
+                raise CacheError(f"missing column {name!r}", file=str(path))
+            field = batch.schema.field(i)
+            col = batch.column(i).flatten()
+            if pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
+                out[name] = col
+            else:
+                shape = tuple(json.loads((field.metadata or {})[b"shape"]))
+                arr = col.to_numpy(zero_copy_only=not pa.types.is_boolean(col.type))
+                out[name] = arr.reshape(shape)
+        return out, header
+    except (pa.ArrowInvalid, OSError, json.JSONDecodeError) as e:
+        raise CacheError(f"unreadable clip file ({e})", file=str(path)) from e
+
+
 def read_clip(path: Path, *, validate: bool = True) -> Clip:
     """Read one clip file, memory-mapped. Numeric arrays are read-only zero-copy views of the file.
 

@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 from typing import Annotated
 
+import pyarrow.parquet as pq
 import typer
 
 from hipad_data.cli.common import handle_errors, out
@@ -19,13 +20,16 @@ def demo(
     with_images: Annotated[bool, typer.Option(help="Render camera JPEGs (needs OpenCV).")] = True,
     workers: Annotated[int, typer.Option(help="Conversion workers.", min=1)] = 2,
 ) -> None:
-    """Synthesise nuScenes-format data, convert it into a cache, validate, summarise and export it."""
+    """Synthesise nuScenes-format data, convert it into a cache, validate it, generate the planning ground truth,
+    draw one BEV PNG per scene, export tables and print the summary."""
     from hipad_data.cache.export import export_table
     from hipad_data.cache.store import ClipStore
     from hipad_data.cache.validate import validate_cache
     from hipad_data.cli.cache_commands import info_tables
     from hipad_data.converters.driver import run_conversion
     from hipad_data.converters.nuscenes import convert_scene, plan_units
+    from hipad_data.gt import generate_gt, load_config
+    from hipad_data.gt.writer import agents_path
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
     try:
@@ -36,21 +40,33 @@ def demo(
     data, cache = out_dir / "nuscenes", out_dir / "cache"
     specs = generate(data, SynthConfig(n_scenes=scenes, samples_per_scene=samples_per_scene, seed=0,
                                        with_images=with_images))
-    out.print(f"[1/4] synthesised {len(specs)} nuScenes-format scenes in {data} "
+    out.print(f"[1/5] synthesised {len(specs)} nuScenes-format scenes in {data} "
               f"({', '.join(s.kind for s in specs)}{'; camera JPEGs rendered' if with_images else ''})")
     units = plan_units(data, "v1.0-mini")
     report = run_conversion(convert_scene, units, cache, workers=workers)
-    out.print(f"[2/4] converted {len(report.converted)} clips into {cache} "
+    out.print(f"[2/5] converted {len(report.converted)} clips into {cache} "
               f"({len(report.skipped)} already complete)")
     findings, n = validate_cache(str(cache))
     if findings:
         for f in findings:
             out.print(str(f), markup=False)
         raise typer.Exit(1)
-    out.print(f"[3/4] validated {n} clips: every check passes")
+    out.print(f"[3/5] validated {n} clips: every check passes")
     store = ClipStore(cache)
+    gt_path = out_dir / "GT.parquet"
+    n_kf, n_ag = generate_gt(cache, gt_path, load_config(None), workers=workers)
+    msg = f"[4/5] ground truth: {n_kf} keyframes -> {gt_path}, {n_ag} agent futures -> {agents_path(gt_path)}"
+    if with_images:
+        from hipad_data.gt.bev import write_bev_pngs
+
+        pngs = write_bev_pngs([store.read(c) for c in store.clip_ids()], pq.read_table(gt_path), out_dir / "bev")
+        msg += f"; {len(pngs)} BEV PNGs in {out_dir / 'bev'}"
+    out.print(msg)
     n_rows = {t: export_table(store, t, out_dir / f"{t}.parquet") for t in ("frames", "agents", "map")}
-    out.print("[4/4] exported " + ", ".join(f"{t}.parquet ({r} rows)" for t, r in n_rows.items()))
+    out.print("[5/5] exported " + ", ".join(f"{t}.parquet ({r} rows)" for t, r in n_rows.items()))
+    gt = pq.read_table(gt_path, columns=["style_label", "command"]).to_pandas()
+    out.print("style labels: " + ", ".join(f"{k}: {v}" for k, v in sorted(gt.style_label.value_counts().items()))
+              + "; commands: " + ", ".join(f"{k}: {v}" for k, v in sorted(gt.command.value_counts().items())))
     for table in info_tables(store):
         out.print(table)
     out.print(f"demo finished in {time.perf_counter() - t0:.1f} s; outputs in {out_dir}")

@@ -26,6 +26,7 @@ def gen_gt(
         help="sparsedrive (aliases vad, uniad): temporal_2hz = LIDAR_TOP origin of the next 6 keyframes by index, "
              "in the LIDAR_TOP frame, as the reference converters build gt_ego_fut_trajs.")] = None,
     workers: Annotated[int, typer.Option(help="Worker processes.", min=1)] = 1,
+    agents: Annotated[bool, typer.Option("--agents/--no-agents", help="Also write agent futures.")] = True,
 ) -> None:
     """Temporal (2 Hz, 5 Hz), spatial (2 m, 5 m) and driving-style ground truth, driving command, ego state and
     agent futures; one row per keyframe, in the keyframe's frame."""
@@ -39,8 +40,9 @@ def gen_gt(
                         console=err, disable=not err.is_terminal)
     with progress:
         bar = progress.add_task("gen-gt", total=n_clips)
-        n_frames, n_agents = generate_gt(cache, out_path, cfg, workers=workers,
-                                         progress=lambda: progress.advance(bar))
-    out.print(f"wrote {n_frames} keyframes to {out_path} and {n_agents} agent futures to {agents_path(out_path)} "
+        n_frames, n_agents = generate_gt(cache, out_path, cfg, workers=workers, with_agents=agents,
+                                         progress=lambda n: progress.advance(bar, n))
+    where = f" and {n_agents} agent futures to {agents_path(out_path)}" if agents else ""
+    out.print(f"wrote {n_frames} keyframes to {out_path}{where} "
               f"({cfg.effective_frame} frame, {'offsets' if cfg.as_offsets else 'positions'}, "
               f"spatial {cfg.spatial_mode}{', preset ' + cfg.preset if cfg.preset else ''})", markup=False)

@@ -1,6 +1,6 @@
 """HiP-AD multi-granularity planning ground truth: temporal, spatial and driving-style waypoints."""
 
-from hipad_data.gt.clip_gt import ClipGT, clip_ground_truth
+from hipad_data.gt.clip_gt import GTBatch, GTInput, batch_ground_truth, clip_ground_truth
 from hipad_data.gt.config import GTConfig, SpatialSpec, TemporalSpec, load_config
 from hipad_data.gt.waypoints import (
     spatial_waypoints_arc,
@@ -10,5 +10,5 @@ from hipad_data.gt.waypoints import (
 )
 from hipad_data.gt.writer import generate_gt
 
-__all__ = ["ClipGT", "GTConfig", "SpatialSpec", "TemporalSpec", "clip_ground_truth", "generate_gt", "load_config",
+__all__ = ["GTBatch", "GTInput", "batch_ground_truth", "GTConfig", "SpatialSpec", "TemporalSpec", "clip_ground_truth", "generate_gt", "load_config",
            "spatial_waypoints_arc", "spatial_waypoints_nearest", "style_speed", "temporal_waypoints"]

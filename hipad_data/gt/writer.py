@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,7 +20,8 @@ import pyarrow.parquet as pq
 
 from hipad_data.cache.store import TMP_MARKER, ClipStore
 from hipad_data.converters.executors import make_executor
-from hipad_data.gt.clip_gt import ClipGT, clip_ground_truth
+from hipad_data.cache.clip_file import read_columns
+from hipad_data.gt.clip_gt import GTBatch, GTInput, batch_ground_truth
 from hipad_data.gt.config import GTConfig
 from hipad_data.version import __version__
 
@@ -36,13 +37,9 @@ def _bools(arr: np.ndarray) -> pa.Array:
     return pa.ListArray.from_arrays(pa.array(np.arange(k + 1, dtype=np.int32) * n), pa.array(arr.reshape(-1)))
 
 
-def frame_table(gt: ClipGT, cfg: GTConfig, frame_index: np.ndarray | None = None) -> pa.Table:
-    k = len(gt.token)
-    cols: dict[str, Any] = {
-        "clip_id": pa.array([gt.clip_id] * k, pa.string()),
-        "frame_index": np.arange(k, dtype=np.int32) if frame_index is None else frame_index,
-        "token": pa.array(gt.token, pa.string()), "timestamp_ns": gt.timestamp_ns,
-    }
+def frame_table(gt: GTBatch, cfg: GTConfig) -> pa.Table:
+    cols: dict[str, Any] = {"clip_id": gt.clip_id, "frame_index": gt.frame_index,
+                            "token": gt.token, "timestamp_ns": gt.timestamp_ns}
     for name in [s.name for s in cfg.temporal] + [s.name for s in cfg.spatial]:
         cols[name] = _points(gt.points[name])
         cols[f"{name}_valid"] = _bools(gt.valid[name])
@@ -53,35 +50,36 @@ def frame_table(gt: ClipGT, cfg: GTConfig, frame_index: np.ndarray | None = None
     return pa.table(cols)
 
 
-def agents_table(gt: ClipGT, clip_agents: Any, keyframe_tokens: np.ndarray) -> pa.Table:
+def agents_table(gt: GTBatch) -> pa.Table:
     f = gt.agents
-    m = len(f["row"])
-    return pa.table({
-        "clip_id": pa.array([gt.clip_id] * m, pa.string()), "frame_index": clip_agents.frame_index,
-        "token": pa.array(keyframe_tokens[clip_agents.frame_index], pa.string()),
-        "track_id": pa.array(clip_agents.track_id, pa.string()),
-        "category": pa.array(clip_agents.category, pa.string()),
-        "x_m": f["current"][:, 0], "y_m": f["current"][:, 1], "future": _points(f["future"]),
-        "future_valid": _bools(f["valid"])})
+    return pa.table({"clip_id": f["clip_id"], "frame_index": f["frame_index"], "token": f["token"],
+                     "track_id": f["track_id"], "category": f["category"], "x_m": f["current"][:, 0],
+                     "y_m": f["current"][:, 1], "future": _points(f["future"]), "future_valid": _bools(f["valid"])})
+
+
+#: Clips per vectorised batch (bounds a worker's memory; a batch of 64 nuScenes scenes is ~90k boxes).
+BATCH_CLIPS = 64
 
 
 @dataclass(frozen=True)
 class _Job:
-    cache: str
-    clip_id: str
+    paths: tuple[str, ...]
     cfg: GTConfig
+    with_agents: bool
 
 
-def _run(job: _Job) -> tuple[bytes, bytes]:
-    clip = ClipStore(job.cache).read(job.clip_id)
-    gt = clip_ground_truth(clip, job.cfg)
-    out = []
-    for table in (frame_table(gt, job.cfg), agents_table(gt, clip.agents, clip.keyframes.token)):
-        sink = pa.BufferOutputStream()
-        with pa.ipc.new_stream(sink, table.schema) as w:
-            w.write_table(table)
-        out.append(sink.getvalue().to_pybytes())
-    return out[0], out[1]
+def _ipc(table: pa.Table) -> bytes:
+    sink = pa.BufferOutputStream()
+    with pa.ipc.new_stream(sink, table.schema) as w:
+        w.write_table(table)
+    return sink.getvalue().to_pybytes()
+
+
+def _run(job: _Job) -> tuple[bytes, bytes | None]:
+    names = list(GTInput.COLUMNS) + (list(GTInput.AGENT_COLUMNS) if job.with_agents else [])
+    inputs = [GTInput.from_columns(*read_columns(Path(p), names)) for p in job.paths]
+    gt = batch_ground_truth(inputs, job.cfg, with_agents=job.with_agents)
+    return _ipc(frame_table(gt, job.cfg)), _ipc(agents_table(gt)) if job.with_agents else None
 
 
 def column_notes(cfg: GTConfig) -> dict[str, str]:
@@ -123,25 +121,34 @@ def agents_path(out: Path) -> Path:
 
 
 def generate_gt(cache: str | Path, out: str | Path, cfg: GTConfig, *, workers: int = 1,
-                clip_ids: list[str] | None = None, progress: Any = None) -> tuple[int, int]:
-    """Write ``out`` and ``<out stem>.agents.parquet``; return (keyframe rows, agent rows)."""
+                clip_ids: list[str] | None = None, with_agents: bool = True,
+                progress: Callable[[int], None] | None = None) -> tuple[int, int]:
+    """Write ``out`` (and ``<out stem>.agents.parquet`` unless ``with_agents`` is off); return the row counts.
+
+    ``progress`` is called with the number of clips each finished batch held.
+    """
     store = ClipStore(cache)
+    rows = store.rows()
     ids = clip_ids if clip_ids is not None else store.clip_ids()
-    jobs = [_Job(str(store.root), c, cfg) for c in ids]
+    paths = [str(store.root / rows[c].file) for c in ids]
+    jobs = [_Job(tuple(paths[i:i + BATCH_CLIPS]), cfg, with_agents) for i in range(0, len(paths), BATCH_CLIPS)]
     ex = make_executor("process", workers)
-    results: dict[int, tuple[bytes, bytes]] = {}
+    results: dict[int, tuple[bytes, bytes | None]] = {}
     try:
         for i, res in ex.map_unordered(_run, jobs):
             results[i] = res
             if progress is not None:
-                progress()
+                progress(len(jobs[i].paths))
     finally:
         ex.close()
-    frames = [pa.ipc.open_stream(results[i][0]).read_all() for i in range(len(jobs))]
-    agents = [pa.ipc.open_stream(results[i][1]).read_all() for i in range(len(jobs))]
     meta = {b"hipad.gt_config": cfg.to_json().encode(), b"hipad.gt_version": __version__.encode(),
             b"hipad.gt_columns": json.dumps(column_notes(cfg)).encode()}
     out = Path(out)
-    n_frames = _write(frames, out, meta, None)
-    n_agents = _write(agents, agents_path(out), meta, None)
+    frames = [pa.ipc.open_stream(results[i][0]).read_all() for i in range(len(jobs))]
+    empty = frame_table(batch_ground_truth([], cfg), cfg).schema
+    n_frames = _write(frames, out, meta, empty)
+    n_agents = 0
+    if with_agents:
+        agents = [pa.ipc.open_stream(results[i][1]).read_all() for i in range(len(jobs))]  # type: ignore[arg-type]
+        n_agents = _write(agents, agents_path(out), meta, agents_table(batch_ground_truth([], cfg)).schema)
     return n_frames, n_agents

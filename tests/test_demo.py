@@ -1,0 +1,27 @@
+"""``hipad-data demo`` runs end to end and leaves every promised output."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pyarrow.parquet as pq
+from typer.testing import CliRunner
+
+from hipad_data.cli.data_app import app
+
+
+def test_demo_end_to_end(tmp_path: Path) -> None:
+    r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--scenes", "2", "--samples-per-scene", "12",
+                                 "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    assert "every check passes" in r.output
+    gt = pq.read_table(tmp_path / "GT.parquet")
+    assert gt.num_rows == 24 and "spatial_2m" in gt.column_names
+    assert len(list((tmp_path / "bev").glob("*.png"))) == 2
+    assert len(list((tmp_path / "nuscenes" / "samples" / "CAM_FRONT").glob("*.jpg"))) == 24
+    for table in ("frames", "agents", "map"):
+        assert pq.read_table(tmp_path / f"{table}.parquet").num_rows > 0
+    # A second run resumes: the converted clips are already complete.
+    r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--scenes", "2", "--samples-per-scene", "12",
+                                 "--workers", "1", "--no-with-images"])
+    assert r.exit_code == 0 and "2 already complete" in r.output
