@@ -10,5 +10,18 @@ from hipad_data.gt.waypoints import (
 )
 from hipad_data.gt.writer import generate_gt
 
-__all__ = ["GTBatch", "GTInput", "batch_ground_truth", "GTConfig", "SpatialSpec", "TemporalSpec", "clip_ground_truth", "generate_gt", "load_config",
-           "spatial_waypoints_arc", "spatial_waypoints_nearest", "style_speed", "temporal_waypoints"]
+__all__ = [
+    "GTBatch",
+    "GTConfig",
+    "GTInput",
+    "SpatialSpec",
+    "TemporalSpec",
+    "batch_ground_truth",
+    "clip_ground_truth",
+    "generate_gt",
+    "load_config",
+    "spatial_waypoints_arc",
+    "spatial_waypoints_nearest",
+    "style_speed",
+    "temporal_waypoints",
+]

@@ -148,12 +148,12 @@ def batch_ground_truth(inputs: Sequence[GTInput], cfg: GTConfig, *, with_agents:
     n_kf = np.array([len(x.kf_t) for x in inputs], np.int64)
     n_ego = np.array([len(x.ego_t) for x in inputs], np.int64)
     eye = np.eye(4)
-    ego_from_frame_c = []
+    ego_from_frame_c: list[F64] = []
     for x in inputs:
         if frame == "lidar" and x.ego_from_lidar is None:
             raise HipadInputError("the lidar frame needs a LIDAR_TOP calibration, which this clip lacks",
                                   record=x.clip_id, field="ego_from_lidar")
-        ego_from_frame_c.append(x.ego_from_lidar if frame == "lidar" else eye)
+        ego_from_frame_c.append(x.ego_from_lidar if frame == "lidar" and x.ego_from_lidar is not None else eye)
     ego_from_frame = np.stack(ego_from_frame_c) if inputs else np.zeros((0, 4, 4))
     clip_of_kf = np.repeat(np.arange(len(inputs)), n_kf)
     clip_of_ego = np.repeat(np.arange(len(inputs)), n_ego)

@@ -18,9 +18,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from hipad_data.cache.clip_file import read_columns
 from hipad_data.cache.store import TMP_MARKER, ClipStore
 from hipad_data.converters.executors import make_executor
-from hipad_data.cache.clip_file import read_columns
 from hipad_data.gt.clip_gt import GTBatch, GTInput, batch_ground_truth
 from hipad_data.gt.config import GTConfig
 from hipad_data.version import __version__
@@ -72,7 +72,7 @@ def _ipc(table: pa.Table) -> bytes:
     sink = pa.BufferOutputStream()
     with pa.ipc.new_stream(sink, table.schema) as w:
         w.write_table(table)
-    return sink.getvalue().to_pybytes()
+    return bytes(sink.getvalue().to_pybytes())
 
 
 def _run(job: _Job) -> tuple[bytes, bytes | None]:
@@ -149,6 +149,6 @@ def generate_gt(cache: str | Path, out: str | Path, cfg: GTConfig, *, workers: i
     n_frames = _write(frames, out, meta, empty)
     n_agents = 0
     if with_agents:
-        agents = [pa.ipc.open_stream(results[i][1]).read_all() for i in range(len(jobs))]  # type: ignore[arg-type]
+        agents = [pa.ipc.open_stream(results[i][1]).read_all() for i in range(len(jobs))]
         n_agents = _write(agents, agents_path(out), meta, agents_table(batch_ground_truth([], cfg)).schema)
     return n_frames, n_agents
