@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import typer
 
-from hipad_data.cli import cache_commands, convert_commands, demo_command, gt_command, synth_commands
+from hipad_data.cli import (
+    baseline_command,
+    cache_commands,
+    convert_commands,
+    demo_command,
+    gt_command,
+    synth_commands,
+)
 
 app = typer.Typer(
     name="hipad-data", no_args_is_help=True, pretty_exceptions_enable=False, add_completion=False,
@@ -14,6 +21,7 @@ app.command()(cache_commands.info)
 app.command()(cache_commands.validate)
 app.command()(cache_commands.export)
 app.command("gen-gt")(gt_command.gen_gt)
+app.command()(baseline_command.baseline)
 app.command()(demo_command.demo)
 app.add_typer(convert_commands.app, name="convert")
 app.add_typer(synth_commands.app, name="synth")

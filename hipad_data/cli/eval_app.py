@@ -2,32 +2,122 @@
 
 from __future__ import annotations
 
+import json
+import math
+import os
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
+from rich.table import Table
 
-from hipad_data.cli.common import handle_errors, print_error
+from hipad_data.cli.common import handle_errors, out, print_error
 
 app = typer.Typer(name="hipad-eval", pretty_exceptions_enable=False, add_completion=False)
 
 
-@app.command(help="Score predictions: open-loop planning and detection against a cache, or Bench2Drive "
+def _clean(x: Any) -> Any:
+    if isinstance(x, float):
+        return None if math.isnan(x) else x
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    return x
+
+
+def write_report(report: dict[str, Any], path: Path) -> None:
+    """JSON (NaN -> null), written atomically."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(_clean(report), indent=2, sort_keys=False))
+    os.replace(tmp, path)
+
+
+def _open_loop_tables(report: dict[str, Any]) -> list[Table]:
+    tables = []
+    if "planning" in report:
+        p = report["planning"]
+        t = Table(title=f"planning ({p['protocol']}, {p['n_samples']} samples)")
+        for col in ("metric", "1s", "2s", "3s", "avg"):
+            t.add_column(col, justify="right" if col != "metric" else "left")
+        for name, scale, unit in (("L2", 1, " m"), ("collision", 100, " %"), ("gt_collision", 100, " %"),
+                                  ("boundary", 100, " %")):
+            if name in p:
+                t.add_row(name + unit, *(f"{p[name][k] * scale:.4f}" for k in ("1s", "2s", "3s", "avg")))
+        tables.append(t)
+    if "detection" in report:
+        d = report["detection"]
+        t = Table(title=f"detection: mAP {d['mAP']:.4f}  NDS {d['NDS']:.4f}")
+        cols = ("AP", "ATE", "ASE", "AOE", "AVE", "AAE")
+        t.add_column("class")
+        for c in cols:
+            t.add_column(c, justify="right")
+        for cls, row in d["per_class"].items():
+            t.add_row(cls, *("nan" if math.isnan(row[c]) else f"{row[c]:.3f}" for c in cols))
+        t.add_row("[bold]mean", f"{d['mAP']:.3f}", *(f"{d['m' + c]:.3f}" for c in cols[1:]))
+        tables.append(t)
+    return tables
+
+
+@app.command(help="Score predictions: open-loop planning and nuScenes detection against a cache, or Bench2Drive "
                   "closed-loop result files.")
 @handle_errors
 def evaluate(
-    pred: Annotated[Path | None, typer.Option(help="Predictions JSON (open-loop mode).")] = None,
-    cache: Annotated[Path | None, typer.Option(help="Clip cache with the ground truth (open-loop mode).")] = None,
+    pred: Annotated[Path | None, typer.Option(help="Predictions JSON (open loop); schema in the README.")] = None,
+    cache: Annotated[Path | None, typer.Option(help="Clip cache with the ground truth (open loop).")] = None,
+    gt: Annotated[Path | None, typer.Option(help="GT.parquet from gen-gt (positions); computed when absent.")] = None,
+    metrics: Annotated[str, typer.Option(
+        help="planning, detection, or both (comma-separated).")] = "planning,detection",
+    protocol: Annotated[str, typer.Option(help="sparsedrive, stp3 (VAD), uniad or bevplanner.")] = "sparsedrive",
+    plan_key: Annotated[str, typer.Option(help="Granularity of the plan to score.")] = "temporal_2hz",
+    pred_frame: Annotated[str, typer.Option(
+        help="ego (x forward, y left) or lidar (nuScenes LIDAR_TOP, x right, y forward; scored against the "
+             "sparsedrive preset's GT).")] = "ego",
+    allow_missing: Annotated[bool, typer.Option(help="Score a missing token as 'no boxes, no plan'.")] = False,
+    config: Annotated[Path | None, typer.Option(help="A nuscenes-devkit detection config JSON.")] = None,
+    csv: Annotated[Path | None, typer.Option(help="Write per-sample values here (parquet and CSV).")] = None,
     closed_loop: Annotated[Path | None, typer.Option(
-        help="Bench2Drive merged results JSON, or a directory of per-route JSONs (closed-loop mode).")] = None,
-    out: Annotated[Path | None, typer.Option(help="Write the report JSON here.")] = None,
+        help="Bench2Drive merged results JSON, or a directory of per-route JSONs (closed loop).")] = None,
+    out_path: Annotated[Path | None, typer.Option("--out", help="Write the report JSON here.")] = None,
 ) -> None:
-    if pred is None and closed_loop is None:
-        print_error("give --pred (open-loop) or --closed-loop (Bench2Drive results); see --help")
+    if closed_loop is not None:
+        print_error("closed-loop scoring (Bench2Drive) is not built yet in this hipad-data version")
         raise typer.Exit(2)
-    print_error("this hipad-data build has no evaluator yet for the requested mode")
-    raise typer.Exit(2)
+    if pred is None or cache is None:
+        print_error("give --pred and --cache (open loop), or --closed-loop (Bench2Drive results); see --help")
+        raise typer.Exit(2)
+    from hipad_data.metrics.detection.config import load_detection_config
+    from hipad_data.metrics.open_loop import OpenLoopOptions, evaluate_open_loop
+    from hipad_data.metrics.planning import Protocol
+
+    chosen = tuple(m.strip() for m in metrics.split(",") if m.strip())
+    if not chosen or set(chosen) - {"planning", "detection"}:
+        raise typer.BadParameter("choose planning, detection or both", param_hint="--metrics")
+    if protocol not in {p.value for p in Protocol}:
+        raise typer.BadParameter(f"choose one of {', '.join(p.value for p in Protocol)}", param_hint="--protocol")
+    if pred_frame not in ("ego", "lidar"):
+        raise typer.BadParameter("choose ego or lidar", param_hint="--pred-frame")
+    opts = OpenLoopOptions(metrics=chosen, protocol=Protocol(protocol), plan_key=plan_key, pred_frame=pred_frame,
+                           allow_missing=allow_missing, gt_path=str(gt) if gt else None,
+                           detection=load_detection_config(config))
+    report, per_sample = evaluate_open_loop(cache, pred, opts)
+    for t in _open_loop_tables(report):
+        out.print(t)
+    if out_path is not None:
+        write_report(report, out_path)
+        out.print(f"report written to {out_path}", markup=False)
+    if csv is not None and per_sample:
+        import pandas as pd
+
+        csv.mkdir(parents=True, exist_ok=True)
+        df = pd.DataFrame(per_sample)
+        df.to_parquet(csv / "planning_per_sample.parquet", index=False)
+        df.to_csv(csv / "planning_per_sample.csv", index=False)
 
 
 def main() -> None:
     app()
+
+
+if __name__ == "__main__":
+    main()

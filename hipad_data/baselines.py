@@ -1,0 +1,129 @@
+"""Baseline predictions, so that the pipeline is scored end to end (``hipad-data baseline``).
+
+- ``stationary``: every plan stays at the origin.
+- ``constant-velocity``: extrapolates the ego's speed and yaw rate at the keyframe (a unicycle): temporal points at
+  their times, spatial points at their arc lengths.
+- ``gt-noise``: the GT boxes with seeded noise, misses and false positives (it exercises the detection metric),
+  and the GT plans with noise.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import orjson
+import pyarrow.parquet as pq
+
+from hipad_data.cache.store import ClipStore
+from hipad_data.categories import DETECTION_CLASSES
+from hipad_data.errors import HipadInputError
+from hipad_data.geometry import quat_from_yaw
+from hipad_data.gt import GTConfig, GTInput, batch_ground_truth
+from hipad_data.metrics.detection.config import ATTRIBUTE_NAMES
+
+KINDS = ("constant-velocity", "stationary", "gt-noise")
+
+
+def _unicycle(speed: float, yaw_rate: float, s: np.ndarray) -> np.ndarray:
+    """Positions after arc lengths s (ego frame) at constant curvature yaw_rate / speed."""
+    if speed < 1e-3 or abs(yaw_rate) < 1e-6:
+        return np.stack([s, np.zeros_like(s)], -1)
+    k = yaw_rate / speed
+    return np.stack([np.sin(k * s) / k, (1 - np.cos(k * s)) / k], -1)
+
+
+def _gt_rows(cache: ClipStore, gt_path: str | None, cfg: GTConfig) -> dict[str, dict[str, Any]]:
+    if gt_path:
+        table = pq.read_table(gt_path)
+        return {r["token"]: r for r in table.to_pylist()}
+    clips = [cache.read(c) for c in cache.clip_ids()]
+    b = batch_ground_truth([GTInput.from_clip(c) for c in clips], cfg, with_agents=False)
+    rows: dict[str, dict[str, Any]] = {}
+    for i, tok in enumerate(b.token.to_pylist()):
+        row: dict[str, Any] = {"ego_speed_mps": float(b.ego_speed_mps[i]),
+                               "ego_yaw_rate_radps": float(b.ego_yaw_rate_radps[i])}
+        for name in b.points:
+            row[name] = b.points[name][i].tolist()
+            row[f"{name}_valid"] = b.valid[name][i].tolist()
+        rows[tok] = row
+    return rows
+
+
+def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: str | None = None, seed: int = 0,
+                  cfg: GTConfig | None = None) -> int:
+    """Write a predictions JSON; return the number of samples."""
+    if kind not in KINDS:
+        raise HipadInputError(f"unknown baseline {kind!r}; choose {', '.join(KINDS)}", field="--kind")
+    cfg = cfg or GTConfig()
+    store = ClipStore(cache_dir)
+    rows = _gt_rows(store, gt_path, cfg)
+    rng = np.random.default_rng(seed)
+    results: dict[str, Any] = {}
+    classes = set(DETECTION_CLASSES)
+    for clip_id in store.clip_ids():
+        clip = store.read(clip_id)
+        a = clip.agents
+        for k, token in enumerate(clip.keyframes.token.tolist()):
+            row = rows.get(token)
+            if row is None:
+                raise HipadInputError("the GT file lacks this keyframe", file=str(gt_path), record=token, field="token")
+            plan: dict[str, list[list[float]]] = {}
+            for spec in cfg.temporal:
+                if kind == "stationary":
+                    pts = np.zeros((spec.n, 2))
+                elif kind == "constant-velocity":
+                    v = float(np.nan_to_num(row["ego_speed_mps"]))
+                    w = float(np.nan_to_num(row["ego_yaw_rate_radps"]))
+                    pts = _unicycle(v, w, v * np.asarray(spec.offsets_s))
+                else:
+                    pts = np.asarray(row[spec.name], np.float64) + rng.normal(0, 0.15, (spec.n, 2)) * np.arange(
+                        1, spec.n + 1)[:, None] / spec.n
+                plan[spec.name] = pts.tolist()
+            for sspec in cfg.spatial:
+                s = sspec.spacing_m * np.arange(1, sspec.n + 1)
+                if kind == "gt-noise":
+                    pts = np.asarray(row[sspec.name], np.float64) + rng.normal(0, 0.1, (sspec.n, 2))
+                elif kind == "constant-velocity":
+                    w = float(np.nan_to_num(row["ego_yaw_rate_radps"]))
+                    v = float(np.nan_to_num(row["ego_speed_mps"]))
+                    pts = _unicycle(max(v, 1e-3), w, s)
+                else:
+                    pts = np.zeros((sspec.n, 2))
+                plan[sspec.name] = pts.tolist()
+            boxes: list[dict[str, Any]] = []
+            if kind == "gt-noise":
+                sl = clip.agents_at(k)
+                ego = clip.keyframes.ego_translation_m[k]
+                for r in range(sl.start, sl.stop):
+                    if a.category[r] not in classes or rng.random() < 0.1:  # misses
+                        continue
+                    yaw = a.yaw_rad[r] + rng.normal(0, 0.08)
+                    vel = np.nan_to_num(a.velocity_mps[r]) + rng.normal(0, 0.3, 2)
+                    size = a.size_m[r][[1, 0, 2]] * np.exp(rng.normal(0, 0.05, 3))
+                    attr = str(a.attribute[r]) if rng.random() < 0.9 else ""
+                    boxes.append({"sample_token": token,
+                                  "translation": (a.center_m[r] + rng.normal(0, 0.25, 3) * [1, 1, 0.2]).tolist(),
+                                  "size": size.tolist(), "rotation": quat_from_yaw(yaw).tolist(),
+                                  "velocity": vel.tolist(), "detection_name": str(a.category[r]),
+                                  "detection_score": float(rng.uniform(0.3, 1.0)), "attribute_name": attr})
+                for _ in range(int(rng.poisson(2.0))):  # false positives around the ego
+                    cls = DETECTION_CLASSES[int(rng.integers(0, len(DETECTION_CLASSES)))]
+                    ang, dist = rng.uniform(-math.pi, math.pi), rng.uniform(2, 45)
+                    boxes.append({"sample_token": token, "translation": [ego[0] + dist * math.cos(ang),
+                                                                         ego[1] + dist * math.sin(ang), ego[2] + 1],
+                                  "size": [1.9, 4.5, 1.6], "rotation": quat_from_yaw(rng.uniform(-3, 3)).tolist(),
+                                  "velocity": [0.0, 0.0], "detection_name": cls,
+                                  "detection_score": float(rng.uniform(0.0, 0.5)),
+                                  "attribute_name": ATTRIBUTE_NAMES[5] if cls in ("car", "truck", "bus") else ""})
+            results[token] = {"boxes": boxes, "plan": plan}
+    doc = {"meta": {"baseline": kind, "seed": seed, "frame": "ego", "use_camera": False, "use_lidar": False,
+                    "use_radar": False, "use_map": False, "use_external": True}, "results": results}
+    path = Path(out)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_bytes(orjson.dumps(doc, option=orjson.OPT_SERIALIZE_NUMPY))
+    os.replace(tmp, path)
+    return len(results)

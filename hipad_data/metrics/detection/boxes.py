@@ -1,0 +1,111 @@
+"""Detection boxes from a cache (GT) and from predictions, and the devkit's filters (range, points, bike racks)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hipad_data.clip import Clip
+from hipad_data.geometry import quat_normalize, quat_to_matrix, yaw_from_quat
+from hipad_data.metrics.detection.config import ATTRIBUTE_NAMES, DetectionConfig
+from hipad_data.metrics.detection.evaluate import DetBoxes
+
+F64 = NDArray[np.float64]
+BIKE_RACK = "static_object.bicycle_rack"
+
+
+@dataclass(frozen=True)
+class EvalScene:
+    """What filtering needs besides the boxes: per sample the LIDAR_TOP ego position, and the bike racks."""
+
+    tokens: list[str]  # (S,) sample tokens, in evaluation order
+    ego_xy: F64  # (S, 2)
+    rack_sample: NDArray[np.int64]  # (R,)
+    rack_center: F64  # (R, 3)
+    rack_wlh: F64  # (R, 3)
+    rack_rotation: F64  # (R, 3, 3)
+
+
+def gt_from_clips(clips: Sequence[Clip], cfg: DetectionConfig) -> tuple[DetBoxes, EvalScene]:
+    """GT boxes of every keyframe of the clips, in clip then sample then annotation order."""
+    names = {n: i for i, n in enumerate(cfg.class_names)}
+    attrs = {n: i for i, n in enumerate(ATTRIBUTE_NAMES)}
+    parts: list[DetBoxes] = []
+    tokens: list[str] = []
+    ego_xy, racks = [], []
+    offset = 0
+    for clip in clips:
+        a = clip.agents
+        keep = np.isin(a.category, list(names))
+        cls = np.array([names[c] for c in a.category[keep]], np.int64)
+        attr = np.array([attrs.get(s, -1) if s else -1 for s in a.attribute[keep]], np.int64)
+        parts.append(DetBoxes(a.frame_index[keep].astype(np.int64) + offset, cls, a.center_m[keep],
+                              a.size_m[keep][:, [1, 0, 2]], a.yaw_rad[keep], a.velocity_mps[keep], attr,
+                              np.zeros(int(keep.sum())), (np.maximum(a.num_lidar_pts[keep], 0)
+                                                          + np.maximum(a.num_radar_pts[keep], 0)).astype(np.int64)))
+        rack = a.source_category == BIKE_RACK
+        racks.append((a.frame_index[rack].astype(np.int64) + offset, a.center_m[rack], a.size_m[rack][:, [1, 0, 2]],
+                      quat_to_matrix(a.rotation_wxyz[rack]) if rack.any() else np.zeros((0, 3, 3))))
+        tokens += [str(t) for t in clip.keyframes.token]
+        ego_xy.append(clip.keyframes.ego_translation_m[:, :2])
+        offset += clip.n_frames
+    gt = concat(parts)
+    scene = EvalScene(tokens, np.concatenate(ego_xy) if ego_xy else np.zeros((0, 2)),
+                      np.concatenate([r[0] for r in racks]) if racks else np.zeros(0, np.int64),
+                      np.concatenate([r[1] for r in racks]) if racks else np.zeros((0, 3)),
+                      np.concatenate([r[2] for r in racks]) if racks else np.zeros((0, 3)),
+                      np.concatenate([r[3] for r in racks]) if racks else np.zeros((0, 3, 3)))
+    return gt, scene
+
+
+def concat(parts: Sequence[DetBoxes]) -> DetBoxes:
+    if not parts:
+        z = np.zeros(0)
+        zi = np.zeros(0, np.int64)
+        return DetBoxes(zi, zi, np.zeros((0, 3)), np.zeros((0, 3)), z, np.zeros((0, 2)), zi, z, zi)
+    return DetBoxes(*(np.concatenate([getattr(p, f) for p in parts]) for f in
+                      ("sample", "cls", "translation", "size_wlh", "yaw", "velocity", "attribute", "score",
+                       "num_pts")))
+
+
+def yaw_of(rotation_wxyz: F64) -> F64:
+    """The devkit's ``quaternion_yaw`` (heading of the rotated x axis, on the normalised quaternion)."""
+    return yaw_from_quat(quat_normalize(rotation_wxyz)) if len(rotation_wxyz) else np.zeros(0)
+
+
+def _in_racks(boxes: DetBoxes, scene: EvalScene) -> NDArray[np.bool_]:
+    """True for boxes whose centre lies in a bike-rack box of their sample (devkit ``points_in_box``: the
+    corners' edge vectors, inclusive bounds)."""
+    inside = np.zeros(len(boxes), bool)
+    if len(scene.rack_sample) == 0 or len(boxes) == 0:
+        return inside
+    local = np.array([[1, 1, 1], [1, -1, 1], [1, 1, -1], [-1, 1, 1]], np.float64)  # corners 0, 1, 3, 4
+    for r in range(len(scene.rack_sample)):
+        on = np.nonzero(boxes.sample == scene.rack_sample[r])[0]
+        if not len(on):
+            continue
+        w, length, h = scene.rack_wlh[r]
+        half = local * np.array([length / 2, w / 2, h / 2])
+        corners = half @ scene.rack_rotation[r].T + scene.rack_center[r]
+        p1, p_y, p_z, p_x = corners[0], corners[1], corners[2], corners[3]
+        i, j, k = p_x - p1, p_y - p1, p_z - p1
+        v = boxes.translation[on] - p1
+        iv, jv, kv = v @ i, v @ j, v @ k
+        ok = (0 <= iv) & (iv <= i @ i) & (0 <= jv) & (jv <= j @ j) & (0 <= kv) & (kv <= k @ k)
+        inside[on[ok]] = True
+    return inside
+
+
+def filter_boxes(boxes: DetBoxes, scene: EvalScene, cfg: DetectionConfig) -> DetBoxes:
+    """The devkit's ``filter_eval_boxes``: class range from the LIDAR_TOP ego pose (xy), no box without points
+    (predictions carry -1), no bicycle or motorcycle inside a bike rack."""
+    d = boxes.translation[:, :2] - scene.ego_xy[boxes.sample]
+    ego_dist = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    limit = np.array([cfg.class_range[n] for n in cfg.class_names], np.float64)[boxes.cls]
+    keep = (ego_dist < limit) & (boxes.num_pts != 0)
+    cycles = np.isin(boxes.cls, [cfg.class_names.index(c) for c in ("bicycle", "motorcycle")])
+    keep &= ~(cycles & _in_racks(boxes, scene))
+    return boxes.take(keep)

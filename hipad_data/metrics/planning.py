@@ -1,0 +1,288 @@
+"""Open-loop planning metrics: L2 and collision rate at 1 / 2 / 3 s under each published protocol.
+
+Every array is in a forward-left frame of the current keyframe (x forward, y left; callers convert LIDAR_TOP
+plans). Steps are at 2 Hz; horizon h seconds = the first 2h steps. Shapes: plans (S, 6, 2); masks (S, 6);
+obstacle boxes per step as :class:`StepBoxes`.
+
+Protocols (reference/planning-metrics.md):
+- ``sparsedrive``: oriented ego box (L 4.084 x W 1.85, centre 0.5 m ahead of the waypoint, heading from the
+  trajectory) against the future GT boxes of each step (all classes, lidar points > 0), touching counts;
+  reported collision = pred & ~gt; samples with 6 valid GT steps; value@h = mean of steps 1..2h.
+- ``stp3`` (VAD): 0.5 m raster, unrotated ego box; occupancy of the current agents within 15 m laterally and
+  30 m longitudinally moved along their GT futures; samples with 6 valid steps; mean of steps 1..2h.
+- ``uniad``: 0.5 m raster, unrotated ego box, future GT boxes of vehicles; steps past the scene's end fully
+  occupied; all samples; the value at step 2h.
+- ``bevplanner``: 0.1 m raster, ego box 0.5 + 0.985793 m ahead rotated by the step displacement's heading
+  (0 under 1 m); future GT boxes of vehicles; collision@h = any collision in steps 1..2h; L2 as stp3.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+B = NDArray[np.bool_]
+
+EGO_LENGTH_M = 4.084
+EGO_WIDTH_M = 1.85
+EGO_FORWARD_SHIFT_M = 0.5
+BEVPLANNER_EXTRA_SHIFT_M = 0.985793
+VEHICLE_CLASSES = ("car", "truck", "construction_vehicle", "bus", "trailer", "motorcycle", "bicycle")
+HORIZONS_S = (1, 2, 3)
+
+
+class Protocol(str, Enum):
+    SPARSEDRIVE = "sparsedrive"
+    STP3 = "stp3"
+    UNIAD = "uniad"
+    BEVPLANNER = "bevplanner"
+
+
+@dataclass(frozen=True)
+class StepBoxes:
+    """Obstacles per (sample, step): flat arrays with ``sample`` and ``step`` indices; BEV boxes in the current
+    forward-left frame: centre (N, 2), length, width (N,), yaw (N,)."""
+
+    sample: NDArray[np.int64]
+    step: NDArray[np.int64]
+    center: F64
+    length: F64
+    width: F64
+    yaw: F64
+
+    def take(self, keep: B) -> StepBoxes:
+        return StepBoxes(self.sample[keep], self.step[keep], self.center[keep], self.length[keep], self.width[keep],
+                         self.yaw[keep])
+
+
+def aggregate(per_step: F64, valid: B, protocol: Protocol, kind: str) -> dict[str, float]:
+    """Per-sample per-step values (S, 6) -> {"1s", "2s", "3s", "avg"}. ``valid`` marks the counted
+    (sample, step) entries. uniad: value at step 2h; bevplanner collisions: any in 1..2h; otherwise the mean of
+    steps 1..2h (stp3, used by VAD and SparseDrive)."""
+    out: dict[str, float] = {}
+    with np.errstate(invalid="ignore"):
+        cnt = valid.sum(axis=0)
+        step_mean = np.where(cnt > 0, np.where(valid, per_step, 0).sum(axis=0) / np.maximum(cnt, 1), np.nan)
+        for h in HORIZONS_S:
+            n = 2 * h
+            if protocol is Protocol.UNIAD:
+                v = float(step_mean[n - 1])
+            elif protocol is Protocol.BEVPLANNER and kind == "collision":
+                rows = valid[:, :n].all(axis=1)
+                v = float(per_step[rows, :n].max(axis=1).mean()) if rows.any() else float("nan")
+            else:
+                v = float(np.mean(step_mean[:n]))
+            out[f"{h}s"] = v
+    out["avg"] = float(np.mean([out[f"{h}s"] for h in HORIZONS_S]))
+    return out
+
+
+def l2_per_step(pred: F64, gt: F64) -> F64:
+    d = pred - gt
+    return np.asarray(np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2))
+
+
+def trajectory_yaw(traj: F64) -> F64:
+    """SparseDrive's ego heading along (S, T, 2) waypoints: central differences with the origin before the first
+    point, the last step from the last two points; all 'forward' (0) when the plan moves under 0.5 m."""
+    prev = np.concatenate([np.zeros_like(traj[:, :1]), traj[:, :-1]], axis=1)
+    nxt = np.concatenate([traj[:, 1:], traj[:, -1:]], axis=1)
+    d = nxt - prev
+    yaw = np.arctan2(d[..., 1], d[..., 0])
+    still = np.linalg.norm(traj[:, -1] - traj[:, 0], axis=-1) < 0.5
+    return np.asarray(np.where(still[:, None], 0.0, yaw))
+
+
+def _corners(center: F64, length: F64, width: F64, yaw: F64) -> F64:
+    """(..., 4, 2) rectangle corners."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    dx = np.stack([c, s], -1) * (length / 2)[..., None]
+    dy = np.stack([-s, c], -1) * (width / 2)[..., None]
+    cen = center
+    return np.stack([cen + dx + dy, cen + dx - dy, cen - dx - dy, cen - dx + dy], axis=-2)
+
+
+def boxes_intersect(a: F64, b: F64) -> B:
+    """Separating-axis test for (N, 4, 2) vs (N, 4, 2) rectangles; touching counts as intersecting."""
+    hit = np.ones(a.shape[0], bool)
+    for poly in (a, b):
+        for e in range(2):
+            axis = poly[:, e + 1] - poly[:, e]
+            axis = np.stack([-axis[:, 1], axis[:, 0]], -1)
+            pa = np.einsum("nkd,nd->nk", a, axis)
+            pb = np.einsum("nkd,nd->nk", b, axis)
+            hit &= ~((pa.max(1) < pb.min(1)) | (pb.max(1) < pa.min(1)))
+    return hit
+
+
+def sparsedrive_collisions(traj: F64, boxes: StepBoxes) -> B:
+    """(S, T) ego-box collisions against each step's obstacles."""
+    s_count, t_count = traj.shape[:2]
+    yaw = trajectory_yaw(traj)
+    centre = traj + EGO_FORWARD_SHIFT_M * np.stack([np.cos(yaw), np.sin(yaw)], -1)
+    out = np.zeros((s_count, t_count), bool)
+    if len(boxes.sample) == 0:
+        return out
+    ego = _corners(centre[boxes.sample, boxes.step], np.full(len(boxes.sample), EGO_LENGTH_M),
+                   np.full(len(boxes.sample), EGO_WIDTH_M), yaw[boxes.sample, boxes.step])
+    other = _corners(boxes.center, boxes.length, boxes.width, boxes.yaw)
+    hit = boxes_intersect(ego, other)
+    np.logical_or.at(out, (boxes.sample[hit], boxes.step[hit]), True)
+    return out
+
+
+@dataclass(frozen=True)
+class Raster:
+    """A BEV occupancy grid over [-half, half] m at ``res`` m; rows = forward, columns = right."""
+
+    res: float
+    half: float = 50.0
+
+    @property
+    def size(self) -> int:
+        return round(2 * self.half / self.res)
+
+    def cells(self, xy: F64) -> NDArray[np.int32]:
+        """Corner coordinates -> (col, row) integer grid points, ``round((c + half) / res)`` (cv2 order)."""
+        fwd, right = xy[..., 0], -xy[..., 1]
+        return np.stack([np.round((right + self.half) / self.res), np.round((fwd + self.half) / self.res)],
+                        -1).astype(np.int32)
+
+
+def _uniad_footprint(res: float, half: float) -> NDArray[np.int64]:
+    """The 32 grid cells of the unrotated ego box at the origin, as the raster protocols build it: the box
+    corners at (c - (-half + res / 2)) / res, and every cell centre inside (rows forward, columns right)."""
+    lo = -half + res / 2
+    r0, r1 = (-EGO_LENGTH_M / 2 + EGO_FORWARD_SHIFT_M - lo) / res, (EGO_LENGTH_M / 2 + EGO_FORWARD_SHIFT_M - lo) / res
+    c0, c1 = (-EGO_WIDTH_M / 2 - lo) / res, (EGO_WIDTH_M / 2 - lo) / res
+    rows = np.arange(int(np.ceil(r0)), int(np.floor(r1)) + 1)
+    cols = np.arange(int(np.ceil(c0)), int(np.floor(c1)) + 1)
+    rr, cc = np.meshgrid(rows, cols, indexing="ij")
+    return np.stack([rr.reshape(-1), cc.reshape(-1)], -1)
+
+
+def raster_collisions(traj: F64, boxes: StepBoxes, raster: Raster, *, rotated: bool,
+                      full: B | None = None, lines: list[list[F64]] | None = None) -> B:
+    """(S, T) collisions of the ego footprint with rasterised obstacles (and optionally 1-px polylines).
+
+    Unrotated (uniad / stp3): the 32-cell box shifted by the waypoint / res, truncated to integers, clipped to the
+    grid. Rotated (bevplanner): the box polygon rasterised at each step with its heading. ``full[s, t]`` marks
+    steps whose grid is fully occupied (past the scene's end, uniad). Obstacles are rasterised into a small
+    window around the footprint only: ``fillPoly`` fills by scanline, so a window equals the crop of the whole
+    grid (polylines may differ by a pixel where the window clips them).
+    """
+    import cv2
+
+    s_count, t_count = traj.shape[:2]
+    n = raster.size
+    out = np.zeros((s_count, t_count), bool)
+    foot = _uniad_footprint(raster.res, raster.half)
+    order = np.lexsort((boxes.step, boxes.sample))
+    keys = boxes.sample[order] * t_count + boxes.step[order]
+    corners = raster.cells(_corners(boxes.center, boxes.length, boxes.width, boxes.yaw))[order]
+    shift = EGO_FORWARD_SHIFT_M + (BEVPLANNER_EXTRA_SHIFT_M if rotated else 0.0)
+    prev = np.concatenate([np.zeros_like(traj[:, :1]), traj[:, :-1]], axis=1)
+    disp = traj - prev
+    for s in range(s_count):
+        for t in range(t_count):
+            if full is not None and full[s, t]:
+                out[s, t] = True
+                continue
+            lo, hi = np.searchsorted(keys, [s * t_count + t, s * t_count + t + 1])
+            sample_lines = lines[s] if lines else []
+            if lo == hi and not sample_lines:
+                continue
+            if rotated:
+                d = disp[s, t]
+                yaw = 0.0 if np.hypot(d[0], d[1]) < 1.0 else float(np.arctan2(d[1], d[0]))
+                centre = traj[s, t] + shift * np.array([np.cos(yaw), np.sin(yaw)])
+                ego_poly = raster.cells(_corners(centre, np.array(EGO_LENGTH_M), np.array(EGO_WIDTH_M),
+                                                 np.array(yaw)))
+                c_min, r_min = ego_poly.min(axis=0) - 2
+                c_max, r_max = ego_poly.max(axis=0) + 2
+            else:
+                fwd, right = traj[s, t, 0], -traj[s, t, 1]
+                r = np.clip((foot[:, 0] + fwd / raster.res).astype(np.int32), 0, n - 1)
+                c = np.clip((foot[:, 1] + right / raster.res).astype(np.int32), 0, n - 1)
+                r_min, r_max, c_min, c_max = r.min(), r.max(), c.min(), c.max()
+            r_min, c_min = max(int(r_min), 0), max(int(c_min), 0)
+            r_max, c_max = min(int(r_max), n - 1), min(int(c_max), n - 1)
+            if r_max < r_min or c_max < c_min:
+                continue
+            origin = np.array([c_min, r_min], np.int32)
+            grid = np.zeros((r_max - r_min + 1, c_max - c_min + 1), np.uint8)
+            if hi > lo:
+                cv2.fillPoly(grid, list(corners[lo:hi] - origin), 1)
+            for pl in sample_lines:
+                cv2.polylines(grid, [raster.cells(pl) - origin], False, 1, 1)
+            if rotated:
+                ego = np.zeros_like(grid)
+                cv2.fillPoly(ego, [ego_poly - origin], 1)
+                out[s, t] = bool((grid & ego).any())
+            else:
+                out[s, t] = bool(grid[r - r_min, c - c_min].any())
+    return out
+
+
+@dataclass(frozen=True)
+class PlanningInputs:
+    pred: F64  # (S, 6, 2)
+    gt: F64  # (S, 6, 2)
+    gt_valid: B  # (S, 6)
+    future_boxes: StepBoxes  # future GT boxes at keyframe k + 1 + step (all classes, with points > 0 flag applied)
+    future_vehicle: B  # (N,) which future boxes are vehicles
+    agent_boxes: StepBoxes  # current agents moved along their GT futures (VAD occupancy)
+    beyond_end: B  # (S, 6) steps past the scene's end
+    boundaries: list[list[F64]] | None = None  # per sample: road-boundary polylines (forward-left)
+
+
+def planning_metrics(x: PlanningInputs, protocol: Protocol) -> tuple[dict[str, object], dict[str, F64]]:
+    """The report of one protocol, and per-sample per-step values (L2, collision, GT collision, counted)."""
+    l2 = l2_per_step(x.pred, x.gt)
+    all_valid: B = np.asarray(x.gt_valid.all(axis=1))
+    counted = np.broadcast_to(all_valid[:, None], x.gt_valid.shape)
+    if protocol is Protocol.SPARSEDRIVE:
+        col_pred = sparsedrive_collisions(x.pred, x.future_boxes)
+        col_gt = sparsedrive_collisions(x.gt, x.future_boxes)
+        reported = col_pred & ~col_gt
+        mask = counted
+    elif protocol is Protocol.STP3:
+        r = Raster(0.5)
+        col_pred = raster_collisions(x.pred, x.agent_boxes, r, rotated=False)
+        col_gt = raster_collisions(x.gt, x.agent_boxes, r, rotated=False)
+        reported = col_pred & ~col_gt
+        mask = counted
+    elif protocol is Protocol.UNIAD:
+        r = Raster(0.5)
+        veh = x.future_boxes.take(x.future_vehicle)
+        col_pred = raster_collisions(x.pred, veh, r, rotated=False, full=x.beyond_end)
+        col_gt = raster_collisions(x.gt, veh, r, rotated=False, full=x.beyond_end)
+        reported = col_pred & ~col_gt
+        mask = np.ones_like(x.gt_valid)
+    else:
+        r = Raster(0.1)
+        veh = x.future_boxes.take(x.future_vehicle)
+        col_pred = raster_collisions(x.pred, veh, r, rotated=True)
+        col_gt = raster_collisions(x.gt, veh, r, rotated=True)
+        reported = col_pred
+        mask = counted
+    l2_mask: B = x.gt_valid & mask if protocol is not Protocol.UNIAD else x.gt_valid
+    report: dict[str, object] = {
+        "protocol": protocol.value, "n_samples": int(mask[:, 0].sum()),
+        "L2": aggregate(l2, l2_mask, protocol, "l2"),
+        "collision": aggregate(reported.astype(float), mask, protocol, "collision"),
+        "gt_collision": aggregate(col_gt.astype(float), mask, protocol, "collision"),
+    }
+    if x.boundaries is not None:
+        r = Raster(0.1)
+        empty = x.future_boxes.take(np.zeros(len(x.future_boxes.sample), bool))
+        hit = raster_collisions(x.pred, empty, r, rotated=True, lines=x.boundaries)
+        report["boundary"] = aggregate(hit.astype(float), counted, Protocol.BEVPLANNER, "collision")
+    per_sample = {f"{name}_{j + 1}": arr[:, j].astype(float) for name, arr in
+                  (("l2", l2), ("collision", reported), ("gt_collision", col_gt)) for j in range(l2.shape[1])}
+    per_sample["counted"] = mask[:, 0].astype(float)
+    return report, per_sample

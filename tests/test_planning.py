@@ -1,0 +1,216 @@
+"""Open-loop planning metrics: the reference test vector, geometry against loop references, the CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from reference_planning import sparsedrive_collisions as ref_collisions
+from reference_planning import sparsedrive_yaws, stp3_mean
+from typer.testing import CliRunner
+
+from hipad_data.cli.eval_app import app as eval_app
+from hipad_data.metrics.planning import (
+    Protocol,
+    Raster,
+    StepBoxes,
+    _uniad_footprint,
+    aggregate,
+    raster_collisions,
+    sparsedrive_collisions,
+    trajectory_yaw,
+)
+
+E = np.array([[0.1, 0.2, 0.3, 0.4, 0.5, 0.6]])
+C = np.array([[0, 0, 0, 1, 0, 0]], float)
+TABLE = {  # reference/planning-metrics.md
+    "uniad": ((0.2, 0.4, 0.6, 0.40), (0, 1, 0, 1 / 3)),
+    "stp3": ((0.15, 0.25, 0.35, 0.25), (0, 0.25, 1 / 6, 0.1389)),
+    "sparsedrive": ((0.15, 0.25, 0.35, 0.25), (0, 0.25, 1 / 6, 0.1389)),
+    "bevplanner": ((0.15, 0.25, 0.35, 0.25), (0, 1, 1, 2 / 3)),
+}
+
+
+@pytest.mark.parametrize("protocol", list(TABLE))
+def test_reference_test_vector(protocol: str) -> None:
+    ok = np.ones((1, 6), bool)
+    l2 = aggregate(E, ok, Protocol(protocol), "l2")
+    col = aggregate(C, ok, Protocol(protocol), "collision")
+    want_l2, want_col = TABLE[protocol]
+    assert [l2[k] for k in ("1s", "2s", "3s", "avg")] == pytest.approx(want_l2, abs=1e-12)
+    assert [col[k] for k in ("1s", "2s", "3s")] == pytest.approx(want_col[:3], abs=1e-12)
+    assert col["avg"] == pytest.approx(want_col[3], abs=5e-5)
+
+
+def test_stp3_mean_matches_loop_reference() -> None:
+    rng = np.random.default_rng(0)
+    v = rng.random((7, 6))
+    got = aggregate(v, np.ones_like(v, bool), Protocol.STP3, "l2")
+    for h in (1, 2, 3):
+        assert got[f"{h}s"] == pytest.approx(stp3_mean(v.tolist(), 2 * h), abs=1e-12)
+
+
+traj_st = st.lists(st.tuples(st.floats(-30, 30), st.floats(-30, 30)), min_size=6, max_size=6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(traj=traj_st)
+def test_trajectory_yaw_matches_reference(traj: list[tuple[float, float]]) -> None:
+    got = trajectory_yaw(np.array([traj]))[0]
+    np.testing.assert_allclose(np.cos(got), np.cos(sparsedrive_yaws(traj)), atol=1e-9)
+    np.testing.assert_allclose(np.sin(got), np.sin(sparsedrive_yaws(traj)), atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000))
+def test_sparsedrive_collisions_match_shapely(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    s_count = 5
+    traj = np.cumsum(rng.normal([2.0, 0.0], [1.0, 0.6], (s_count, 6, 2)), axis=1)
+    n = 40
+    sample, step = rng.integers(0, s_count, n), rng.integers(0, 6, n)
+    center = traj[sample, step] + rng.normal(0, 3.0, (n, 2))
+    length, width, yaw = rng.uniform(0.5, 8, n), rng.uniform(0.4, 3, n), rng.uniform(-3.2, 3.2, n)
+    got = sparsedrive_collisions(traj, StepBoxes(sample, step, center, length, width, yaw))
+    for s in range(s_count):
+        per_step = [[(*center[i], length[i], width[i], yaw[i]) for i in range(n) if sample[i] == s and step[i] == j]
+                    for j in range(6)]
+        assert got[s].tolist() == ref_collisions([tuple(p) for p in traj[s]], per_step)
+
+
+def test_touching_counts_as_collision() -> None:
+    traj = np.array([[[10.0 * (k + 1), 0.0] for k in range(6)]])
+    # ego box at step 0: centre (10.5, 0) heading 0, right edge y = -0.925; a box whose left edge is exactly there
+    box = StepBoxes(np.array([0]), np.array([0]), np.array([[10.5, -0.925 - 1.0]]), np.array([4.0]),
+                    np.array([2.0]), np.array([0.0]))
+    assert sparsedrive_collisions(traj, box)[0, 0]
+
+
+def test_raster_footprint_and_full_grid() -> None:
+    foot = _uniad_footprint(0.5, 50.0)
+    assert len(foot) == 32 and sorted(set(foot[:, 0].tolist())) == list(range(97, 105))
+    traj = np.array([[[2.0 * (k + 1), 0.0] for k in range(6)]])
+    box = StepBoxes(np.array([0]), np.array([2]), np.array([[6.5, 0.0]]), np.array([2.0]), np.array([2.0]),
+                    np.array([0.0]))
+    hit = raster_collisions(traj, box, Raster(0.5), rotated=False)
+    assert hit[0].tolist() == [False, False, True, False, False, False]
+    full = np.zeros((1, 6), bool)
+    full[0, 5] = True
+    assert raster_collisions(traj, box, Raster(0.5), rotated=False, full=full)[0, 5]
+    far = StepBoxes(np.array([0]), np.array([2]), np.array([[6.5, 8.0]]), np.array([2.0]), np.array([2.0]),
+                    np.array([0.0]))
+    assert not raster_collisions(traj, far, Raster(0.1), rotated=True).any()
+    assert raster_collisions(traj, box, Raster(0.1), rotated=True)[0, 2]
+
+
+@pytest.fixture(scope="module")
+def eval_setup(nuscenes_cache, tmp_path_factory):  # type: ignore[no-untyped-def]
+    from hipad_data.baselines import make_baseline
+    from hipad_data.gt import generate_gt, load_config
+
+    tmp = tmp_path_factory.mktemp("eval")
+    gt = tmp / "GT.parquet"
+    generate_gt(nuscenes_cache.root, gt, load_config(None))
+    preds = {k: tmp / f"{k}.json" for k in ("gt-noise", "stationary", "constant-velocity")}
+    for k, p in preds.items():
+        make_baseline(k, nuscenes_cache.root, p, str(gt))
+    return tmp, gt, preds
+
+
+def _run(*args: str):  # type: ignore[no-untyped-def]
+    return CliRunner().invoke(eval_app, list(args))
+
+
+@pytest.mark.parametrize("protocol", ["sparsedrive", "stp3", "uniad", "bevplanner"])
+def test_gt_as_prediction_scores_zero(nuscenes_cache, eval_setup, protocol: str) -> None:  # type: ignore[no-untyped-def]
+    tmp, gt, _ = eval_setup
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(gt).to_pylist()
+    pred = {"results": {r["token"]: {"plan": {"temporal_2hz": r["temporal_2hz"]}} for r in table}}
+    path = tmp / f"gt-{protocol}.json"
+    path.write_text(json.dumps(pred))
+    out = tmp / f"report-{protocol}.json"
+    r = _run("--pred", str(path), "--cache", str(nuscenes_cache.root), "--gt", str(gt), "--metrics", "planning",
+             "--protocol", protocol, "--out", str(out))
+    assert r.exit_code == 0, r.output
+    rep = json.loads(out.read_text())["planning"]
+    assert rep["L2"]["avg"] == pytest.approx(0.0, abs=1e-9)
+    assert rep["collision"]["avg"] == 0.0 or protocol == "bevplanner"  # bevplanner does not subtract GT
+    assert set(rep) >= {"protocol", "n_samples", "L2", "collision", "gt_collision", "boundary"}
+
+
+def test_lidar_frame_predictions(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]
+    from hipad_data.gt import clip_ground_truth, load_config
+
+    tmp, _, _ = eval_setup
+    cfg = load_config(None, preset="sparsedrive")
+    results = {}
+    for c in nuscenes_cache.clip_ids():
+        g = clip_ground_truth(nuscenes_cache.read(c), cfg)
+        for i, tok in enumerate(g.token.to_pylist()):
+            results[tok] = {"plan": {"temporal_2hz": g.points["temporal_2hz"][i].tolist()}}
+    path = tmp / "lidar.json"
+    path.write_text(json.dumps({"results": results}))
+    r = _run("--pred", str(path), "--cache", str(nuscenes_cache.root), "--metrics", "planning", "--pred-frame",
+             "lidar", "--out", str(tmp / "lidar-report.json"))
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp / "lidar-report.json").read_text())["planning"]["L2"]["avg"] == pytest.approx(0, abs=1e-9)
+
+
+def test_baselines_order(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]
+    tmp, gt, preds = eval_setup
+    l2 = {}
+    for k, p in preds.items():
+        out = tmp / f"b-{k}.json"
+        r = _run("--pred", str(p), "--cache", str(nuscenes_cache.root), "--gt", str(gt), "--out", str(out),
+                 "--csv", str(tmp / f"csv-{k}"))
+        assert r.exit_code == 0, r.output
+        l2[k] = json.loads(out.read_text())["planning"]["L2"]["avg"]
+    assert l2["gt-noise"] < l2["constant-velocity"] < l2["stationary"]
+    assert (tmp / "csv-gt-noise" / "planning_per_sample.parquet").exists()
+
+
+def _bad(tmp: Path, results: dict, name: str) -> Path:  # type: ignore[type-arg]
+    p = tmp / name
+    p.write_text(json.dumps({"results": results}))
+    return p
+
+
+def test_bad_predictions_one_line_exit_2(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]
+    tmp, _, preds = eval_setup
+    doc = json.loads(preds["gt-noise"].read_text())["results"]
+    tok = next(t for t, v in doc.items() if v["boxes"])
+    cases = {}
+    cases["unknown token"] = ({**doc, "f" * 32: {"boxes": []}}, "f" * 32, "results")
+    cases["missing token"] = ({k: v for k, v in doc.items() if k != tok}, tok, "results")
+    broken = json.loads(json.dumps(doc))
+    broken[tok]["boxes"][0]["translation"] = [1.0, 2.0]
+    cases["wrong shape"] = (broken, tok, "boxes[0].translation")
+    nan = json.loads(json.dumps(doc))
+    nan[tok]["plan"]["temporal_2hz"][2] = [float("nan"), 0.0]
+    cases["nan"] = (nan, tok, "plan.temporal_2hz[2]")
+    cls = json.loads(json.dumps(doc))
+    cls[tok]["boxes"][0]["detection_name"] = "spaceship"
+    cases["unknown class"] = (cls, tok, "boxes[0].detection_name")
+    many = json.loads(json.dumps(doc))
+    many[tok]["boxes"] = many[tok]["boxes"][:1] * 501
+    cases["too many boxes"] = (many, tok, "boxes")
+    for name, (results, token, fld) in cases.items():
+        path = _bad(tmp, results, name.replace(" ", "_") + ".json")
+        r = _run("--pred", str(path), "--cache", str(nuscenes_cache.root))
+        assert r.exit_code == 2, (name, r.output)
+        lines = [ln for ln in r.output.splitlines() if ln.strip()]
+        assert len(lines) == 1, (name, r.output)
+        assert f"record {token}" in lines[0] and f"field {fld}" in lines[0], (name, lines[0])
+    truncated = tmp / "truncated.json"
+    truncated.write_text(preds["gt-noise"].read_text()[:1000])
+    r = _run("--pred", str(truncated), "--cache", str(nuscenes_cache.root))
+    assert r.exit_code == 2 and "truncated" in r.output
+    ok = _bad(tmp, {k: v for k, v in doc.items() if k != tok}, "allow.json")
+    r = _run("--pred", str(ok), "--cache", str(nuscenes_cache.root), "--allow-missing")
+    assert r.exit_code == 0, r.output
