@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _measure import measure  # noqa: E402
-from nuscenes_reference_check import REPO, ensure_venv  # noqa: E402
+from _measure import measure
+from nuscenes_reference_check import REPO, ensure_venv
 
 DEVKIT = ("import sys, json; from nuscenes.nuscenes import NuScenes; "
           "from nuscenes.eval.detection.config import config_factory; "
@@ -38,11 +38,13 @@ def main() -> int:
     ap.add_argument("--scenes", type=int, default=50)
     ap.add_argument("--boxes", type=int, default=300)
     ap.add_argument("--venv", type=Path, default=REPO / ".venv-devkit")
+    ap.add_argument("--keep", type=Path, default=None, help="keep the data, cache and submission here")
     args = ap.parse_args()
     python = ensure_venv(args.venv)
     hd = [sys.executable, "-m", "hipad_data.cli.data_app"]
     with tempfile.TemporaryDirectory() as t:
-        tmp = Path(t)
+        tmp = args.keep or Path(t)
+        tmp.mkdir(parents=True, exist_ok=True)
         data, cache = tmp / "data", tmp / "cache"
         subprocess.run([*hd, "synth", "nuscenes", "--out", str(data), "--version", "v1.0-trainval", "--scenes",
                         str(args.scenes), "--samples-per-scene", "40", "--seed", "5"], check=True, capture_output=True)

@@ -39,8 +39,9 @@ class OpenLoopOptions:
 
 
 def _pred_boxes(preds: Predictions, index: dict[str, int]) -> DetBoxes:
-    n = len(preds.box_token)
-    sample = np.array([index[t] for t in preds.box_token], np.int64) if n else np.zeros(0, np.int64)
+    n = len(preds.box_sample)
+    to_cache = np.array([index[t] for t in preds.tokens], np.int64)
+    sample = to_cache[preds.box_sample] if n else np.zeros(0, np.int64)
     return DetBoxes(sample, preds.cls, preds.translation, preds.size_wlh, yaw_of(preds.rotation), preds.velocity,
                     preds.attribute, preds.score, np.full(n, -1, np.int64))
 

@@ -127,10 +127,16 @@ def sparsedrive_collisions(traj: F64, boxes: StepBoxes) -> B:
     out = np.zeros((s_count, t_count), bool)
     if len(boxes.sample) == 0:
         return out
-    ego = _corners(centre[boxes.sample, boxes.step], np.full(len(boxes.sample), EGO_LENGTH_M),
-                   np.full(len(boxes.sample), EGO_WIDTH_M), yaw[boxes.sample, boxes.step])
-    other = _corners(boxes.center, boxes.length, boxes.width, boxes.yaw)
-    hit = boxes_intersect(ego, other)
+    # Bounding circles first: only pairs closer than the sum of their half diagonals can touch.
+    ego_c = centre[boxes.sample, boxes.step]
+    reach = 0.5 * (np.hypot(EGO_LENGTH_M, EGO_WIDTH_M) + np.hypot(boxes.length, boxes.width))
+    d = boxes.center - ego_c
+    near = np.nonzero(d[:, 0] ** 2 + d[:, 1] ** 2 <= reach ** 2 + 1e-9)[0]
+    m = len(near)
+    ego = _corners(ego_c[near], np.full(m, EGO_LENGTH_M), np.full(m, EGO_WIDTH_M),
+                   yaw[boxes.sample[near], boxes.step[near]])
+    other = _corners(boxes.center[near], boxes.length[near], boxes.width[near], boxes.yaw[near])
+    hit = near[boxes_intersect(ego, other)]
     np.logical_or.at(out, (boxes.sample[hit], boxes.step[hit]), True)
     return out
 

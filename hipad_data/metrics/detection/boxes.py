@@ -83,8 +83,10 @@ def _in_racks(boxes: DetBoxes, scene: EvalScene) -> NDArray[np.bool_]:
     if len(scene.rack_sample) == 0 or len(boxes) == 0:
         return inside
     local = np.array([[1, 1, 1], [1, -1, 1], [1, 1, -1], [-1, 1, 1]], np.float64)  # corners 0, 1, 3, 4
+    order = np.argsort(boxes.sample, kind="stable")
+    bounds = np.searchsorted(boxes.sample[order], np.stack([scene.rack_sample, scene.rack_sample + 1], 1))
     for r in range(len(scene.rack_sample)):
-        on = np.nonzero(boxes.sample == scene.rack_sample[r])[0]
+        on = order[bounds[r, 0]:bounds[r, 1]]
         if not len(on):
             continue
         w, length, h = scene.rack_wlh[r]

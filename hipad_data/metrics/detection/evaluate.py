@@ -120,13 +120,14 @@ def match_class(gt: DetBoxes, pred: DetBoxes, n_samples: int, dist_th: float) ->
 
 
 def accumulate(gt: DetBoxes, pred: DetBoxes, n_samples: int, cls: int, class_name: str,
-               dist_th: float) -> MetricData:
-    """One class and one distance threshold: the devkit's ``accumulate``."""
-    g = gt.take(gt.cls == cls)
+               dist_th: float, *, filtered: bool = False) -> MetricData:
+    """One class and one distance threshold: the devkit's ``accumulate``. ``filtered``: the boxes are already
+    only those of class ``cls``."""
+    g = gt if filtered else gt.take(gt.cls == cls)
     npos = len(g)
     if npos == 0:
         return MetricData.no_predictions()
-    p = pred.take(pred.cls == cls)
+    p = pred if filtered else pred.take(pred.cls == cls)
     order, matched = match_class(g, p, n_samples, dist_th)
     is_tp = matched >= 0
     if not is_tp.any():
@@ -215,8 +216,9 @@ def evaluate_detection(gt: DetBoxes, pred: DetBoxes, n_samples: int, cfg: Detect
     for ci, name in enumerate(cfg.class_names):
         label_aps[name] = {}
         tp_md = None
+        g_c, p_c = gt.take(gt.cls == ci), pred.take(pred.cls == ci)
         for th in cfg.dist_ths:
-            md = accumulate(gt, pred, n_samples, ci, name, th)
+            md = accumulate(g_c, p_c, n_samples, ci, name, th, filtered=True)
             label_aps[name][th] = calc_ap(md, cfg.min_recall, cfg.min_precision)
             if th == cfg.dist_th_tp:
                 tp_md = md
