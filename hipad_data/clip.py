@@ -198,11 +198,12 @@ class Agents(_Part):
             bad = sorted(set(np.unique(self.category).tolist()) - UNIFIED_CATEGORIES)
             if bad:
                 out.append(Problem("clip.category", "category", f"unknown unified categories {bad}"))
-            key = np.char.add(np.char.add(self.frame_index.astype(str), "\x00"), self.track_id)
-            uniq, counts = np.unique(key, return_counts=True)
-            if (counts > 1).any():
-                dup = str(uniq[counts > 1][0]).replace("\x00", " track ")
-                out.append(Problem("clip.duplicate", "track_id", f"frame {dup} appears twice"))
+            order = np.lexsort((self.track_id, self.frame_index))
+            fi, tid = self.frame_index[order], self.track_id[order]
+            same = (fi[1:] == fi[:-1]) & (tid[1:] == tid[:-1])
+            if same.any():
+                i = int(np.argmax(same))
+                out.append(Problem("clip.duplicate", "track_id", f"frame {fi[i]} track {tid[i]} appears twice"))
         check_extra(out, "agents", self.extra, m)
         return out
 

@@ -19,6 +19,9 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
     assert gt.num_rows == 24 and "spatial_2m" in gt.column_names
     assert len(list((tmp_path / "bev").glob("*.png"))) == 2
     assert len(list((tmp_path / "nuscenes" / "samples" / "CAM_FRONT").glob("*.jpg"))) == 24
+    report = __import__("json").loads((tmp_path / "eval" / "gt-noise.report.json").read_text())
+    assert 0 < report["detection"]["mAP"] <= 1 and report["planning"]["L2"]["avg"] >= 0
+    assert (tmp_path / "eval" / "stationary.report.json").exists()
     for table in ("frames", "agents", "map"):
         assert pq.read_table(tmp_path / f"{table}.parquet").num_rows > 0
     # A second run resumes: the converted clips are already complete.

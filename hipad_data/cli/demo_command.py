@@ -8,6 +8,7 @@ from typing import Annotated
 
 import pyarrow.parquet as pq
 import typer
+from rich.table import Table
 
 from hipad_data.cli.common import handle_errors, out
 
@@ -21,7 +22,7 @@ def demo(
     workers: Annotated[int, typer.Option(help="Conversion workers.", min=1)] = 2,
 ) -> None:
     """Synthesise nuScenes-format data, convert it into a cache, validate it, generate the planning ground truth,
-    draw one BEV PNG per scene, export tables and print the summary."""
+    draw one BEV PNG per scene, export tables, score the baselines and print the summary."""
     from hipad_data.cache.export import export_table
     from hipad_data.cache.store import ClipStore
     from hipad_data.cache.validate import validate_cache
@@ -40,22 +41,22 @@ def demo(
     data, cache = out_dir / "nuscenes", out_dir / "cache"
     specs = generate(data, SynthConfig(n_scenes=scenes, samples_per_scene=samples_per_scene, seed=0,
                                        with_images=with_images))
-    out.print(f"[1/5] synthesised {len(specs)} nuScenes-format scenes in {data} "
+    out.print(f"[1/6] synthesised {len(specs)} nuScenes-format scenes in {data} "
               f"({', '.join(s.kind for s in specs)}{'; camera JPEGs rendered' if with_images else ''})")
     units = plan_units(data, "v1.0-mini")
     report = run_conversion(convert_scene, units, cache, workers=workers)
-    out.print(f"[2/5] converted {len(report.converted)} clips into {cache} "
+    out.print(f"[2/6] converted {len(report.converted)} clips into {cache} "
               f"({len(report.skipped)} already complete)")
     findings, n = validate_cache(str(cache))
     if findings:
         for f in findings:
             out.print(str(f), markup=False)
         raise typer.Exit(1)
-    out.print(f"[3/5] validated {n} clips: every check passes")
+    out.print(f"[3/6] validated {n} clips: every check passes")
     store = ClipStore(cache)
     gt_path = out_dir / "GT.parquet"
     n_kf, n_ag = generate_gt(cache, gt_path, load_config(None), workers=workers)
-    msg = f"[4/5] ground truth: {n_kf} keyframes -> {gt_path}, {n_ag} agent futures -> {agents_path(gt_path)}"
+    msg = f"[4/6] ground truth: {n_kf} keyframes -> {gt_path}, {n_ag} agent futures -> {agents_path(gt_path)}"
     if with_images:
         from hipad_data.gt.bev import write_bev_pngs
 
@@ -63,10 +64,38 @@ def demo(
         msg += f"; {len(pngs)} BEV PNGs in {out_dir / 'bev'}"
     out.print(msg)
     n_rows = {t: export_table(store, t, out_dir / f"{t}.parquet") for t in ("frames", "agents", "map")}
-    out.print("[5/5] exported " + ", ".join(f"{t}.parquet ({r} rows)" for t, r in n_rows.items()))
+    out.print("[5/6] exported " + ", ".join(f"{t}.parquet ({r} rows)" for t, r in n_rows.items()))
+    scores = _score_baselines(cache, gt_path, out_dir)
+    out.print(f"[6/6] scored the baselines with hipad-eval (sparsedrive protocol, detection_cvpr_2019); reports in "
+              f"{out_dir / 'eval'}")
+    out.print(scores)
     gt = pq.read_table(gt_path, columns=["style_label", "command"]).to_pandas()
     out.print("style labels: " + ", ".join(f"{k}: {v}" for k, v in sorted(gt.style_label.value_counts().items()))
               + "; commands: " + ", ".join(f"{k}: {v}" for k, v in sorted(gt.command.value_counts().items())))
     for table in info_tables(store):
         out.print(table)
     out.print(f"demo finished in {time.perf_counter() - t0:.1f} s; outputs in {out_dir}")
+
+
+def _score_baselines(cache: Path, gt_path: Path, out_dir: Path) -> Table:
+    from hipad_data.baselines import make_baseline
+    from hipad_data.cli.eval_app import write_report
+    from hipad_data.metrics.open_loop import OpenLoopOptions, evaluate_open_loop
+
+    eval_dir = out_dir / "eval"
+    eval_dir.mkdir(parents=True, exist_ok=True)
+    table = Table(title="baselines (ego frame, sparsedrive protocol)")
+    for col in ("baseline", "L2 1s", "L2 2s", "L2 3s", "L2 avg", "coll. %", "mAP", "NDS"):
+        table.add_column(col, justify="left" if col == "baseline" else "right", no_wrap=True)
+    for kind in ("stationary", "constant-velocity", "gt-noise"):
+        preds = eval_dir / f"{kind}.json"
+        make_baseline(kind, cache, preds, str(gt_path))
+        metrics = ("planning", "detection") if kind == "gt-noise" else ("planning",)
+        report, _ = evaluate_open_loop(cache, preds, OpenLoopOptions(metrics=metrics, gt_path=str(gt_path)))
+        write_report(report, eval_dir / f"{kind}.report.json")
+        p = report["planning"]
+        d = report.get("detection")
+        table.add_row(kind, *(f"{p['L2'][k]:.3f}" for k in ("1s", "2s", "3s", "avg")),
+                      f"{100 * p['collision']['avg']:.2f}", f"{d['mAP']:.3f}" if d else "-",
+                      f"{d['NDS']:.3f}" if d else "-")
+    return table

@@ -150,17 +150,10 @@ def _arrow_boxes(raw: bytes, max_boxes: int) -> Predictions | None:
         return None
     # Split at every "{": a piece holding a "}" starts with an innermost object's body.
     pieces = raw.split(b"{")
-    skel, bodies = [pieces[0]], []
-    for piece in pieces[1:]:
-        j = piece.find(b"}")
-        if j < 0:
-            skel.append(b"{" + piece)
-        else:
-            bodies.append(piece[: j + 1])
-            skel.append(b"0" + piece[j + 1:])
-    boxes = [m for m in bodies if b'"detection_name"' in m]
+    parts = [p.partition(b"}") for p in pieces[1:]]
+    boxes = [h for h, sep, _ in parts if sep and b'"detection_name"' in h]
     try:
-        skeleton = orjson.loads(b"".join(skel))
+        skeleton = orjson.loads(pieces[0] + b"".join([b"0" + t if sep else b"{" + h for h, sep, t in parts]))
         results = skeleton["results"]
         if not isinstance(results, dict) or not all(isinstance(v, list) for v in results.values()):
             return None
@@ -168,7 +161,9 @@ def _arrow_boxes(raw: bytes, max_boxes: int) -> Predictions | None:
         if sum(counts) != len(boxes) or (counts and max(counts) > max_boxes):
             return None
         opts = pajson.ParseOptions(explicit_schema=_BOX_SCHEMA, unexpected_field_behavior="ignore")
-        table = pajson.read_json(pa.BufferReader(b"{" + b"\n{".join(boxes)), parse_options=opts) if boxes else \
+        ndjson = b"{" + b"}\n{".join(boxes) + b"}"
+        table = pajson.read_json(pa.BufferReader(ndjson), read_options=pajson.ReadOptions(block_size=8 << 20),
+                                 parse_options=opts) if boxes else \
             _BOX_SCHEMA.empty_table()
     except (orjson.JSONDecodeError, pa.ArrowInvalid, KeyError, TypeError):
         return None
