@@ -78,11 +78,18 @@ def evaluate(
     csv: Annotated[Path | None, typer.Option(help="Write per-sample values here (parquet and CSV).")] = None,
     closed_loop: Annotated[Path | None, typer.Option(
         help="Bench2Drive merged results JSON, or a directory of per-route JSONs (closed loop).")] = None,
+    routes: Annotated[Path | None, typer.Option(
+        help="Routes XML (closed loop): its route count is the DS / SR denominator (220 without it).")] = None,
+    metric_dir: Annotated[Path | None, typer.Option(
+        help="Folder of <save_name>/metric_info.json for comfortness (closed loop).")] = None,
+    comfort: Annotated[str, typer.Option(help="official (the script's quirks) or corrected.")] = "official",
+    denominator: Annotated[int | None, typer.Option(help="Override the DS / SR denominator.", min=1)] = None,
+    dedupe: Annotated[str, typer.Option(help="error (default) or last: what a duplicated route_id does.")] = "error",
     out_path: Annotated[Path | None, typer.Option("--out", help="Write the report JSON here.")] = None,
 ) -> None:
     if closed_loop is not None:
-        print_error("closed-loop scoring (Bench2Drive) is not built yet in this hipad-data version")
-        raise typer.Exit(2)
+        _closed_loop(closed_loop, routes, metric_dir, comfort, denominator, dedupe, csv, out_path)
+        return
     if pred is None or cache is None:
         print_error("give --pred and --cache (open loop), or --closed-loop (Bench2Drive results); see --help")
         raise typer.Exit(2)
@@ -113,6 +120,49 @@ def evaluate(
         df = pd.DataFrame(per_sample)
         df.to_parquet(csv / "planning_per_sample.parquet", index=False)
         df.to_csv(csv / "planning_per_sample.csv", index=False)
+
+
+def _closed_loop(results: Path, routes: Path | None, metric_dir: Path | None, comfort: str, denominator: int | None,
+                 dedupe: str, csv: Path | None, out_path: Path | None) -> None:
+    from hipad_data.metrics.closed_loop import ClosedLoopConfig, load_records, load_routes, score_closed_loop
+
+    if comfort not in ("official", "corrected"):
+        raise typer.BadParameter("choose official or corrected", param_hint="--comfort")
+    if dedupe not in ("error", "last"):
+        raise typer.BadParameter("choose error or last", param_hint="--dedupe")
+    records, notes = load_records(results, dedupe)
+    route_info = load_routes(routes) if routes else None
+    cfg = ClosedLoopConfig(denominator=denominator, comfort_mode=comfort,
+                           metric_dir=str(metric_dir) if metric_dir else None)
+    report, per_route = score_closed_loop(records, route_info, cfg)
+    cl = report["closed_loop"]
+    cl["notes"] = notes + cl["notes"]
+    t = Table(title=f"Bench2Drive closed loop: {cl['n_routes']} of {cl['n_expected']} routes")
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+
+    def fmt(v: Any) -> str:
+        return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.2f}"
+
+    for key, label in (("driving_score", "Driving Score"), ("success_rate", "Success Rate (%)"),
+                       ("efficiency", "Efficiency"), ("comfortness", f"Comfortness ({cl['comfort_mode']})")):
+        t.add_row(label, fmt(cl[key]))
+    for k, v in cl["abilities"].items():
+        t.add_row(f"ability {k}" + (" (lower bound)" if k == "Traffic_Signs" and "lower" in cl["traffic_signs"]
+                                    else ""), fmt(v))
+    out.print(t)
+    for note in cl["notes"]:
+        out.print(f"note: {note}", markup=False)
+    if out_path is not None:
+        write_report(report, out_path)
+        out.print(f"report written to {out_path}", markup=False)
+    if csv is not None:
+        import pandas as pd
+
+        csv.mkdir(parents=True, exist_ok=True)
+        df = pd.DataFrame(per_route)
+        df.to_parquet(csv / "closed_loop_per_route.parquet", index=False)
+        df.to_csv(csv / "closed_loop_per_route.csv", index=False)
 
 
 def main() -> None:

@@ -1,0 +1,147 @@
+"""Reading Bench2Drive / CARLA leaderboard result files and route files, with clear errors."""
+
+from __future__ import annotations
+
+import json
+import re
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hipad_data.errors import HipadInputError
+
+INFRACTION_KEYS = ("collisions_layout", "collisions_pedestrian", "collisions_vehicle", "red_light", "stop_infraction",
+                   "outside_route_lanes", "min_speed_infractions", "yield_emergency_vehicle_infractions",
+                   "scenario_timeouts", "route_dev", "vehicle_blocked", "route_timeout")
+RECORD_KEYS = ("route_id", "status", "infractions", "scores")
+STATUSES = ("Perfect", "Completed", "Failed")
+_ROUTE_NUMBER = re.compile(r"RouteScenario_(\d+)")
+#: Data-folder scenario names that differ from the route XML's (reference/bench2drive.md).
+SCENARIO_ALIASES = {"TJunction": "T_Junction", "LaneChange": "SequentialLaneChange"}
+
+
+@dataclass(frozen=True)
+class RouteInfo:
+    route_id: str  # the XML id, e.g. "1711"
+    town: str
+    scenario_type: str
+    n_waypoints: int
+    junction_waypoint: int | None  # index of the first waypoint in a junction, when the file says so
+
+
+def route_number(route_id: str) -> str:
+    """'RouteScenario_1711_rep0' -> '1711' (the routes file's id)."""
+    m = _ROUTE_NUMBER.search(route_id)
+    return m.group(1) if m else route_id
+
+
+def scenario_type_from_name(name: str) -> str:
+    """'SignalizedJunctionRightTurn_1' -> 'SignalizedJunctionRightTurn', normalised to the route XML's names."""
+    base = re.sub(r"_\d+$", "", name)
+    return SCENARIO_ALIASES.get(base, base)
+
+
+def _load_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except OSError as e:
+        raise HipadInputError(f"cannot read ({e.strerror})", file=str(path)) from e
+    except json.JSONDecodeError as e:
+        raise HipadInputError(f"invalid JSON ({e.msg} at line {e.lineno}); the file may be truncated",
+                              file=str(path)) from e
+
+
+def _records_of(path: Path) -> list[dict[str, Any]]:
+    doc = _load_json(path)
+    try:
+        records = doc["_checkpoint"]["records"]
+    except (KeyError, TypeError):
+        raise HipadInputError("not a leaderboard results file (no _checkpoint.records)", file=str(path),
+                              field="_checkpoint.records") from None
+    if not isinstance(records, list):
+        raise HipadInputError("expected a list", file=str(path), field="_checkpoint.records")
+    for i, r in enumerate(records):
+        rid = r.get("route_id", f"#{i}") if isinstance(r, dict) else f"#{i}"
+        if not isinstance(r, dict):
+            raise HipadInputError("expected an object", file=str(path), record=str(rid), field="record")
+        for key in RECORD_KEYS:
+            if key not in r:
+                raise HipadInputError("missing key", file=str(path), record=str(rid), field=key)
+        if not str(r["status"]).startswith(STATUSES):
+            raise HipadInputError(f"unknown status {r['status']!r} (expected Perfect, Completed or Failed - ...)",
+                                  file=str(path), record=str(rid), field="status")
+        inf = r["infractions"]
+        if not isinstance(inf, dict):
+            raise HipadInputError("expected an object of lists", file=str(path), record=str(rid),
+                                  field="infractions")
+        for key, value in inf.items():
+            if not isinstance(value, list):
+                raise HipadInputError("expected a list of messages", file=str(path), record=str(rid),
+                                      field=f"infractions.{key}")
+        for key in ("score_route", "score_penalty", "score_composed"):
+            if not isinstance(r["scores"].get(key), int | float):
+                raise HipadInputError("missing or not a number", file=str(path), record=str(rid),
+                                      field=f"scores.{key}")
+        r["_file"] = str(path)
+    return records
+
+
+def load_records(results: str | Path, dedupe: str = "error") -> tuple[list[dict[str, Any]], list[str]]:
+    """Records of a merged results JSON, or of every JSON in a directory (merged like the official merge tool:
+    the records of all files, in file-name order). Duplicated route ids are an error unless ``dedupe`` is
+    ``last`` (the last record wins). Returns the records and notes."""
+    path = Path(results)
+    notes: list[str] = []
+    if path.is_dir():
+        files = sorted(p for p in path.glob("*.json"))
+        if not files:
+            raise HipadInputError("no *.json result files in this directory", file=str(path))
+        records = [r for f in files for r in _records_of(f)]
+        notes.append(f"merged {len(records)} records from {len(files)} files in {path}")
+    else:
+        records = _records_of(path)
+    seen: dict[str, int] = {}
+    out: list[dict[str, Any]] = []
+    for r in records:
+        rid = str(r["route_id"])
+        if rid in seen:
+            if dedupe != "last":
+                raise HipadInputError("duplicated route_id (use --dedupe last to keep the last record)",
+                                      file=r["_file"], record=rid, field="route_id")
+            out[seen[rid]] = r
+            notes.append(f"duplicate {rid}: kept the last record")
+        else:
+            seen[rid] = len(out)
+            out.append(r)
+    return out, notes
+
+
+def load_routes(path: str | Path) -> dict[str, RouteInfo]:
+    """Routes of a leaderboard routes XML: id, town, scenario type, waypoint count, first junction waypoint."""
+    p = Path(path)
+    try:
+        root = ET.parse(p).getroot()
+    except (OSError, ET.ParseError) as e:
+        raise HipadInputError(f"unreadable routes XML ({e})", file=str(p)) from e
+    routes = {}
+    for r in root.iter("route"):
+        rid = r.get("id")
+        if rid is None:
+            raise HipadInputError("a route without an id", file=str(p), field="route.id")
+        scen = r.find("scenarios/scenario")
+        stype = scen.get("type") if scen is not None else None
+        if stype is None and scen is not None and scen.get("name"):
+            stype = scenario_type_from_name(str(scen.get("name")))
+        positions = r.findall("waypoints/position")
+        junction = None
+        for i, pos in enumerate(positions):
+            flag = pos.get("in_junction", pos.get("junction", pos.get("is_junction")))
+            if flag is not None and flag.lower() in ("1", "true", "yes"):
+                junction = i
+                break
+        routes[rid] = RouteInfo(rid, r.get("town", ""), SCENARIO_ALIASES.get(stype or "", stype or ""),
+                                len(positions), junction)
+    if not routes:
+        raise HipadInputError("no <route> elements", file=str(p))
+    return routes
