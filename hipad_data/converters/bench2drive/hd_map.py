@@ -1,0 +1,60 @@
+"""Bench2Drive ``TownXX_HD_map.npz`` -> map elements in the right-handed world, via the restricted unpickler.
+
+The file's ``arr`` is a dict road_id -> lane_id -> [lane line {Points: [((x, y, z), (roll, pitch, yaw)[,
+in_junction]), ...], Type: Broken | Solid | SolidSolid | Other | NONE | Center, Color, Topology, ...}], plus
+'Trigger_Volumes': [{Points: (N, 3), Type: StopSign | TrafficLight, ParentActor_Location}]. CARLA's world is
+left-handed: y flips sign.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hipad_data._arrays import strings
+from hipad_data.clip import MapElements
+from hipad_data.converters.bench2drive.restricted_pickle import restricted_load_npz
+from hipad_data.errors import HipadInputError
+
+LH_TO_RH = np.array([1.0, -1.0, 1.0])
+
+
+def read_hd_map(path: str | Path) -> MapElements:
+    p = Path(path)
+    data = restricted_load_npz(p)
+    if "arr" not in data:
+        raise HipadInputError("no 'arr' in the HD-map archive", file=str(p), field="arr")
+    arr = data["arr"]
+    doc: Any = arr.item() if isinstance(arr, np.ndarray) and arr.shape == () else arr
+    if not isinstance(doc, dict):
+        raise HipadInputError("expected a dict road_id -> lane_id -> lane lines", file=str(p), field="arr")
+    ids, kinds, subtypes, polys, pts = [], [], [], [], []
+    try:
+        for road_id, lanes in doc.items():
+            if road_id == "Trigger_Volumes":
+                continue
+            for lane_id, lines in lanes.items():
+                for i, line in enumerate(lines):
+                    xyz = np.array([pt[0] for pt in line["Points"]], np.float64).reshape(-1, 3) * LH_TO_RH
+                    if len(xyz) < 2:
+                        continue
+                    ids.append(f"road{road_id}_lane{lane_id}_{i}")
+                    kinds.append("lane_line")
+                    subtypes.append(str(line.get("Type", "")))
+                    polys.append(False)
+                    pts.append(xyz)
+        for i, tv in enumerate(doc.get("Trigger_Volumes", [])):
+            xyz = np.asarray(tv["Points"], np.float64).reshape(-1, 3) * LH_TO_RH
+            ids.append(f"trigger{i}")
+            kinds.append("stop_sign_trigger" if tv.get("Type") == "StopSign" else "traffic_light_trigger")
+            subtypes.append(str(tv.get("Type", "")))
+            polys.append(True)
+            pts.append(xyz)
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise HipadInputError(f"malformed HD map ({e!r})", file=str(p), field="arr") from e
+    lens = np.array([len(x) for x in pts], np.int64)
+    return MapElements(strings(ids), strings(kinds), strings(subtypes), np.array(polys, bool),
+                       np.concatenate([[0], np.cumsum(lens)]).astype(np.int64),
+                       np.concatenate(pts) if pts else np.zeros((0, 3)))
