@@ -45,3 +45,51 @@ def stp3_mean(values: list[list[float]], horizon_steps: int) -> float:
     """Mean over samples of each step, then the mean of steps 1..n."""
     per_step = [sum(v[j] for v in values) / len(values) for j in range(horizon_steps)]
     return sum(per_step) / horizon_steps
+
+
+def _grid_pts(corners: list[tuple[float, float]], res: float) -> list[list[int]]:
+    """(forward, left) corners -> [col, row] grid points, round((c + 50) / res), columns to the right."""
+    return [[int(round((-left + 50) / res)), int(round((fwd + 50) / res))] for fwd, left in corners]
+
+
+def _corners(cx: float, cy: float, length: float, width: float, yaw: float) -> list[tuple[float, float]]:
+    return list(rect(cx, cy, length, width, yaw).exterior.coords)[:4]
+
+
+def raster_collisions(traj: list[tuple[float, float]], boxes_per_step: list[list[tuple[float, ...]]], res: float,
+                      rotated: bool) -> list[bool]:
+    """Whole-grid rasterisation per step (no window), written from the reference document."""
+    import cv2
+    import numpy as np
+    from shapely.geometry import Point
+
+    n = int(round(100 / res))
+    out = []
+    lo = -50 + res / 2
+    ego = Polygon([((-4.084 / 2 + 0.5 - lo) / res, (-1.85 / 2 - lo) / res), ((4.084 / 2 + 0.5 - lo) / res,
+                   (-1.85 / 2 - lo) / res), ((4.084 / 2 + 0.5 - lo) / res, (1.85 / 2 - lo) / res),
+                   ((-4.084 / 2 + 0.5 - lo) / res, (1.85 / 2 - lo) / res)])
+    footprint = [(r, c) for r in range(n) for c in range(n) if 90 <= r <= 110 and 90 <= c <= 110
+                 and ego.covers(Point(r, c))] if not rotated else []
+    prev = (0.0, 0.0)
+    for k, p in enumerate(traj):
+        grid = np.zeros((n, n), np.uint8)
+        for b in boxes_per_step[k]:
+            cv2.fillPoly(grid, [np.array(_grid_pts(_corners(*b), res), np.int32)], 1)
+        if rotated:
+            d = (p[0] - prev[0], p[1] - prev[1])
+            yaw = 0.0 if math.hypot(*d) < 1.0 else math.atan2(d[1], d[0])
+            shift = 0.5 + 0.985793
+            mask = np.zeros((n, n), np.uint8)
+            cv2.fillPoly(mask, [np.array(_grid_pts(_corners(p[0] + shift * math.cos(yaw), p[1] + shift * math.sin(yaw),
+                                                            4.084, 1.85, yaw), res), np.int32)], 1)
+            out.append(bool((grid & mask).any()))
+        else:
+            hit = False
+            for r, c in footprint:
+                rr = min(max(int(r + p[0] / res), 0), n - 1)
+                cc = min(max(int(c + (-p[1]) / res), 0), n - 1)
+                hit |= bool(grid[rr, cc])
+            out.append(hit)
+        prev = p
+    return out

@@ -214,3 +214,22 @@ def test_bad_predictions_one_line_exit_2(nuscenes_cache, eval_setup) -> None:  #
     ok = _bad(tmp, {k: v for k, v in doc.items() if k != tok}, "allow.json")
     r = _run("--pred", str(ok), "--cache", str(nuscenes_cache.root), "--allow-missing")
     assert r.exit_code == 0, r.output
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 100_000), rotated=st.booleans())
+def test_raster_collisions_match_whole_grid_reference(seed: int, rotated: bool) -> None:
+    from reference_planning import raster_collisions as ref_raster
+
+    rng = np.random.default_rng(seed)
+    traj = np.cumsum(rng.normal([2.0, 0.0], [1.0, 0.5], (2, 6, 2)), axis=1)
+    n = 24
+    sample, step = rng.integers(0, 2, n), rng.integers(0, 6, n)
+    center = traj[sample, step] + rng.normal(0, 2.5, (n, 2))
+    length, width, yaw = rng.uniform(0.5, 6, n), rng.uniform(0.4, 3, n), rng.uniform(-3.2, 3.2, n)
+    res = 0.1 if rotated else 0.5
+    got = raster_collisions(traj, StepBoxes(sample, step, center, length, width, yaw), Raster(res), rotated=rotated)
+    for s in range(2):
+        per_step = [[(*center[i], length[i], width[i], yaw[i]) for i in range(n) if sample[i] == s and step[i] == j]
+                    for j in range(6)]
+        assert got[s].tolist() == ref_raster([tuple(p) for p in traj[s]], per_step, res, rotated)

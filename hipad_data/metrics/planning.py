@@ -177,9 +177,10 @@ def raster_collisions(traj: F64, boxes: StepBoxes, raster: Raster, *, rotated: b
 
     Unrotated (uniad / stp3): the 32-cell box shifted by the waypoint / res, truncated to integers, clipped to the
     grid. Rotated (bevplanner): the box polygon rasterised at each step with its heading. ``full[s, t]`` marks
-    steps whose grid is fully occupied (past the scene's end, uniad). Obstacles are rasterised into a small
-    window around the footprint only: ``fillPoly`` fills by scanline, so a window equals the crop of the whole
-    grid (polylines may differ by a pixel where the window clips them).
+    steps whose grid is fully occupied (past the scene's end, uniad). Only the obstacles whose bounding box meets
+    the footprint's are drawn, into a window that holds all of them whole: ``fillPoly`` and ``line`` clip at the
+    canvas border, so a window that cut a shape would change its pixels (the test against a whole-grid
+    reference checks this).
     """
     import cv2
 
@@ -190,17 +191,24 @@ def raster_collisions(traj: F64, boxes: StepBoxes, raster: Raster, *, rotated: b
     order = np.lexsort((boxes.step, boxes.sample))
     keys = boxes.sample[order] * t_count + boxes.step[order]
     corners = raster.cells(_corners(boxes.center, boxes.length, boxes.width, boxes.yaw))[order]
+    c_lo, c_hi = corners.min(axis=1), corners.max(axis=1)  # (N, 2) as (col, row)
     shift = EGO_FORWARD_SHIFT_M + (BEVPLANNER_EXTRA_SHIFT_M if rotated else 0.0)
     prev = np.concatenate([np.zeros_like(traj[:, :1]), traj[:, :-1]], axis=1)
     disp = traj - prev
+    segs: list[NDArray[np.int32]] = []
+    if lines:
+        for sample_lines in lines:
+            cells = [raster.cells(pl) for pl in sample_lines if len(pl) > 1]
+            segs.append(np.concatenate([np.stack([c[:-1], c[1:]], 1) for c in cells]) if cells
+                        else np.zeros((0, 2, 2), np.int32))
     for s in range(s_count):
         for t in range(t_count):
             if full is not None and full[s, t]:
                 out[s, t] = True
                 continue
             lo, hi = np.searchsorted(keys, [s * t_count + t, s * t_count + t + 1])
-            sample_lines = lines[s] if lines else []
-            if lo == hi and not sample_lines:
+            sample_segs = segs[s] if segs else np.zeros((0, 2, 2), np.int32)
+            if lo == hi and not len(sample_segs):
                 continue
             if rotated:
                 d = disp[s, t]
@@ -208,29 +216,39 @@ def raster_collisions(traj: F64, boxes: StepBoxes, raster: Raster, *, rotated: b
                 centre = traj[s, t] + shift * np.array([np.cos(yaw), np.sin(yaw)])
                 ego_poly = raster.cells(_corners(centre, np.array(EGO_LENGTH_M), np.array(EGO_WIDTH_M),
                                                  np.array(yaw)))
-                c_min, r_min = ego_poly.min(axis=0) - 2
-                c_max, r_max = ego_poly.max(axis=0) + 2
+                f_lo, f_hi = ego_poly.min(axis=0), ego_poly.max(axis=0)
             else:
                 fwd, right = traj[s, t, 0], -traj[s, t, 1]
                 r = np.clip((foot[:, 0] + fwd / raster.res).astype(np.int32), 0, n - 1)
                 c = np.clip((foot[:, 1] + right / raster.res).astype(np.int32), 0, n - 1)
-                r_min, r_max, c_min, c_max = r.min(), r.max(), c.min(), c.max()
-            r_min, c_min = max(int(r_min), 0), max(int(c_min), 0)
-            r_max, c_max = min(int(r_max), n - 1), min(int(c_max), n - 1)
-            if r_max < r_min or c_max < c_min:
+                f_lo, f_hi = np.array([c.min(), r.min()]), np.array([c.max(), r.max()])
+            sel = lo + np.nonzero(np.all(c_lo[lo:hi] <= f_hi, axis=1) & np.all(c_hi[lo:hi] >= f_lo, axis=1))[0]
+            if len(sample_segs):
+                s_lo, s_hi = sample_segs.min(axis=1), sample_segs.max(axis=1)
+                seg_sel = sample_segs[np.all(s_lo <= f_hi, axis=1) & np.all(s_hi >= f_lo, axis=1)]
+            else:
+                seg_sel = sample_segs
+            if not len(sel) and not len(seg_sel):
                 continue
-            origin = np.array([c_min, r_min], np.int32)
-            grid = np.zeros((r_max - r_min + 1, c_max - c_min + 1), np.uint8)
-            if hi > lo:
-                cv2.fillPoly(grid, list(corners[lo:hi] - origin), 1)
-            for pl in sample_lines:
-                cv2.polylines(grid, [raster.cells(pl) - origin], False, 1, 1)
+            w_lo = np.minimum.reduce([f_lo, *([c_lo[sel].min(axis=0)] if len(sel) else []),
+                                      *([seg_sel.min(axis=(0, 1))] if len(seg_sel) else [])])
+            w_hi = np.maximum.reduce([f_hi, *([c_hi[sel].max(axis=0)] if len(sel) else []),
+                                      *([seg_sel.max(axis=(0, 1))] if len(seg_sel) else [])])
+            w_lo, w_hi = np.maximum(w_lo, 0), np.minimum(w_hi, n - 1)
+            if np.any(w_hi < w_lo):
+                continue
+            origin = w_lo.astype(np.int32)
+            grid = np.zeros((int(w_hi[1] - w_lo[1]) + 1, int(w_hi[0] - w_lo[0]) + 1), np.uint8)
+            if len(sel):
+                cv2.fillPoly(grid, list(corners[sel] - origin), 1)
+            for a, b in seg_sel - origin:
+                cv2.line(grid, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), 1, 1)
             if rotated:
                 ego = np.zeros_like(grid)
                 cv2.fillPoly(ego, [ego_poly - origin], 1)
                 out[s, t] = bool((grid & ego).any())
             else:
-                out[s, t] = bool(grid[r - r_min, c - c_min].any())
+                out[s, t] = bool(grid[r - origin[1], c - origin[0]].any())
     return out
 
 
