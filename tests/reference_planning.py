@@ -49,7 +49,7 @@ def stp3_mean(values: list[list[float]], horizon_steps: int) -> float:
 
 def _grid_pts(corners: list[tuple[float, float]], res: float) -> list[list[int]]:
     """(forward, left) corners -> [col, row] grid points, round((c + 50) / res), columns to the right."""
-    return [[int(round((-left + 50) / res)), int(round((fwd + 50) / res))] for fwd, left in corners]
+    return [[round((-left + 50) / res), round((fwd + 50) / res)] for fwd, left in corners]
 
 
 def _corners(cx: float, cy: float, length: float, width: float, yaw: float) -> list[tuple[float, float]]:
@@ -63,7 +63,7 @@ def raster_collisions(traj: list[tuple[float, float]], boxes_per_step: list[list
     import numpy as np
     from shapely.geometry import Point
 
-    n = int(round(100 / res))
+    n = round(100 / res)
     out = []
     lo = -50 + res / 2
     ego = Polygon([((-4.084 / 2 + 0.5 - lo) / res, (-1.85 / 2 - lo) / res), ((4.084 / 2 + 0.5 - lo) / res,
