@@ -222,7 +222,7 @@ def evaluate_detection(gt: DetBoxes, pred: DetBoxes, n_samples: int, cfg: Detect
             label_aps[name][th] = calc_ap(md, cfg.min_recall, cfg.min_precision)
             if th == cfg.dist_th_tp:
                 tp_md = md
-        assert_md = tp_md if tp_md is not None else MetricData.no_predictions()
-        label_tp[name] = {m: (np.nan if m in UNDEFINED_TP.get(name, ()) else calc_tp(assert_md, cfg.min_recall, m))
+        tp_data = tp_md if tp_md is not None else MetricData.no_predictions()
+        label_tp[name] = {m: (np.nan if m in UNDEFINED_TP.get(name, ()) else calc_tp(tp_data, cfg.min_recall, m))
                           for m in TP_METRICS}
     return DetectionResult(label_aps, label_tp, cfg)
