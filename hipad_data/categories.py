@@ -41,3 +41,36 @@ NUSCENES_TO_UNIFIED: dict[str, str] = {
     "vehicle.trailer": "trailer",
     "vehicle.truck": "truck",
 }
+
+#: Bench2Drive (CARLA) blueprint -> unified class. Vehicles not listed are cars; walkers are pedestrians.
+BENCH2DRIVE_VEHICLES: dict[str, str] = {
+    "vehicle.bh.crossbike": "bicycle", "vehicle.diamondback.century": "bicycle", "vehicle.gazelle.omafiets": "bicycle",
+    "vehicle.harley-davidson.low_rider": "motorcycle", "vehicle.kawasaki.ninja": "motorcycle",
+    "vehicle.vespa.zx125": "motorcycle", "vehicle.yamaha.yzf": "motorcycle",
+    "vehicle.carlamotors.carlacola": "truck", "vehicle.carlamotors.european_hgv": "truck",
+    "vehicle.carlamotors.firetruck": "truck", "vehicle.tesla.cybertruck": "truck",
+    "vehicle.mitsubishi.fusorosa": "bus",
+}
+
+
+def bench2drive_category(box_class: str, type_id: str) -> str:
+    """The unified class of a Bench2Drive box from its ``class`` and ``type_id``."""
+    if box_class == "vehicle":
+        if type_id.startswith("vehicle."):
+            return BENCH2DRIVE_VEHICLES.get(type_id, "car")
+        lowered = type_id.lower()  # static vehicles are mesh props: /Game/Carla/Static/Car/...
+        for key, cls in (("bicycle", "bicycle"), ("motorcycle", "motorcycle"), ("truck", "truck"), ("bus", "bus")):
+            if key in lowered:
+                return cls
+        return "car"
+    if box_class == "walker":
+        return "pedestrian"
+    if box_class == "traffic_light":
+        return "traffic_light"
+    if box_class == "traffic_sign":
+        return "traffic_sign"
+    if "cone" in type_id:
+        return "traffic_cone"
+    if "warning" in type_id or "barrier" in type_id or "construction" in type_id:
+        return "barrier"
+    return IGNORE

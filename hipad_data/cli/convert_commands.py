@@ -62,3 +62,26 @@ def nuscenes(
         err.print("no scene matches the selection", markup=False)
         raise typer.Exit(2)
     run_and_report(convert_scene, units, out_dir, workers, overwrite, keep_going, executor)
+
+
+@app.command("bench2drive")
+@handle_errors
+def bench2drive(
+    root: Annotated[Path, typer.Option(help="Folder of Bench2Drive clip folders (base, mini or your own).")],
+    out_dir: OutOpt,
+    maps: Annotated[Path | None, typer.Option(help="Folder with Town<NN>_HD_map.npz files.")] = None,
+    clips: Annotated[str, typer.Option(help="Glob on the clip folder names.")] = "*",
+    map_margin: Annotated[float, typer.Option(help="Keep map elements near the driven area (m).")] = 60.0,
+    workers: WorkersOpt = 1,
+    overwrite: OverwriteOpt = False,
+    keep_going: KeepGoingOpt = False,
+    executor: ExecutorOpt = "process",
+) -> None:
+    """Bench2Drive clips -> one clip each, a keyframe per 10 Hz frame, in the right-handed world."""
+    from hipad_data.converters.bench2drive.convert import convert_clip, list_units
+
+    units = list_units(root, clips, maps, map_margin)
+    if not units:
+        err.print("no clip folder (with anno/) matches", markup=False)
+        raise typer.Exit(2)
+    run_and_report(convert_clip, units, out_dir, workers, overwrite, keep_going, executor)

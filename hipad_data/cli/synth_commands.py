@@ -38,3 +38,20 @@ def nuscenes(
     kinds = Counter(s.kind for s in specs)
     out.print(f"wrote {len(specs)} scenes ({', '.join(f'{n} {k}' for k, n in kinds.items())}) to {out_dir}",
               markup=False)
+
+
+@app.command("bench2drive")
+@handle_errors
+def bench2drive(
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the clip folders.")],
+    maps: Annotated[Path | None, typer.Option(help="Folder for the HD maps (default: <out>/maps).")] = None,
+    clips: Annotated[int, typer.Option(help="Number of clips (at most 3).", min=1, max=3)] = 3,
+    frames: Annotated[int, typer.Option(help="Frames per clip (10 Hz).", min=10)] = 30,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    images: Annotated[bool, typer.Option("--images/--no-images", help="Render the camera JPEGs.")] = True,
+) -> None:
+    """Synthetic Bench2Drive clips in the real layout: anno/*.json.gz, camera JPEGs, HD-map .npz."""
+    from hipad_data.testing.bench2drive import generate
+
+    specs = generate(out_dir, maps or out_dir / "maps", n_frames=frames, seed=seed, images=images, n_clips=clips)
+    out.print(f"wrote {len(specs)} clips ({', '.join(s.folder for s in specs)}) to {out_dir}", markup=False)

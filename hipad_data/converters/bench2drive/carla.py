@@ -1,0 +1,43 @@
+"""CARLA conventions: Unreal transforms in a left-handed world, and their right-handed equivalents.
+
+CARLA's world is left-handed (x forward, y right, z up); rotations are (pitch, roll, yaw) in degrees and a
+``Transform.get_matrix()`` maps actor coordinates (x forward, y right, z up) to the world. Mirroring y
+(``S = diag(1, -1, 1)``) on both sides, ``S M S``, gives the same transform between right-handed frames
+(x forward, y left, z up): yaw changes sign. Camera images use the optical frame (x right, y down, z forward).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+MIRROR = np.diag([1.0, -1.0, 1.0, 1.0])
+#: Right-handed camera body (x forward, y left, z up) from the optical frame (x right, y down, z forward).
+BODY_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0],
+                              [0.0, 0.0, 0.0, 1.0]])
+
+
+def ue_matrix(location: F64 | list[float], rotation_deg: F64 | list[float]) -> F64:
+    """CARLA ``Transform(location, Rotation(pitch, roll, yaw)).get_matrix()`` (left-handed world)."""
+    x, y, z = (float(v) for v in location)
+    pitch, roll, yaw = (np.deg2rad(float(v)) for v in rotation_deg)
+    cy, sy, cr, sr, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    return np.array([[cp * cy, cy * sp * sr - sy * cr, -cy * sp * cr - sy * sr, x],
+                     [sy * cp, sy * sp * sr + cy * cr, -sy * sp * cr + cy * sr, y],
+                     [sp, -cp * sr, cp * cr, z],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+def to_right_handed(m_lh: F64) -> F64:
+    """A rigid transform between left-handed frames -> the same transform between the mirrored frames."""
+    return np.asarray(MIRROR @ np.asarray(m_lh, dtype=np.float64) @ MIRROR)
+
+
+def point_to_right_handed(p: F64) -> F64:
+    return np.asarray(np.asarray(p, dtype=np.float64) * np.array([1.0, -1.0, 1.0]))
+
+
+def compass_to_yaw(theta: F64 | float) -> F64:
+    """CARLA compass (north = 0, clockwise) -> right-handed yaw (from +x, counter-clockwise): pi/2 - theta."""
+    return np.asarray(np.pi / 2 - np.asarray(theta, dtype=np.float64))

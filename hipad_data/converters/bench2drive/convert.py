@@ -1,0 +1,307 @@
+"""Bench2Drive clip folders -> clips: one keyframe per 10 Hz frame, in the right-handed world.
+
+A clip is ``<Scenario>_Town<NN>_Route<id>_Weather<id>/`` with ``anno/%05d.json.gz`` (and camera folders). Per
+frame: the ego pose from the ego box's ``world2ego`` (else x / y / compass theta), boxes (``center`` and
+``extent`` x 2; static vehicles' orientation from ``world2vehicle``, since their location / rotation are wrong),
+walker velocities differentiated from positions (the source's are 0), traffic lights with their state and
+``affects_ego``, stop signs, near / far commands with their target points, and the cameras. A NaN theta or a
+None speed is repaired from the neighbouring frames and flagged (``theta_repaired``, ``speed_repaired``).
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import json
+import re
+import zlib
+from dataclasses import dataclass
+from fnmatch import fnmatch
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import orjson
+from numpy.typing import NDArray
+
+from hipad_data._arrays import strings
+from hipad_data.categories import bench2drive_category
+from hipad_data.clip import Agents, CameraRig, Clip, EgoTrack, Keyframes, MapElements, Provenance
+from hipad_data.converters.bench2drive.carla import (
+    BODY_FROM_OPTICAL,
+    compass_to_yaw,
+    point_to_right_handed,
+    to_right_handed,
+    ue_matrix,
+)
+from hipad_data.converters.bench2drive.hd_map import read_hd_map
+from hipad_data.converters.nuscenes.convert import centred_difference
+from hipad_data.errors import HipadInputError
+from hipad_data.geometry import pose_from_matrix, quat_from_matrix, yaw_from_quat
+from hipad_data.version import __version__
+
+FRAME_NS = 100_000_000  # 10 Hz
+FOLDER = re.compile(r"^(?P<scenario>.+)_Town(?P<town>\d+\w*?)_Route(?P<route>\d+)_Weather(?P<weather>\d+)$")
+SCENARIO_ALIASES = {"TJunction": "T_Junction", "LaneChange": "SequentialLaneChange"}
+CAMERAS = ("CAM_FRONT", "CAM_FRONT_LEFT", "CAM_FRONT_RIGHT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT")
+CAMERA_FOLDERS = {c: "rgb_" + c[4:].lower() for c in CAMERAS}
+DEFAULT_MAP_MARGIN_M = 60.0
+
+
+@dataclass(frozen=True)
+class ClipUnit:
+    clip_dir: str
+    root: str
+    map_path: str | None
+    map_margin_m: float
+    clip_id: str
+    fingerprint: str
+
+
+def list_units(root: str | Path, clips: str = "*", maps: str | Path | None = None,
+               map_margin_m: float = DEFAULT_MAP_MARGIN_M) -> list[ClipUnit]:
+    """One unit per clip folder under ``root`` (matched by ``clips``, a glob on the folder name)."""
+    r = Path(root)
+    if not r.is_dir():
+        raise HipadInputError("no such folder", file=str(r))
+    units = []
+    for d in sorted(p for p in r.iterdir() if p.is_dir() and (p / "anno").is_dir() and fnmatch(p.name, clips)):
+        m = FOLDER.match(d.name)
+        if m is None:
+            raise HipadInputError("folder name is not <Scenario>_Town<NN>_Route<id>_Weather<id>", file=str(d))
+        town = f"Town{m['town']}"
+        map_path = Path(maps) / f"{town}_HD_map.npz" if maps else None
+        h = hashlib.blake2b(digest_size=16)
+        h.update(f"{__version__};{map_margin_m}".encode())
+        for f in sorted((d / "anno").glob("*.json.gz")):
+            st = f.stat()
+            h.update(f"{f.name}:{st.st_size}:{st.st_mtime_ns}".encode())
+        if map_path is not None and map_path.is_file():
+            st = map_path.stat()
+            h.update(f"map:{st.st_size}:{st.st_mtime_ns}".encode())
+        units.append(ClipUnit(str(d), str(r), str(map_path) if map_path and map_path.is_file() else None,
+                              map_margin_m, f"b2d-{d.name}", h.hexdigest()))
+    return units
+
+
+def _read_frames(clip_dir: Path) -> list[tuple[int, dict[str, Any]]]:
+    files = sorted((clip_dir / "anno").glob("*.json.gz"))
+    if not files:
+        raise HipadInputError("no anno/*.json.gz frames", file=str(clip_dir / "anno"))
+    out = []
+    for f in files:
+        try:
+            raw = gzip.decompress(f.read_bytes())
+        except (EOFError, OSError, zlib.error) as e:
+            raise HipadInputError(f"truncated or corrupt gzip ({e})", file=str(f)) from e
+        try:
+            frame = orjson.loads(raw)
+        except orjson.JSONDecodeError as e:
+            try:  # the real files are written by Python's json: a NaN theta is the literal NaN
+                frame = json.loads(raw)
+            except ValueError:
+                raise HipadInputError(f"invalid JSON ({e})", file=str(f)) from e
+        try:
+            out.append((int(f.name.split(".")[0]), frame))
+        except ValueError:
+            raise HipadInputError("frame files are numbered %05d.json.gz", file=str(f)) from None
+    return out
+
+
+def _repair(values: list[Any], angle: bool = False) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Replace NaN / None by linear interpolation between the nearest valid neighbours (nearest at the ends)."""
+    v = np.array([np.nan if x is None else float(x) for x in values])
+    bad = ~np.isfinite(v)
+    if bad.all():
+        return np.zeros_like(v), bad
+    idx = np.arange(len(v))
+    good = np.nonzero(~bad)[0]
+    base = np.unwrap(v[good]) if angle else v[good]
+    v[bad] = np.interp(idx[bad], good, base)
+    return v, bad
+
+
+def _box_pose(b: dict[str, Any], file: str, record: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Right-handed centre and rotation quaternion of one box."""
+    try:
+        center = point_to_right_handed(np.asarray(b["center"], np.float64))
+        if b.get("state") == "static" and "world2vehicle" in b:
+            world_from_vehicle = to_right_handed(np.linalg.inv(np.asarray(b["world2vehicle"], np.float64)))
+            return center, quat_from_matrix(world_from_vehicle[:3, :3])
+        m = to_right_handed(ue_matrix([0, 0, 0], b["rotation"]))
+        return center, quat_from_matrix(m[:3, :3])
+    except (KeyError, TypeError, ValueError, np.linalg.LinAlgError) as e:
+        raise HipadInputError(f"malformed box ({e!r})", file=file, record=record, field="center/rotation") from e
+
+
+def convert_clip(u: ClipUnit) -> Clip:
+    clip_dir = Path(u.clip_dir)
+    m = FOLDER.match(clip_dir.name)
+    if m is None:
+        raise HipadInputError("bad clip folder name", file=str(clip_dir))
+    frames = _read_frames(clip_dir)
+    n = len(frames)
+    anno = str(clip_dir / "anno")
+    t_ns = np.array([i for i, _ in frames], np.int64) * FRAME_NS
+    tokens = strings([f"{clip_dir.name}/{i:05d}" for i, _ in frames])
+
+    def get(f: dict[str, Any], key: str, i: int) -> Any:
+        if key not in f:
+            raise HipadInputError("missing field", file=f"{anno}/{frames[i][0]:05d}.json.gz", record=tokens[i],
+                                  field=key)
+        return f[key]
+
+    theta, theta_bad = _repair([get(f, "theta", i) for i, (_, f) in enumerate(frames)], angle=True)
+    speed, speed_bad = _repair([get(f, "speed", i) for i, (_, f) in enumerate(frames)])
+    trans, quat = np.zeros((n, 3)), np.zeros((n, 4))
+    for i, (_, f) in enumerate(frames):
+        boxes = get(f, "bounding_boxes", i)
+        ego = boxes[0] if boxes and boxes[0].get("class") == "ego_vehicle" else None
+        if ego is not None and "world2ego" in ego:
+            world_from_ego = to_right_handed(np.linalg.inv(np.asarray(ego["world2ego"], np.float64)))
+            trans[i], quat[i] = pose_from_matrix(world_from_ego)
+        else:
+            yaw = float(compass_to_yaw(theta[i]))
+            trans[i] = point_to_right_handed(np.array([get(f, "x", i), get(f, "y", i), 0.0], np.float64))
+            quat[i] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+    heading = yaw_from_quat(quat)
+    vel = np.stack([speed * np.cos(heading), speed * np.sin(heading), np.zeros(n)], 1)
+    acc = np.array([point_to_right_handed(np.asarray(f.get("acceleration", [np.nan] * 3), np.float64))
+                    for _, f in frames])
+    yaw_rate = np.array([-np.deg2rad(float(f.get("angular_velocity", [0, 0, np.nan])[2])) for _, f in frames])
+    ego_track = EgoTrack(t_ns, tokens, trans, quat, vel, acc, yaw_rate)
+
+    def target(f: dict[str, Any], key: str) -> list[float]:
+        x, y = f.get(f"x_{key}"), f.get(f"y_{key}")
+        return [np.nan, np.nan] if x is None or y is None else [float(x), -float(y)]
+
+    extra = {
+        "command_near": np.array([int(f.get("command_near", -1)) for _, f in frames], np.int64),
+        "command_far": np.array([int(f.get("command_far", -1)) for _, f in frames], np.int64),
+        "target_near_xy": np.array([target(f, "command_near") for _, f in frames], np.float64),
+        "target_far_xy": np.array([target(f, "command_far") for _, f in frames], np.float64),
+        "speed_mps": speed, "speed_repaired": speed_bad, "theta_repaired": theta_bad,
+        "throttle": np.array([float(f.get("throttle", np.nan)) for _, f in frames]),
+        "steer": np.array([float(f.get("steer", np.nan)) for _, f in frames]),
+        "brake": np.array([float(f.get("brake", np.nan)) for _, f in frames]),
+    }
+    keyframes = Keyframes(t_ns, tokens, trans, quat, extra=extra)
+    agents = _agents(frames, t_ns, tokens, anno)
+    rig = _cameras(frames, clip_dir, Path(u.root), trans, quat, anno)
+    lidar = None
+    lid = frames[0][1].get("sensors", {}).get("LIDAR_TOP", {})
+    if "lidar2ego" in lid:
+        lidar = to_right_handed(np.asarray(lid["lidar2ego"], np.float64))
+    map_elements = _map(u, trans)
+    scenario = SCENARIO_ALIASES.get(m["scenario"], m["scenario"])
+    prov = Provenance("bench2drive", "b2d", clip_dir.name, f"Town{m['town']}", __version__,
+                      attributes={"scenario_type": scenario, "route_id": m["route"], "weather_id": m["weather"],
+                                  "source_scenario": m["scenario"]})
+    return Clip(u.clip_id, prov, keyframes, ego_track, agents, map_elements, rig, lidar)
+
+
+def _agents(frames: list[tuple[int, dict[str, Any]]], t_ns: NDArray[np.int64], tokens: NDArray[np.str_],
+            anno: str) -> Agents:
+    rows: dict[str, list[Any]] = {k: [] for k in ("frame", "track", "token", "cat", "src", "center", "size", "quat",
+                                                  "speed", "class", "lidar", "state", "light", "affects")}
+    for i, (num, f) in enumerate(frames):
+        file = f"{anno}/{num:05d}.json.gz"
+        for b in f.get("bounding_boxes", [])[1:]:
+            if b.get("class") == "ego_vehicle":
+                continue
+            bid = str(b.get("id", ""))
+            center, q = _box_pose(b, file, f"{tokens[i]}/{bid}")
+            ext = np.asarray(b.get("extent", [0, 0, 0]), np.float64) * 2.0
+            rows["frame"].append(i)
+            rows["track"].append(bid)
+            rows["token"].append(f"{tokens[i]}/{bid}")
+            rows["cat"].append(bench2drive_category(str(b.get("class", "")), str(b.get("type_id", ""))))
+            rows["src"].append(str(b.get("type_id", b.get("class", ""))))
+            rows["center"].append(center)
+            rows["size"].append(np.abs(ext))
+            rows["quat"].append(q)
+            rows["speed"].append(b.get("speed"))
+            rows["class"].append(str(b.get("class", "")))
+            rows["lidar"].append(int(b.get("num_points", -1)))
+            rows["state"].append(str(b.get("state", b.get("class", ""))))
+            rows["light"].append(str(b.get("light_state", "")))
+            rows["affects"].append(bool(b.get("affects_ego", False)))
+    m = len(rows["frame"])
+    if m == 0:
+        return Agents.empty()
+    frame = np.array(rows["frame"], np.int32)
+    track = strings(rows["track"])
+    center = np.array(rows["center"])
+    quat = np.array(rows["quat"])
+    yaw = yaw_from_quat(quat)
+    cls = np.array(rows["class"])
+    vel = np.zeros((m, 2))
+    speed = np.array([np.nan if s is None else float(s) for s in rows["speed"]])
+    moving = (cls == "vehicle") & (np.array(rows["state"]) != "static")
+    vel[moving] = (speed[moving] * np.stack([np.cos(yaw[moving]), np.sin(yaw[moving])], 1).T).T
+    # Walkers report speed 0: differentiate their positions by timestamp, per track.
+    for tid in np.unique(track[cls == "walker"]):
+        idx = np.nonzero((track == tid) & (cls == "walker"))[0]
+        if len(idx) < 2:
+            vel[idx] = np.nan
+            continue
+        t = (t_ns[frame[idx]] * 1e-9).astype(np.float64)
+        vel[idx] = centred_difference(center[idx, :2], t)
+    return Agents(
+        frame_index=frame, track_id=track, token=strings(rows["token"]), category=strings(rows["cat"]),
+        source_category=strings(rows["src"]), center_m=center, size_m=np.array(rows["size"]), yaw_rad=yaw,
+        rotation_wxyz=quat, velocity_mps=vel, num_lidar_pts=np.array(rows["lidar"], np.int32),
+        num_radar_pts=np.full(m, -1, np.int32), attribute=strings([""] * m), visibility=strings([""] * m),
+        extra={"state": strings(rows["state"]), "light_state": strings(rows["light"]),
+               "affects_ego": np.array(rows["affects"], bool)})
+
+
+def _cameras(frames: list[tuple[int, dict[str, Any]]], clip_dir: Path, root: Path, trans: NDArray[np.float64],
+             quat: NDArray[np.float64], anno: str) -> CameraRig:
+    sensors = frames[0][1].get("sensors", {})
+    names = [c for c in CAMERAS if c in sensors]
+    n, c = len(frames), len(names)
+    k = np.zeros((c, 3, 3))
+    ego_from_cam = np.zeros((c, 4, 4))
+    size = np.zeros((c, 2), np.int32)
+    for j, name in enumerate(names):
+        s = sensors[name]
+        try:
+            k[j] = np.asarray(s["intrinsic"], np.float64)[:3, :3]
+            # cam2ego maps the Unreal camera body (x forward, y right, z up) into the left-handed ego frame.
+            ego_from_cam[j] = to_right_handed(np.asarray(s["cam2ego"], np.float64)) @ BODY_FROM_OPTICAL
+            size[j] = (int(s.get("image_size_x", 0)), int(s.get("image_size_y", 0)))
+        except (KeyError, TypeError, ValueError) as e:
+            raise HipadInputError(f"malformed camera ({e!r})", file=f"{anno}/{frames[0][0]:05d}.json.gz",
+                                  record=name, field="sensors") from e
+    paths = np.full((n, c), "", dtype=object)
+    valid = np.zeros((n, c), bool)
+    for i, (num, _) in enumerate(frames):
+        for j, name in enumerate(names):
+            p = clip_dir / "camera" / CAMERA_FOLDERS[name] / f"{num:05d}.jpg"
+            if p.is_file():
+                paths[i, j] = str(p.relative_to(root))
+                valid[i, j] = True
+    t = np.repeat((np.array([num for num, _ in frames], np.int64) * FRAME_NS)[:, None], c, axis=1)
+    return CameraRig(strings(names), k, ego_from_cam, size, paths.astype(str).reshape(n, c), t, valid,
+                     np.repeat(trans[:, None], c, axis=1), np.repeat(quat[:, None], c, axis=1))
+
+
+def _map(u: ClipUnit, trans: NDArray[np.float64]) -> MapElements:
+    """The town's HD map, elements kept whole when any point is within the margin of the driven path's box."""
+    if u.map_path is None:
+        return MapElements.empty()
+    full = read_hd_map(u.map_path)
+    if len(full) == 0:
+        return full
+    lo, hi = trans[:, :2].min(axis=0) - u.map_margin_m, trans[:, :2].max(axis=0) + u.map_margin_m
+    inside = np.all((full.points_m[:, :2] >= lo) & (full.points_m[:, :2] <= hi), axis=1)
+    owner = np.repeat(np.arange(len(full)), np.diff(full.point_offsets))
+    keep = np.zeros(len(full), bool)
+    keep[owner[inside]] = True
+    idx = np.nonzero(keep)[0]
+    pts = [full.points(int(e)) for e in idx]
+    lens = np.array([len(p) for p in pts], np.int64)
+    return MapElements(full.element_id[idx], full.kind[idx], full.subtype[idx], full.is_polygon[idx],
+                       np.concatenate([[0], np.cumsum(lens)]).astype(np.int64),
+                       np.concatenate(pts) if pts else np.zeros((0, 3)))

@@ -1,0 +1,152 @@
+"""Bench2Drive conversion against the synthetic generator's truth (left-handed CARLA -> right-handed)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hipad_data.cli.data_app import app
+from hipad_data.converters.bench2drive.carla import ue_matrix
+from hipad_data.converters.bench2drive.convert import convert_clip, list_units
+from hipad_data.geometry import invert_rigid, matrix_from_pose, yaw_from_quat
+from hipad_data.testing.bench2drive import generate
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def b2d(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    root = tmp_path_factory.mktemp("b2d")
+    specs = generate(root / "data", root / "maps", n_frames=25, seed=4, images=False)
+    units = {u.clip_id: u for u in list_units(root / "data", maps=root / "maps")}
+    return root, specs, {s.folder: convert_clip(units[f"b2d-{s.folder}"]) for s in specs}
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def test_ego_poses_and_yaw_after_handedness_change(b2d) -> None:  # type: ignore[no-untyped-def]
+    _, specs, clips = b2d
+    for s in specs:
+        clip = clips[s.folder]
+        t = np.arange(clip.n_frames) * 0.1
+        xy, yaw = s.spec.motion.pose(t)
+        np.testing.assert_allclose(clip.keyframes.ego_translation_m[:, :2], xy, atol=1e-9)
+        np.testing.assert_allclose(_wrap(yaw_from_quat(clip.keyframes.ego_rotation_wxyz) - yaw), 0, atol=1e-9)
+        np.testing.assert_array_equal(clip.keyframes.timestamp_ns, np.arange(clip.n_frames) * 100_000_000)
+
+
+def test_nan_theta_and_none_speed_are_repaired_and_flagged(b2d) -> None:  # type: ignore[no-untyped-def]
+    _, specs, clips = b2d
+    for s in specs:
+        e = clips[s.folder].keyframes.extra
+        assert np.nonzero(e["theta_repaired"])[0].tolist() == [s.nan_theta_frame]
+        assert np.nonzero(e["speed_repaired"])[0].tolist() == [s.none_speed_frame]
+        assert np.isfinite(e["speed_mps"]).all()
+        t = np.arange(len(e["speed_mps"])) * 0.1
+        np.testing.assert_allclose(e["speed_mps"], s.spec.motion.speed(t), atol=0.3)
+
+
+def test_boxes_static_vehicles_and_walkers(b2d) -> None:  # type: ignore[no-untyped-def]
+    _, specs, clips = b2d
+    s = specs[0]
+    clip = clips[s.folder]
+    a = clip.agents
+    for k, (tr, cls, _) in enumerate(s.boxes):
+        rows = np.nonzero(a.track_id == str(2000 + k))[0]
+        assert a.frame_index[rows].tolist() == tr.samples
+        t = a.frame_index[rows] * 0.1
+        np.testing.assert_allclose(a.center_m[rows], tr.position(t), atol=1e-9)
+        w, length, h = tr.size_wlh
+        np.testing.assert_allclose(a.size_m[rows], np.tile([length, w, h], (len(rows), 1)), atol=1e-9)
+        np.testing.assert_allclose(_wrap(a.yaw_rad[rows] - tr.yaw_rad), 0, atol=1e-9)
+        v = a.velocity_mps[rows]
+        if cls == "walker":  # the source says 0: differentiated positions recover the truth
+            np.testing.assert_allclose(v, np.tile(tr.velocity_xy, (len(rows), 1)), atol=1e-6)
+        elif cls == "vehicle":
+            speed = np.linalg.norm(tr.velocity_xy)
+            np.testing.assert_allclose(np.linalg.norm(v, axis=1), speed, atol=1e-9)
+    parked = np.nonzero(a.track_id == "3000")[0]
+    px, py, pyaw = s.parked_xy_yaw
+    np.testing.assert_allclose(a.center_m[parked, :2], np.tile([px, py], (len(parked), 1)), atol=1e-9)
+    np.testing.assert_allclose(_wrap(a.yaw_rad[parked] - pyaw), 0, atol=1e-9)  # from world2vehicle, not rotation
+    assert set(a.category[parked]) == {"car"} and set(a.extra["state"][parked]) == {"static"}
+    light = a.track_id == "4000"
+    assert set(a.category[light]) == {"traffic_light"} and a.extra["affects_ego"][light].all()
+    assert set(a.category[a.track_id == "5000"]) == {"traffic_sign"}
+    assert {"car", "pedestrian"} <= set(a.category)
+
+
+def test_commands_targets_scenario_and_map(b2d) -> None:  # type: ignore[no-untyped-def]
+    _, specs, clips = b2d
+    names = {s.folder: clips[s.folder].provenance.attributes["scenario_type"] for s in specs}
+    assert sorted(names.values()) == ["ParkingCutIn", "SequentialLaneChange", "T_Junction"]
+    s = specs[1]
+    clip = clips[s.folder]
+    e = clip.keyframes.extra
+    assert set(e["command_far"].tolist()) == {1} and set(e["command_near"].tolist()) == {4}
+    m = s.spec.motion
+    s0 = m.arc_length(np.array([0.0]))[0]
+    np.testing.assert_allclose(e["target_near_xy"][0], m.pose_at_s(np.array([s0 + 20.0]))[0][0], atol=1e-9)
+    assert clip.provenance.location == "Town05" and clip.provenance.attributes["route_id"] == "2401"
+    kinds = set(clip.map.kind.tolist())
+    assert kinds == {"lane_line", "stop_sign_trigger"}
+    assert set(clip.map.subtype.tolist()) == {"Solid", "Center", "Broken", "SolidSolid", "StopSign"}
+    centre = clip.map.points(int(np.nonzero(clip.map.subtype == "Center")[0][0]))[:, :2]
+    dense, _ = m.pose_at_s(np.linspace(-40, 200, 50_000))
+    d = np.min(np.linalg.norm(centre[:, None] - dense[None, ::10], axis=2), axis=1)
+    assert d.max() < 0.05  # the Center lane line follows the ego path after the y flip
+
+
+def test_cameras_project_like_carla(b2d) -> None:  # type: ignore[no-untyped-def]
+    """A world point projects to the same pixel with our right-handed calibration as with the source's world2cam
+    and Unreal-to-optical axes in the left-handed world."""
+    import gzip
+    import json
+
+    root, specs, clips = b2d
+    s = specs[0]
+    clip = clips[s.folder]
+    frame = json.loads(gzip.decompress((root / "data" / s.folder / "anno" / "00010.json.gz").read_bytes()))
+    p_rh = np.array([clip.keyframes.ego_translation_m[10, 0] + 12.0, clip.keyframes.ego_translation_m[10, 1] + 1.5,
+                     0.5])
+    for c, name in enumerate(clip.cameras.name):
+        k = clip.cameras.intrinsics[c]
+        world_from_ego = matrix_from_pose(clip.keyframes.ego_translation_m[10], clip.keyframes.ego_rotation_wxyz[10])
+        cam = invert_rigid(world_from_ego @ clip.cameras.ego_from_camera[c]) @ np.append(p_rh, 1.0)
+        ue = np.asarray(frame["sensors"][str(name)]["world2cam"]) @ np.array([p_rh[0], -p_rh[1], p_rh[2], 1.0])
+        optical = np.array([ue[1], -ue[2], ue[0]])  # Unreal camera (x fwd, y right, z up) -> optical
+        if optical[2] <= 0.1:
+            continue
+        uv = (k @ optical)[:2] / optical[2]
+        ours = (k @ cam[:3])[:2] / cam[2]
+        np.testing.assert_allclose(ours, uv, atol=1e-6)
+    assert math.isclose(clip.cameras.intrinsics[0, 0, 2], 800.0)
+
+
+def test_lidar_calibration(b2d) -> None:  # type: ignore[no-untyped-def]
+    _, specs, clips = b2d
+    np.testing.assert_allclose(clips[specs[0].folder].ego_from_lidar, ue_matrix([0, 0, 2.5], [0, 0, 0]), atol=1e-12)
+
+
+def test_cli_convert_and_bad_input(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    r = runner.invoke(app, ["synth", "bench2drive", "--out", str(data), "--clips", "2", "--frames", "12",
+                            "--no-images"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["convert", "bench2drive", "--root", str(data), "--maps", str(data / "maps"), "--out",
+                            str(tmp_path / "c")])
+    assert r.exit_code == 0 and "2 converted" in r.output, r.output
+    bad = next(iter(sorted(data.glob("*_Town*"))))
+    f = bad / "anno" / "00003.json.gz"
+    f.write_bytes(f.read_bytes()[:40])
+    r = runner.invoke(app, ["convert", "bench2drive", "--root", str(data), "--out", str(tmp_path / "d")])
+    assert r.exit_code == 2
+    lines = [ln for ln in r.output.splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1 and str(f) in lines[0] and "gzip" in lines[0]
+    assert not (tmp_path / "d" / "clips" / f"b2d-{bad.name}.arrow").exists()
