@@ -54,7 +54,7 @@ def _gt_rows(cache: ClipStore, gt_path: str | None, cfg: GTConfig) -> dict[str, 
 
 
 def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: str | None = None, seed: int = 0,
-                  cfg: GTConfig | None = None) -> int:
+                  cfg: GTConfig | None = None, source: str | None = None) -> int:
     """Write a predictions JSON; return the number of samples."""
     if kind not in KINDS:
         raise HipadInputError(f"unknown baseline {kind!r}; choose {', '.join(KINDS)}", field="--kind")
@@ -65,6 +65,8 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
     results: dict[str, Any] = {}
     classes = set(DETECTION_CLASSES)
     for clip_id in store.clip_ids():
+        if source is not None and store.rows()[clip_id].source != source:
+            continue
         clip = store.read(clip_id)
         a = clip.agents
         for k, token in enumerate(clip.keyframes.token.tolist()):

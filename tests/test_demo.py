@@ -14,10 +14,11 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
     r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--scenes", "2", "--samples-per-scene", "12",
                                  "--workers", "1"])
     assert r.exit_code == 0, r.output
-    assert "every check passes" in r.output
+    assert "every check passes" in r.output and "bench2drive" in r.output and "nuscenes" in r.output
     gt = pq.read_table(tmp_path / "GT.parquet")
-    assert gt.num_rows == 24 and "spatial_2m" in gt.column_names
-    assert len(list((tmp_path / "bev").glob("*.png"))) == 2
+    assert gt.num_rows == 24 + 40 and "spatial_2m" in gt.column_names  # 2 nuScenes scenes, 1 Bench2Drive clip
+    assert set(gt.column("source_command").to_pylist()) == {-1, 4}  # Bench2Drive keeps its own command
+    assert len(list((tmp_path / "bev").glob("*.png"))) == 3
     assert len(list((tmp_path / "nuscenes" / "samples" / "CAM_FRONT").glob("*.jpg"))) == 24
     report = __import__("json").loads((tmp_path / "eval" / "gt-noise.report.json").read_text())
     assert 0 < report["detection"]["mAP"] <= 1 and report["planning"]["L2"]["avg"] >= 0
@@ -27,4 +28,6 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
     # A second run resumes: the converted clips are already complete.
     r = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--scenes", "2", "--samples-per-scene", "12",
                                  "--workers", "1", "--no-with-images"])
-    assert r.exit_code == 0 and "2 already complete" in r.output
+    # nuScenes units are fingerprinted by content (unchanged: skipped); Bench2Drive ones by file size and mtime,
+    # and the demo rewrites those files (reconverted).
+    assert r.exit_code == 0 and "(2 already complete)" in r.output, r.output

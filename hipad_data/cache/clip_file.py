@@ -126,7 +126,8 @@ def _to_numpy(path: Path, field: pa.Field, col: pa.Array) -> NDArray[Any]:
     return arr.reshape(shape)
 
 
-def read_columns(path: Path, names: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
+def read_columns(path: Path, names: list[str], optional: tuple[str, ...] = ()) -> tuple[dict[str, Any],
+                                                                                         dict[str, Any]]:
     """Selected columns of a clip file, without building a Clip: numeric ones as zero-copy numpy arrays of
     their full shape, string ones as flat Arrow arrays (no Python strings are made). Also returns the header."""
     try:
@@ -138,6 +139,8 @@ def read_columns(path: Path, names: list[str]) -> tuple[dict[str, Any], dict[str
         for name in names:
             i = batch.schema.get_field_index(name)
             if i < 0:
+                if name in optional:
+                    continue
                 raise CacheError(f"missing column {name!r}", file=str(path))
             field = batch.schema.field(i)
             col = batch.column(i).flatten()

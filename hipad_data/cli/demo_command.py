@@ -27,10 +27,12 @@ def demo(
     from hipad_data.cache.store import ClipStore
     from hipad_data.cache.validate import validate_cache
     from hipad_data.cli.cache_commands import info_tables
+    from hipad_data.converters.bench2drive.convert import convert_clip, list_units
     from hipad_data.converters.driver import run_conversion
     from hipad_data.converters.nuscenes import convert_scene, plan_units
     from hipad_data.gt import generate_gt, load_config
     from hipad_data.gt.writer import agents_path
+    from hipad_data.testing.bench2drive import generate as generate_b2d
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
     try:
@@ -45,8 +47,11 @@ def demo(
               f"({', '.join(s.kind for s in specs)}{'; camera JPEGs rendered' if with_images else ''})")
     units = plan_units(data, "v1.0-mini")
     report = run_conversion(convert_scene, units, cache, workers=workers)
-    out.print(f"[2/6] converted {len(report.converted)} clips into {cache} "
-              f"({len(report.skipped)} already complete)")
+    b2d_data = out_dir / "bench2drive"
+    generate_b2d(b2d_data, b2d_data / "maps", n_frames=40, n_clips=1, images=with_images)
+    b2d = run_conversion(convert_clip, list_units(b2d_data, maps=b2d_data / "maps"), cache, workers=1)
+    out.print(f"[2/6] converted {len(report.converted)} nuScenes and {len(b2d.converted)} Bench2Drive clips into "
+              f"{cache} ({len(report.skipped) + len(b2d.skipped)} already complete)")
     findings, n = validate_cache(str(cache))
     if findings:
         for f in findings:
@@ -84,18 +89,19 @@ def _score_baselines(cache: Path, gt_path: Path, out_dir: Path) -> Table:
 
     eval_dir = out_dir / "eval"
     eval_dir.mkdir(parents=True, exist_ok=True)
-    table = Table(title="baselines (ego frame, sparsedrive protocol)")
+    table = Table(title="baselines on the nuScenes clips (ego frame, sparsedrive protocol)")
     for col in ("baseline", "L2 1s", "L2 2s", "L2 3s", "L2 avg", "coll. %", "mAP", "NDS"):
         table.add_column(col, justify="left" if col == "baseline" else "right", no_wrap=True)
     for kind in ("stationary", "constant-velocity", "gt-noise"):
         preds = eval_dir / f"{kind}.json"
-        make_baseline(kind, cache, preds, str(gt_path))
+        make_baseline(kind, cache, preds, str(gt_path), source="nuscenes")
         metrics = ("planning", "detection") if kind == "gt-noise" else ("planning",)
-        report, _ = evaluate_open_loop(cache, preds, OpenLoopOptions(metrics=metrics, gt_path=str(gt_path)))
+        report, _ = evaluate_open_loop(cache, preds, OpenLoopOptions(metrics=metrics, gt_path=str(gt_path),
+                                                                     source="nuscenes"))
         write_report(report, eval_dir / f"{kind}.report.json")
         p = report["planning"]
         d = report.get("detection")
-        table.add_row(kind, *(f"{p['L2'][k]:.3f}" for k in ("1s", "2s", "3s", "avg")),
+        table.add_row(kind, *(f"{p['L2'][k]:.2f}" for k in ("1s", "2s", "3s", "avg")),
                       f"{100 * p['collision']['avg']:.2f}", f"{d['mAP']:.3f}" if d else "-",
                       f"{d['NDS']:.3f}" if d else "-")
     return table

@@ -76,6 +76,8 @@ def evaluate(
     allow_missing: Annotated[bool, typer.Option(help="Score a missing token as 'no boxes, no plan'.")] = False,
     config: Annotated[Path | None, typer.Option(help="A nuscenes-devkit detection config JSON.")] = None,
     csv: Annotated[Path | None, typer.Option(help="Write per-sample values here (parquet and CSV).")] = None,
+    source: Annotated[str | None, typer.Option(
+        help="Score only the clips of this source (nuscenes, bench2drive, ...); default: all.")] = None,
     closed_loop: Annotated[Path | None, typer.Option(
         help="Bench2Drive merged results JSON, or a directory of per-route JSONs (closed loop).")] = None,
     routes: Annotated[Path | None, typer.Option(
@@ -106,7 +108,7 @@ def evaluate(
         raise typer.BadParameter("choose ego or lidar", param_hint="--pred-frame")
     opts = OpenLoopOptions(metrics=chosen, protocol=Protocol(protocol), plan_key=plan_key, pred_frame=pred_frame,
                            allow_missing=allow_missing, gt_path=str(gt) if gt else None,
-                           detection=load_detection_config(config))
+                           detection=load_detection_config(config), source=source)
     report, per_sample = evaluate_open_loop(cache, pred, opts)
     for t in _open_loop_tables(report):
         out.print(t)

@@ -59,19 +59,22 @@ class GTInput:
     agent_track: Any  # (M,) numpy str or Arrow string array
     agent_category: Any
     agent_center: F64  # (M, 3)
+    source_command: NDArray[np.int64] | None = None  # (K,) the source's own command (Bench2Drive), else None
 
     @classmethod
     def from_clip(cls, clip: Clip) -> GTInput:
         k, e, a = clip.keyframes, clip.ego, clip.agents
         return cls(clip.clip_id, k.timestamp_ns, k.token, k.ego_translation_m, k.ego_rotation_wxyz, e.timestamp_ns,
                    e.translation_m, e.rotation_wxyz, e.velocity_mps, e.acceleration_mps2, e.yaw_rate_radps,
-                   clip.ego_from_lidar, a.frame_index, a.track_id, a.category, a.center_m)
+                   clip.ego_from_lidar, a.frame_index, a.track_id, a.category, a.center_m,
+                   k.extra.get("command_near"))
 
     #: The cache columns ``from_columns`` needs (see ``hipad_data.cache.clip_file.read_columns``).
     COLUMNS = ("keyframes.timestamp_ns", "keyframes.token", "keyframes.ego_translation_m",
                "keyframes.ego_rotation_wxyz", "ego.timestamp_ns", "ego.translation_m", "ego.rotation_wxyz",
                "ego.velocity_mps", "ego.acceleration_mps2", "ego.yaw_rate_radps", "calibration.ego_from_lidar")
     AGENT_COLUMNS = ("agents.frame_index", "agents.track_id", "agents.category", "agents.center_m")
+    OPTIONAL_COLUMNS = ("keyframes.extra.command_near",)
 
     @classmethod
     def from_columns(cls, cols: dict[str, Any], header: dict[str, Any]) -> GTInput:
@@ -84,7 +87,8 @@ class GTInput:
                    c["keyframes.ego_translation_m"], c["keyframes.ego_rotation_wxyz"], c["ego.timestamp_ns"],
                    c["ego.translation_m"], c["ego.rotation_wxyz"], c["ego.velocity_mps"], c["ego.acceleration_mps2"],
                    c["ego.yaw_rate_radps"], calib[0] if len(calib) else None, c["agents.frame_index"],
-                   c["agents.track_id"], c["agents.category"], c["agents.center_m"])
+                   c["agents.track_id"], c["agents.category"], c["agents.center_m"],
+                   c.get("keyframes.extra.command_near"))
 
 
 @dataclass(frozen=True)
@@ -102,6 +106,7 @@ class GTBatch:
     style_speed_mps: F64
     style_active: NDArray[np.bool_]  # (K, n_bins * n_temporal): bin-major, temporal granularities in order
     command: NDArray[np.str_]
+    source_command: NDArray[np.int64]  # the source's own command (Bench2Drive RoadOption), -1 where none
     ego_speed_mps: F64
     ego_accel_mps2: F64
     ego_yaw_rate_radps: F64
@@ -132,13 +137,14 @@ def _concat_strings(parts: Sequence[Any]) -> pa.Array:
 def _empty_batch(cfg: GTConfig) -> GTBatch:
     sizes = {s.name: s.n for s in cfg.temporal} | {s.name: s.n for s in cfg.spatial}
     z = np.zeros(0)
-    return GTBatch(pa.array([], pa.string()), np.zeros(0, np.int32), pa.array([], pa.string()), np.zeros(0, np.int64),
-                   {k: np.zeros((0, n, 2)) for k, n in sizes.items()}, {k: np.zeros((0, n), bool) for k, n in
-                                                                        sizes.items()},
-                   np.zeros(0, np.int64), z, np.zeros((0, len(cfg.style_bins_mps) * len(cfg.temporal)), bool),
-                   np.zeros(0, dtype=str), z, z, z, _agent_futures([], np.zeros((0, 4, 4)), np.zeros(0, np.int64),
-                                                                   np.zeros(0, np.int64), np.zeros(0, np.int64),
-                                                                   pa.array([], pa.string()), cfg))
+    none = pa.array([], pa.string())
+    agents = _agent_futures([], np.zeros((0, 4, 4)), np.zeros(0, np.int64), np.zeros(0, np.int64),
+                            np.zeros(0, np.int64), none, cfg)
+    return GTBatch(none, np.zeros(0, np.int32), none, np.zeros(0, np.int64),
+                   {k: np.zeros((0, n, 2)) for k, n in sizes.items()},
+                   {k: np.zeros((0, n), bool) for k, n in sizes.items()}, np.zeros(0, np.int64), z,
+                   np.zeros((0, len(cfg.style_bins_mps) * len(cfg.temporal)), bool), np.zeros(0, dtype=str),
+                   np.zeros(0, np.int64), z, z, z, agents)
 
 
 def batch_ground_truth(inputs: Sequence[GTInput], cfg: GTConfig, *, with_agents: bool = True) -> GTBatch:
@@ -247,11 +253,13 @@ def batch_ground_truth(inputs: Sequence[GTInput], cfg: GTConfig, *, with_agents:
             else:
                 points[sspec.name] = step_offsets(points[sspec.name], valid[sspec.name])
 
+    source_command = cat([np.asarray(x.source_command, np.int64) if x.source_command is not None
+                          else np.full(len(x.kf_t), -1, np.int64) for x in inputs])
     clip_ids = pa.array([x.clip_id for x in inputs], pa.string())
     frame_index = cat([np.arange(n, dtype=np.int32) for n in n_kf]) if inputs else np.zeros(0, np.int32)
     return GTBatch(clip_ids.take(pa.array(clip_of_kf)), frame_index,
                    _concat_strings([x.kf_token for x in inputs]), origins - slot[clip_of_kf] + base[clip_of_kf],
-                   points, valid, label, speed, active, command, ego_speed, ego_acc, yaw_rate,
+                   points, valid, label, speed, active, command, source_command, ego_speed, ego_acc, yaw_rate,
                    _agent_futures(inputs if with_agents else [], frame_from_world, n_kf, base, slot, clip_ids, cfg))
 
 

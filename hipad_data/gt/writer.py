@@ -44,7 +44,8 @@ def frame_table(gt: GTBatch, cfg: GTConfig) -> pa.Table:
         cols[name] = _points(gt.points[name])
         cols[f"{name}_valid"] = _bools(gt.valid[name])
     cols.update(style_label=gt.style_label.astype(np.int8), style_speed_mps=gt.style_speed_mps,
-                command=pa.array(gt.command, pa.string()), ego_speed_mps=gt.ego_speed_mps,
+                command=pa.array(gt.command, pa.string()), source_command=gt.source_command,
+                ego_speed_mps=gt.ego_speed_mps,
                 ego_accel_mps2=gt.ego_accel_mps2, ego_yaw_rate_radps=gt.ego_yaw_rate_radps,
                 style_active=_bools(gt.style_active))
     return pa.table(cols)
@@ -77,7 +78,8 @@ def _ipc(table: pa.Table) -> bytes:
 
 def _run(job: _Job) -> tuple[bytes, bytes | None]:
     names = list(GTInput.COLUMNS) + (list(GTInput.AGENT_COLUMNS) if job.with_agents else [])
-    inputs = [GTInput.from_columns(*read_columns(Path(p), names)) for p in job.paths]
+    inputs = [GTInput.from_columns(*read_columns(Path(p), names + list(GTInput.OPTIONAL_COLUMNS),
+                                                 optional=GTInput.OPTIONAL_COLUMNS)) for p in job.paths]
     gt = batch_ground_truth(inputs, job.cfg, with_agents=job.with_agents)
     return _ipc(frame_table(gt, job.cfg)), _ipc(agents_table(gt)) if job.with_agents else None
 
@@ -93,6 +95,8 @@ def column_notes(cfg: GTConfig) -> dict[str, str]:
                      zip(cfg.style_names, cfg.style_bins_mps, cfg.style_bin_edges(), strict=True))),
              "style_active": "bin-major one-hot over (style bin x " + ", ".join(t.name for t in cfg.temporal) + ")",
              "command": "left / right / straight from the 3 s point of " + cfg.command_source,
+             "source_command": "the source's own command (Bench2Drive command_near, CARLA RoadOption: "
+                               "-1 VOID, 1 LEFT, 2 RIGHT, 3 STRAIGHT, 4 LANEFOLLOW, 5/6 CHANGELANE L/R); -1 if none",
              "ego_accel_mps2": "longitudinal (along the heading), signed"}
     for s in cfg.temporal:
         notes[s.name] = f"{s.n} points at {s.hz:g} Hz: " + ", ".join(f"{o:g}" for o in s.offsets_s) + " s"

@@ -36,6 +36,7 @@ class OpenLoopOptions:
     gt_path: str | None = None
     detection: DetectionConfig = field(default_factory=DetectionConfig)
     boundary: bool = True
+    source: str | None = None  # score only the clips of this source (e.g. nuscenes); None: every clip
 
 
 def _pred_boxes(preds: Predictions, index: dict[str, int]) -> DetBoxes:
@@ -176,7 +177,10 @@ def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopO
                                                                                                  dict[str, Any]]:
     """The report and per-sample columns (for --csv)."""
     store = ClipStore(cache)
-    clips = [store.read(c) for c in store.clip_ids()]
+    ids = [c for c, r in store.rows().items() if opts.source is None or r.source == opts.source]
+    if not ids:
+        raise HipadInputError(f"no clip of source {opts.source!r} in the cache", file=str(cache), field="--source")
+    clips = [store.read(c) for c in sorted(ids)]
     tokens = [str(t) for c in clips for t in c.keyframes.token]
     index = {t: i for i, t in enumerate(tokens)}
     preds = load_predictions(pred_path, opts.detection.max_boxes_per_sample)

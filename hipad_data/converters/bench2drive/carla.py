@@ -29,6 +29,16 @@ def ue_matrix(location: F64 | list[float], rotation_deg: F64 | list[float]) -> F
                      [0.0, 0.0, 0.0, 1.0]])
 
 
+def ue_rotations(rotation_deg: F64) -> F64:
+    """(N, 3) (pitch, roll, yaw) degrees -> (N, 3, 3) rotation matrices, vectorised ``ue_matrix``."""
+    r = np.deg2rad(np.asarray(rotation_deg, dtype=np.float64).reshape(-1, 3))
+    cp, cr, cy = np.cos(r[:, 0]), np.cos(r[:, 1]), np.cos(r[:, 2])
+    sp, sr, sy = np.sin(r[:, 0]), np.sin(r[:, 1]), np.sin(r[:, 2])
+    return np.stack([np.stack([cp * cy, cy * sp * sr - sy * cr, -cy * sp * cr - sy * sr], -1),
+                     np.stack([sy * cp, sy * sp * sr + cy * cr, -sy * sp * cr + cy * sr], -1),
+                     np.stack([sp, -cp * sr, cp * cr], -1)], -2)
+
+
 def to_right_handed(m_lh: F64) -> F64:
     """A rigid transform between left-handed frames -> the same transform between the mirrored frames."""
     return np.asarray(MIRROR @ np.asarray(m_lh, dtype=np.float64) @ MIRROR)

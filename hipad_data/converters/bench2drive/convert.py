@@ -13,6 +13,7 @@ from __future__ import annotations
 import gzip
 import hashlib
 import json
+import os
 import re
 import zlib
 from dataclasses import dataclass
@@ -32,7 +33,7 @@ from hipad_data.converters.bench2drive.carla import (
     compass_to_yaw,
     point_to_right_handed,
     to_right_handed,
-    ue_matrix,
+    ue_rotations,
 )
 from hipad_data.converters.bench2drive.hd_map import read_hd_map
 from hipad_data.converters.nuscenes.convert import centred_difference
@@ -121,19 +122,6 @@ def _repair(values: list[Any], angle: bool = False) -> tuple[NDArray[np.float64]
     return v, bad
 
 
-def _box_pose(b: dict[str, Any], file: str, record: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Right-handed centre and rotation quaternion of one box."""
-    try:
-        center = point_to_right_handed(np.asarray(b["center"], np.float64))
-        if b.get("state") == "static" and "world2vehicle" in b:
-            world_from_vehicle = to_right_handed(np.linalg.inv(np.asarray(b["world2vehicle"], np.float64)))
-            return center, quat_from_matrix(world_from_vehicle[:3, :3])
-        m = to_right_handed(ue_matrix([0, 0, 0], b["rotation"]))
-        return center, quat_from_matrix(m[:3, :3])
-    except (KeyError, TypeError, ValueError, np.linalg.LinAlgError) as e:
-        raise HipadInputError(f"malformed box ({e!r})", file=file, record=record, field="center/rotation") from e
-
-
 def convert_clip(u: ClipUnit) -> Clip:
     clip_dir = Path(u.clip_dir)
     m = FOLDER.match(clip_dir.name)
@@ -153,17 +141,19 @@ def convert_clip(u: ClipUnit) -> Clip:
 
     theta, theta_bad = _repair([get(f, "theta", i) for i, (_, f) in enumerate(frames)], angle=True)
     speed, speed_bad = _repair([get(f, "speed", i) for i, (_, f) in enumerate(frames)])
-    trans, quat = np.zeros((n, 3)), np.zeros((n, 4))
+    world_from_ego = np.tile(np.eye(4), (n, 1, 1))
     for i, (_, f) in enumerate(frames):
         boxes = get(f, "bounding_boxes", i)
         ego = boxes[0] if boxes and boxes[0].get("class") == "ego_vehicle" else None
         if ego is not None and "world2ego" in ego:
-            world_from_ego = to_right_handed(np.linalg.inv(np.asarray(ego["world2ego"], np.float64)))
-            trans[i], quat[i] = pose_from_matrix(world_from_ego)
-        else:
+            world_from_ego[i] = np.asarray(ego["world2ego"], np.float64)
+        else:  # no ego box: x / y and the compass
             yaw = float(compass_to_yaw(theta[i]))
-            trans[i] = point_to_right_handed(np.array([get(f, "x", i), get(f, "y", i), 0.0], np.float64))
-            quat[i] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+            pose = np.eye(4)
+            pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+            pose[:3, 3] = point_to_right_handed(np.array([get(f, "x", i), get(f, "y", i), 0.0], np.float64))
+            world_from_ego[i] = np.linalg.inv(to_right_handed(pose))  # stored like world2ego (left-handed)
+    trans, quat = pose_from_matrix(to_right_handed(np.asarray(np.linalg.inv(world_from_ego), np.float64)))
     heading = yaw_from_quat(quat)
     vel = np.stack([speed * np.cos(heading), speed * np.sin(heading), np.zeros(n)], 1)
     acc = np.array([point_to_right_handed(np.asarray(f.get("acceleration", [np.nan] * 3), np.float64))
@@ -202,24 +192,34 @@ def convert_clip(u: ClipUnit) -> Clip:
 
 def _agents(frames: list[tuple[int, dict[str, Any]]], t_ns: NDArray[np.int64], tokens: NDArray[np.str_],
             anno: str) -> Agents:
-    rows: dict[str, list[Any]] = {k: [] for k in ("frame", "track", "token", "cat", "src", "center", "size", "quat",
-                                                  "speed", "class", "lidar", "state", "light", "affects")}
+    rows: dict[str, list[Any]] = {k: [] for k in ("frame", "track", "token", "cat", "src", "center", "size", "rot",
+                                                  "w2v", "speed", "class", "lidar", "state", "light", "affects")}
     for i, (num, f) in enumerate(frames):
         file = f"{anno}/{num:05d}.json.gz"
         for b in f.get("bounding_boxes", [])[1:]:
             if b.get("class") == "ego_vehicle":
                 continue
             bid = str(b.get("id", ""))
-            center, q = _box_pose(b, file, f"{tokens[i]}/{bid}")
-            ext = np.asarray(b.get("extent", [0, 0, 0]), np.float64) * 2.0
+            try:
+                box_center = [float(v) for v in b["center"]]
+                box_rot = [float(v) for v in b.get("rotation", (0.0, 0.0, 0.0))]
+                static = b.get("state") == "static" and "world2vehicle" in b
+                w2v = np.asarray(b["world2vehicle"], np.float64) if static else None
+                ext = np.asarray(b.get("extent", [0, 0, 0]), np.float64) * 2.0
+                if len(box_center) != 3 or len(box_rot) != 3 or ext.shape != (3,):
+                    raise ValueError("expected 3 values")
+            except (KeyError, TypeError, ValueError) as e:
+                raise HipadInputError(f"malformed box ({e!r})", file=file, record=f"{tokens[i]}/{bid}",
+                                      field="center/rotation/extent") from e
             rows["frame"].append(i)
             rows["track"].append(bid)
             rows["token"].append(f"{tokens[i]}/{bid}")
             rows["cat"].append(bench2drive_category(str(b.get("class", "")), str(b.get("type_id", ""))))
             rows["src"].append(str(b.get("type_id", b.get("class", ""))))
-            rows["center"].append(center)
+            rows["center"].append(box_center)
             rows["size"].append(np.abs(ext))
-            rows["quat"].append(q)
+            rows["rot"].append(box_rot)
+            rows["w2v"].append(w2v)
             rows["speed"].append(b.get("speed"))
             rows["class"].append(str(b.get("class", "")))
             rows["lidar"].append(int(b.get("num_points", -1)))
@@ -231,8 +231,14 @@ def _agents(frames: list[tuple[int, dict[str, Any]]], t_ns: NDArray[np.int64], t
         return Agents.empty()
     frame = np.array(rows["frame"], np.int32)
     track = strings(rows["track"])
-    center = np.array(rows["center"])
-    quat = np.array(rows["quat"])
+    center = point_to_right_handed(np.array(rows["center"], np.float64))
+    # Orientation: Unreal (pitch, roll, yaw), except static vehicles (their rotation is wrong): world2vehicle.
+    rot = ue_rotations(np.array(rows["rot"], np.float64))
+    for r, w2v in enumerate(rows["w2v"]):
+        if w2v is not None:
+            rot[r] = np.linalg.inv(w2v)[:3, :3]
+    mirror = np.diag([1.0, -1.0, 1.0])
+    quat = quat_from_matrix(mirror @ rot @ mirror)
     yaw = yaw_from_quat(quat)
     cls = np.array(rows["class"])
     vel = np.zeros((m, 2))
@@ -276,11 +282,14 @@ def _cameras(frames: list[tuple[int, dict[str, Any]]], clip_dir: Path, root: Pat
                                   record=name, field="sensors") from e
     paths = np.full((n, c), "", dtype=object)
     valid = np.zeros((n, c), bool)
-    for i, (num, _) in enumerate(frames):
-        for j, name in enumerate(names):
-            p = clip_dir / "camera" / CAMERA_FOLDERS[name] / f"{num:05d}.jpg"
-            if p.is_file():
-                paths[i, j] = str(p.relative_to(root))
+    rel = clip_dir.relative_to(root)
+    for j, name in enumerate(names):
+        folder = clip_dir / "camera" / CAMERA_FOLDERS[name]
+        present = set(os.listdir(folder)) if folder.is_dir() else set()
+        for i, (num, _) in enumerate(frames):
+            file = f"{num:05d}.jpg"
+            if file in present:
+                paths[i, j] = f"{rel}/camera/{CAMERA_FOLDERS[name]}/{file}"
                 valid[i, j] = True
     t = np.repeat((np.array([num for num, _ in frames], np.int64) * FRAME_NS)[:, None], c, axis=1)
     return CameraRig(strings(names), k, ego_from_cam, size, paths.astype(str).reshape(n, c), t, valid,
