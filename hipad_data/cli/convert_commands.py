@@ -85,3 +85,23 @@ def bench2drive(
         err.print("no clip folder (with anno/) matches", markup=False)
         raise typer.Exit(2)
     run_and_report(convert_clip, units, out_dir, workers, overwrite, keep_going, executor)
+
+
+@app.command("mcap")
+@handle_errors
+def mcap(
+    input_paths: Annotated[list[Path], typer.Option("--input", help="MCAP file(s) or folders of them (repeat).")],
+    out_dir: OutOpt,
+    profile: Annotated[str, typer.Option(help="nuscenes2mcap (foxglove protobuf, foxglove's nuScenes layout).")]
+    = "nuscenes2mcap",
+    workers: WorkersOpt = 1,
+    overwrite: OverwriteOpt = False,
+    keep_going: KeepGoingOpt = False,
+    executor: ExecutorOpt = "process",
+) -> None:
+    """MCAP logs -> one clip per file (ROS 1 / ROS 2 profiles are not built yet)."""
+    if profile != "nuscenes2mcap":
+        raise typer.BadParameter("only the nuscenes2mcap profile is built so far", param_hint="--profile")
+    from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
+
+    run_and_report(convert_log, list_units(list(input_paths)), out_dir, workers, overwrite, keep_going, executor)

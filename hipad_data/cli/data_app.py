@@ -10,6 +10,7 @@ from hipad_data.cli import (
     convert_commands,
     demo_command,
     gt_command,
+    mcap_command,
     synth_commands,
 )
 
@@ -22,6 +23,7 @@ app.command()(cache_commands.validate)
 app.command()(cache_commands.export)
 app.command("gen-gt")(gt_command.gen_gt)
 app.command()(baseline_command.baseline)
+app.command("export-mcap")(mcap_command.export_mcap)
 app.command()(demo_command.demo)
 app.add_typer(convert_commands.app, name="convert")
 app.add_typer(synth_commands.app, name="synth")

@@ -50,8 +50,22 @@ def demo(
     b2d_data = out_dir / "bench2drive"
     generate_b2d(b2d_data, b2d_data / "maps", n_frames=40, n_clips=1, images=with_images)
     b2d = run_conversion(convert_clip, list_units(b2d_data, maps=b2d_data / "maps"), cache, workers=1)
-    out.print(f"[2/6] converted {len(report.converted)} nuScenes and {len(b2d.converted)} Bench2Drive clips into "
-              f"{cache} ({len(report.skipped) + len(b2d.skipped)} already complete)")
+    mcap_note = ""
+    try:  # the [mcap] extra: one nuScenes clip through export-mcap and back through convert mcap
+        from hipad_data.converters.mcap.export import write_clip_mcap
+        from hipad_data.converters.mcap.nuscenes2mcap import convert_log
+        from hipad_data.converters.mcap.nuscenes2mcap import list_units as mcap_units
+
+        log = out_dir / "mcap" / f"{units[0].clip_id}.mcap"
+        log.parent.mkdir(parents=True, exist_ok=True)
+        if not log.exists():
+            write_clip_mcap(ClipStore(cache).read(units[0].clip_id), log, source_root=data, id_chars=4)
+        mc = run_conversion(convert_log, mcap_units([log]), cache, workers=1)
+        mcap_note = f", {len(mc.converted) + len(mc.skipped)} MCAP clip (from {log})"
+    except ImportError:
+        mcap_note = " (no MCAP clip: install the [mcap] extra)"
+    out.print(f"[2/6] converted {len(report.converted)} nuScenes and {len(b2d.converted)} Bench2Drive clips"
+              f"{mcap_note} into {cache} ({len(report.skipped) + len(b2d.skipped)} already complete)")
     findings, n = validate_cache(str(cache))
     if findings:
         for f in findings:

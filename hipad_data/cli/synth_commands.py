@@ -55,3 +55,30 @@ def bench2drive(
 
     specs = generate(out_dir, maps or out_dir / "maps", n_frames=frames, seed=seed, images=images, n_clips=clips)
     out.print(f"wrote {len(specs)} clips ({', '.join(s.folder for s in specs)}) to {out_dir}", markup=False)
+
+
+@app.command("mcap")
+@handle_errors
+def mcap(
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the .mcap files.")],
+    scenes: Annotated[int, typer.Option(help="Synthetic nuScenes scenes to write as logs.", min=1)] = 2,
+    samples_per_scene: Annotated[int, typer.Option(help="Keyframes per scene.", min=2)] = 20,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    uppercase: Annotated[bool, typer.Option(help="The older UPPERCASE topic style.")] = False,
+    short_ids: Annotated[bool, typer.Option(
+        help="4-character entity ids, as foxglove's converter writes them (they collide).")] = True,
+) -> None:
+    """Foxglove protobuf MCAP logs in the layout of foxglove's nuScenes converter (profile nuscenes2mcap)."""
+    import tempfile
+
+    from hipad_data.converters.driver import run_conversion
+    from hipad_data.converters.mcap.export import export_mcap
+    from hipad_data.converters.nuscenes import convert_scene, plan_units
+    from hipad_data.testing.nuscenes.generator import SynthConfig, generate
+
+    with tempfile.TemporaryDirectory() as tmp:
+        data, cache = Path(tmp) / "data", Path(tmp) / "cache"
+        generate(data, SynthConfig(n_scenes=scenes, samples_per_scene=samples_per_scene, seed=seed))
+        run_conversion(convert_scene, plan_units(data, "v1.0-mini"), cache, executor="serial")
+        files = export_mcap(cache, out_dir, id_chars=4 if short_ids else None, uppercase=uppercase)
+    out.print(f"wrote {len(files)} MCAP logs to {out_dir}", markup=False)

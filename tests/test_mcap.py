@@ -1,0 +1,229 @@
+"""MCAP (nuscenes2mcap layout): nuScenes synthetic -> cache -> export-mcap -> convert mcap round trip, entity-id
+collisions, the UPPERCASE topic style, and hand-broken logs.
+
+Fields the layout cannot carry (not compared): box velocities (recomputed by centred differences over keyframes),
+``num_lidar_pts`` / ``num_radar_pts``, attributes, visibility, sample and instance tokens (the track id is the
+entity id), the map (exported as display lines only), CAN bus, the lidar calibration and sweeps.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hipad_data.cache.store import ClipStore
+from hipad_data.cli.data_app import app
+from hipad_data.clip import Clip
+from hipad_data.converters.driver import run_conversion
+from hipad_data.converters.mcap.export import export_mcap, write_clip_mcap
+from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
+from hipad_data.converters.nuscenes import convert_scene, plan_units
+from hipad_data.errors import HipadInputError
+from hipad_data.testing.nuscenes.generator import SynthConfig, generate
+
+pytest.importorskip("mcap_protobuf")
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict[str, Clip]]:
+    root = tmp_path_factory.mktemp("mcap")
+    generate(root / "data", SynthConfig(n_scenes=2, samples_per_scene=12, seed=7, with_images=True))
+    run_conversion(convert_scene, plan_units(root / "data", "v1.0-mini"), root / "cache", executor="serial")
+    store = ClipStore(root / "cache")
+    return root, root / "data", {c: store.read(c) for c in store.clip_ids()}
+
+
+def _convert(path: Path) -> Clip:
+    (u,) = list_units([path])
+    return convert_log(u)
+
+
+def _same_rotation(a: np.ndarray, b: np.ndarray) -> None:
+    np.testing.assert_allclose(np.abs(np.sum(a * b, axis=-1)), 1.0, atol=1e-9)
+
+
+def _check_round_trip(orig: Clip, back: Clip, same_track_ids: bool = True) -> None:
+    np.testing.assert_array_equal(back.keyframes.timestamp_ns, orig.keyframes.timestamp_ns)
+    np.testing.assert_allclose(back.keyframes.ego_translation_m, orig.keyframes.ego_translation_m, atol=1e-6)
+    _same_rotation(back.keyframes.ego_rotation_wxyz, orig.keyframes.ego_rotation_wxyz)
+    np.testing.assert_array_equal(back.ego.timestamp_ns, orig.ego.timestamp_ns)
+    np.testing.assert_allclose(back.ego.translation_m, orig.ego.translation_m, atol=1e-6)
+    _same_rotation(back.ego.rotation_wxyz, orig.ego.rotation_wxyz)
+    a, b = orig.agents, back.agents
+    assert len(b) == len(a)
+    # Boxes are matched by their token (carried in the entity metadata).
+    order_a, order_b = np.argsort(a.token, kind="stable"), np.argsort(b.token, kind="stable")
+    np.testing.assert_array_equal(b.token[order_b], a.token[order_a])
+    for name in ("frame_index", "category", "source_category"):
+        np.testing.assert_array_equal(getattr(b, name)[order_b], getattr(a, name)[order_a], err_msg=name)
+    for name in ("center_m", "size_m"):
+        np.testing.assert_allclose(getattr(b, name)[order_b], getattr(a, name)[order_a], atol=1e-6, err_msg=name)
+    dyaw = (b.yaw_rad[order_b] - a.yaw_rad[order_a] + np.pi) % (2 * np.pi) - np.pi
+    np.testing.assert_allclose(dyaw, 0, atol=1e-6)
+    _same_rotation(b.rotation_wxyz[order_b], a.rotation_wxyz[order_a])
+    if same_track_ids:
+        np.testing.assert_array_equal(b.track_id[order_b], a.track_id[order_a])
+    # Velocities are not in the layout: recomputed, finite wherever the track has a neighbouring keyframe.
+    counts = {t: int((b.track_id == t).sum()) for t in np.unique(b.track_id)}
+    multi = np.array([counts[t] > 1 for t in b.track_id])
+    assert np.isfinite(b.velocity_mps[multi]).all() and np.isnan(b.velocity_mps[~multi]).all()
+    r, s = orig.cameras, back.cameras
+    order = np.argsort(r.name)
+    np.testing.assert_array_equal(s.name, r.name[order])
+    np.testing.assert_allclose(s.intrinsics, r.intrinsics[order], atol=1e-9)
+    np.testing.assert_allclose(s.ego_from_camera, r.ego_from_camera[order], atol=1e-6)
+    np.testing.assert_array_equal(s.image_size, r.image_size[order])
+
+
+def test_round_trip_poses_boxes_and_cameras(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _, data, clips = source
+    files = export_mcap(next(iter([source[0] / "cache"])), tmp_path, source_root=data)
+    assert len(files) == len(clips)
+    for f in files:
+        orig = clips[f.stem]
+        back = _convert(f)
+        _check_round_trip(orig, back)
+        order = np.argsort(orig.cameras.name)
+        # Images stay in the log: recorded as file#topic@time at the original image timestamps.
+        np.testing.assert_array_equal(back.cameras.image_timestamp_ns, orig.cameras.image_timestamp_ns[:, order])
+        assert back.cameras.image_valid.all()
+        assert str(back.cameras.image_path[0, 0]).startswith(f"{f}#/{back.cameras.name[0]}/image_rect_compressed@")
+
+
+def test_uppercase_topic_style(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _, _, clips = source
+    clip_id, orig = next(iter(clips.items()))
+    path = tmp_path / f"{clip_id}.mcap"
+    write_clip_mcap(orig, path, uppercase=True)
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        topics = {ch.topic for ch in make_reader(f).get_summary().channels.values()}  # type: ignore[union-attr]
+    assert "/MARKERS/ANNOTATIONS" in topics and "/markers/annotations" not in topics
+    _check_round_trip(orig, _convert(path))
+
+
+def test_colliding_entity_ids_are_disambiguated(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _, _, clips = source
+    for clip_id, orig in clips.items():
+        path = tmp_path / f"{clip_id}.mcap"
+        write_clip_mcap(orig, path, id_chars=2)  # foxglove's converter keeps 4 characters; 2 forces collisions
+        a = orig.agents
+        collide = any(len({str(t) for t in a.track_id[a.frame_index == i]}) >
+                      len({str(t)[:2] for t in a.track_id[a.frame_index == i]}) for i in range(orig.n_frames))
+        assert collide, "test precondition: some ids collide within one message"
+        back = _convert(path)
+        _check_round_trip(orig, back, same_track_ids=False)
+        # Each recovered track is exactly one original track, and the other way round.
+        tok_to_track = dict(zip(a.token.tolist(), a.track_id.tolist(), strict=True))
+        pairs = {(str(t), tok_to_track[k])
+                 for t, k in zip(back.agents.track_id.tolist(), back.agents.token.tolist(), strict=True)}
+        n_tracks = len(np.unique(a.track_id))
+        assert len(pairs) == len({p[0] for p in pairs}) == len({p[1] for p in pairs}) == n_tracks
+
+
+def _rewrite(src: Path, dst: Path, edit: Any) -> None:
+    """Copy a log message by message through ``edit(topic, log_time, decoded) -> decoded | None``."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+    from mcap_protobuf.writer import Writer
+
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        w = Writer(g)
+        for _, ch, msg, dec in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            out = edit(ch.topic, msg.log_time, dec)
+            if out is not None:
+                w.write_message(ch.topic, out, log_time=msg.log_time, publish_time=msg.publish_time)
+        w.finish()  # type: ignore[no-untyped-call]
+
+
+def _one_error_line(out_dir: Path, inp: Path, *words: str) -> None:
+    r = runner.invoke(app, ["convert", "mcap", "--input", str(inp), "--out", str(out_dir), "--executor", "serial"])
+    assert r.exit_code == 2, r.output
+    lines = [ln for ln in r.output.splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1 and str(inp) in lines[0], r.output
+    for w in words:
+        assert w in lines[0], lines[0]
+    assert not list((out_dir / "clips").glob("*.arrow")) if (out_dir / "clips").exists() else True
+    assert not [p for p in out_dir.rglob("*") if ".tmp" in p.name]
+
+
+@pytest.fixture
+def good_log(source, tmp_path: Path) -> tuple[Path, Clip]:  # type: ignore[no-untyped-def]
+    _, _, clips = source
+    clip_id, orig = next(iter(clips.items()))
+    path = tmp_path / "good" / f"{clip_id}.mcap"
+    path.parent.mkdir()
+    write_clip_mcap(orig, path)
+    return path, orig
+
+
+def test_cli_convert_then_truncated_log(good_log, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    path, orig = good_log
+    r = runner.invoke(app, ["convert", "mcap", "--input", str(path.parent), "--out", str(tmp_path / "c")])
+    assert r.exit_code == 0 and "1 converted" in r.output, r.output
+    back = ClipStore(tmp_path / "c").read(f"mcap-{path.stem}")
+    _check_round_trip(orig, back)
+    bad = tmp_path / "truncated.mcap"
+    bad.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    _one_error_line(tmp_path / "d", bad, "unreadable MCAP")
+
+
+def test_bad_crc(good_log, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from mcap.reader import make_reader
+
+    path, _ = good_log
+    with open(path, "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[0]  # type: ignore[union-attr]
+    raw = bytearray(path.read_bytes())
+    # Chunk record: opcode, length, start time, end time, uncompressed size, then the uncompressed CRC.
+    crc_at = chunk.chunk_start_offset + 1 + 8 + 8 + 8 + 8
+    raw[crc_at] ^= 0xFF
+    bad = tmp_path / "crc.mcap"
+    bad.write_bytes(bytes(raw))
+    _one_error_line(tmp_path / "d", bad, "unreadable MCAP", "CRC")
+
+
+def test_missing_topic(good_log, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    path, _ = good_log
+    bad = tmp_path / "no_annotations.mcap"
+    _rewrite(path, bad, lambda topic, t, m: None if topic == "/markers/annotations" else m)
+    _one_error_line(tmp_path / "d", bad, "missing topic /markers/annotations")
+
+
+def test_non_monotonic_time(good_log, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    path, orig = good_log
+    t3 = int(orig.keyframes.timestamp_ns[2])
+
+    def back_in_time(topic: str, t: int, m: Any) -> Any:
+        if topic == "/markers/annotations" and t == int(orig.keyframes.timestamp_ns[4]):
+            for e in m.entities:
+                e.timestamp.seconds, e.timestamp.nanos = divmod(t3, 1_000_000_000)
+        return m
+
+    bad = tmp_path / "time.mcap"
+    _rewrite(path, bad, back_in_time)
+    _one_error_line(tmp_path / "d", bad, "not strictly increasing", "/markers/annotations")
+    with pytest.raises(HipadInputError, match=str(t3)):
+        _convert(bad)
+
+
+def test_synth_mcap_and_export_cli(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["synth", "mcap", "--out", str(tmp_path / "logs"), "--scenes", "1",
+                            "--samples-per-scene", "6", "--uppercase"])
+    assert r.exit_code == 0, r.output
+    (log,) = sorted((tmp_path / "logs").glob("*.mcap"))
+    r = runner.invoke(app, ["convert", "mcap", "--input", str(log), "--out", str(tmp_path / "c")])
+    assert r.exit_code == 0 and "1 converted" in r.output, r.output
+    r = runner.invoke(app, ["export-mcap", str(tmp_path / "c"), "--out", str(tmp_path / "again")])
+    assert r.exit_code == 0, r.output
+    (again,) = sorted((tmp_path / "again").glob("*.mcap"))
+    clip = ClipStore(tmp_path / "c").read(f"mcap-{log.stem}")
+    back = _convert(again)
+    np.testing.assert_allclose(back.keyframes.ego_translation_m, clip.keyframes.ego_translation_m, atol=1e-6)
+    np.testing.assert_allclose(back.agents.center_m, clip.agents.center_m, atol=1e-6)
