@@ -12,6 +12,7 @@ instance token) are disambiguated by continuity with the previous frame's boxes.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -60,55 +61,98 @@ def _unified(category: str, given: str) -> str:
     return NUSCENES_TO_UNIFIED.get(category, IGNORE)
 
 
+def _kind(topic: str) -> str | None:
+    t = topic.lower()
+    if t == "/tf":
+        return "tf"
+    if t == "/markers/annotations":
+        return "ann"
+    if t.endswith("/camera_info"):
+        return "info"
+    if t.endswith("/image_rect_compressed"):
+        return "img"
+    return None
+
+
 def _read(path: Path) -> dict[str, list[tuple[str, int, Any]]]:
+    """The messages the profile uses, by kind, each list in log-time order (file order within a tie).
+
+    Only what is needed is decoded: every /tf and annotation message, the first camera_info of each camera;
+    images are only located (topic and log time)."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
     from mcap_protobuf.decoder import DecoderFactory
 
     by_kind: dict[str, list[tuple[str, int, Any]]] = {"tf": [], "ann": [], "info": [], "img": []}
+    factory = DecoderFactory()
+    decoders: dict[int, Any] = {}
+    first_info: dict[str, tuple[int, Any, bytes]] = {}
     try:
         with open(path, "rb") as f:
-            reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
-            for _, channel, message, decoded in reader.iter_decoded_messages(log_time_order=True):
-                topic = channel.topic.lower()
-                if topic == "/tf":
-                    by_kind["tf"].append((channel.topic, message.log_time, decoded))
-                elif topic == "/markers/annotations":
-                    by_kind["ann"].append((channel.topic, message.log_time, decoded))
-                elif topic.endswith("/camera_info"):
-                    by_kind["info"].append((channel.topic, message.log_time, decoded))
-                elif topic.endswith("/image_rect_compressed"):
-                    by_kind["img"].append((channel.topic, message.log_time, decoded))
+            reader = make_reader(f, validate_crcs=True)
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                kind = _kind(channel.topic)
+                if kind is None:
+                    continue
+                if kind == "img":
+                    by_kind["img"].append((channel.topic, message.log_time, None))
+                    continue
+                dec = decoders.get(channel.id)
+                if dec is None:
+                    dec = decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+                    if dec is None:
+                        raise HipadInputError(f"not a protobuf channel (encoding {channel.message_encoding!r})",
+                                              file=str(path), field=channel.topic)
+                if kind == "info":
+                    old = first_info.get(channel.topic)
+                    if old is None or message.log_time < old[0]:
+                        first_info[channel.topic] = (message.log_time, dec, message.data)
+                    continue
+                by_kind[kind].append((channel.topic, message.log_time, dec(message.data)))
+            for topic, (lt, dec, data) in first_info.items():
+                by_kind["info"].append((topic, lt, dec(data)))
     except (McapError, OSError, ValueError, EOFError) as e:
         raise HipadInputError(f"unreadable MCAP ({type(e).__name__}: {e})", file=str(path)) from e
     for key, topic in (("tf", "/tf"), ("ann", "/markers/annotations")):
         if not by_kind[key]:
             raise HipadInputError(f"missing topic {topic}", file=str(path), field=topic)
+    for msgs in by_kind.values():
+        msgs.sort(key=lambda m: m[1])  # stable: file order within equal log times
     return by_kind
 
 
 def convert_log(u: McapUnit) -> Clip:
     path = Path(u.path)
     msgs = _read(path)
-    ego_t, ego_p, ego_q, calib = [], [], [], {}
+    ego_t: list[int] = []
+    ego_pose: list[tuple[float, ...]] = []
+    calib: dict[str, np.ndarray] = {}
+    link: dict[tuple[str, str], str] = {}  # (parent, child) -> "ego" | "camera" | ""
     for _, _, tf in msgs["tf"]:
-        parent, child = tf.parent_frame_id.lower(), tf.child_frame_id
-        t = [tf.translation.x, tf.translation.y, tf.translation.z]
-        q = [tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z]
-        if parent == "map" and child.lower() == "base_link":
-            ego_t.append(_ns(tf.timestamp))
-            ego_p.append(t)
-            ego_q.append(q)
-        elif parent == "base_link":
-            calib[child] = matrix_from_pose(np.array(t), np.array(q))
+        pair = (tf.parent_frame_id, tf.child_frame_id)
+        kind = link.get(pair)
+        if kind is None:
+            low = (pair[0].lower(), pair[1].lower())
+            kind = link[pair] = "ego" if low == ("map", "base_link") else "camera" if low[0] == "base_link" else ""
+        if not kind:
+            continue
+        tr, r, ts = tf.translation, tf.rotation, tf.timestamp
+        if kind == "ego":
+            ego_t.append(ts.seconds * 1_000_000_000 + ts.nanos)
+            ego_pose.append((tr.x, tr.y, tr.z, r.w, r.x, r.y, r.z))
+        else:
+            calib[pair[1]] = matrix_from_pose(np.array([tr.x, tr.y, tr.z]), np.array([r.w, r.x, r.y, r.z]))
+    if not ego_t:
+        raise HipadInputError("no map -> base_link transform", file=str(path), field="/tf")
     order = np.argsort(ego_t, kind="stable")
     t_ns = np.asarray(ego_t, np.int64)[order]
     if len(t_ns) > 1 and (np.diff(t_ns) <= 0).any():
         i = int(np.argmax(np.diff(t_ns) <= 0))
         raise HipadInputError("ego poses are not strictly increasing in time", file=str(path),
                               record=str(int(t_ns[i + 1])), field="/tf")
-    pos = np.asarray(ego_p, np.float64)[order]
-    quat = quat_normalize(np.asarray(ego_q, np.float64)[order])
+    pose = np.asarray(ego_pose, np.float64)[order]
+    pos = np.ascontiguousarray(pose[:, :3])
+    quat = quat_normalize(pose[:, 3:])
     ts = (t_ns - t_ns[0]) * 1e-9
     vel = centred_difference(pos, ts)
     ego = EgoTrack(t_ns, strings([f"tf@{t}" for t in t_ns]), pos, quat, vel, centred_difference(vel, ts),
@@ -130,72 +174,98 @@ def convert_log(u: McapUnit) -> Clip:
     return Clip(u.clip_id, prov, keyframes, ego, agents, MapElements.empty(), rig, None)
 
 
-def _assign(base: str, centers: list[np.ndarray], t: float, last: dict[str, dict[str, tuple[float, np.ndarray]]],
+Center = tuple[float, float, float]
+
+
+def _assign(base: str, centers: list[Center], t: float, last: dict[str, dict[str, tuple[float, Center]]],
             counter: dict[str, int]) -> list[str]:
     """Track names for the boxes that share entity id ``base`` in one message: each continues the nearest track
     of that id seen before (optimal assignment, gated at 2 m + 20 m/s x elapsed time) or starts a new one."""
-    from scipy.optimize import linear_sum_assignment
-
     known = last.setdefault(base, {})
     names: list[str | None] = [None] * len(centers)
-    if known:
+    if len(known) == 1 and len(centers) == 1:  # the common case: a unique id continuing its track
+        ((nm, (t0, c0)),) = known.items()
+        if math.dist(centers[0], c0) <= 2.0 + 20.0 * (t - t0):
+            names[0] = nm
+    elif known:
+        from scipy.optimize import linear_sum_assignment
+
         cand = list(known)
-        cost = np.array([[np.linalg.norm(c - known[n][1]) for n in cand] for c in centers])
+        cost = np.array([[math.dist(c, known[n][1]) for n in cand] for c in centers])
         gate = np.array([2.0 + 20.0 * (t - known[n][0]) for n in cand])
         rows, cols = linear_sum_assignment(np.where(cost <= gate, cost, 1e9))
         for r, c in zip(rows, cols, strict=True):
             if cost[r, c] <= gate[c]:
                 names[r] = cand[c]
     out = []
-    for i, nm in enumerate(names):
-        if nm is None:
+    for i, name in enumerate(names):
+        if name is None:
             k = counter.get(base, 0)
             counter[base] = k + 1
-            nm = base if k == 0 else f"{base}#{k}"
-        known[nm] = (t, centers[i])
-        out.append(nm)
+            name = base if k == 0 else f"{base}#{k}"
+        known[name] = (t, centers[i])
+        out.append(name)
     return out
 
 
+def _track_names(ids: np.ndarray, frame: np.ndarray, center: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Track id per box. An entity id seen at most once per message, each step within the gate, is one track;
+    the ids that repeat (or jump) are resolved message by message with ``_assign``."""
+    names = ids.astype(object)
+    uniq, inv = np.unique(ids, return_inverse=True)
+    order = np.argsort(inv, kind="stable")  # rows grouped by id, in message order within a group
+    bounds = np.searchsorted(inv[order], np.arange(len(uniq) + 1))
+    for g in range(len(uniq)):
+        idx = order[bounds[g]:bounds[g + 1]]
+        f, c = frame[idx], center[idx]
+        step = np.linalg.norm(np.diff(c, axis=0), axis=1)
+        if (np.diff(f) > 0).all() and (step <= 2.0 + 20.0 * np.diff(t[f])).all():
+            continue
+        base = str(uniq[g])
+        last: dict[str, dict[str, tuple[float, Center]]] = {}
+        counter: dict[str, int] = {}
+        for fi in np.unique(f):
+            rows = idx[f == fi]
+            got = _assign(base, [tuple(x) for x in center[rows].tolist()], float(t[fi]), last, counter)
+            names[rows] = got
+    return strings(names.tolist())
+
+
 def _agents(ann: list[tuple[str, int, Any]], kf_t: np.ndarray) -> Agents:
-    cols: dict[str, list[Any]] = {k: [] for k in ("frame", "track", "token", "cat", "src", "center", "size", "quat")}
-    last: dict[str, dict[str, tuple[float, np.ndarray]]] = {}
-    counter: dict[str, int] = {}
+    frames: list[int] = []
+    ids: list[str] = []
+    tokens: list[str] = []
+    cats: list[tuple[str, str]] = []
+    nums: list[tuple[float, ...]] = []
     for fi, (_, _, upd) in enumerate(ann):
-        t = float(kf_t[fi] - kf_t[0]) * 1e-9
-        seen: dict[str, list[tuple[Any, np.ndarray, Any]]] = {}
         for ent in upd.entities:
+            meta = {kv.key: kv.value for kv in ent.metadata}
+            key = (meta.get("category", ""), meta.get("unified_category", ""))
             for cube in ent.cubes:
-                c = np.array([cube.pose.position.x, cube.pose.position.y, cube.pose.position.z])
-                seen.setdefault(ent.id, []).append((ent, c, cube))
-        for base, items in seen.items():
-            names = _assign(base, [c for _, c, _ in items], t, last, counter)
-            for name, (ent, c, cube) in zip(names, items, strict=True):
-                meta = {kv.key: kv.value for kv in ent.metadata}
-                q = cube.pose.orientation
-                cols["frame"].append(fi)
-                cols["track"].append(name)
-                cols["token"].append(meta.get("token", ""))
-                cols["src"].append(meta.get("category", ""))
-                cols["cat"].append(_unified(meta.get("category", ""), meta.get("unified_category", "")))
-                cols["center"].append(c)
-                cols["size"].append([cube.size.x, cube.size.y, cube.size.z])
-                cols["quat"].append([q.w, q.x, q.y, q.z])
-    m = len(cols["frame"])
+                pose, size = cube.pose, cube.size
+                p, q = pose.position, pose.orientation
+                frames.append(fi)
+                ids.append(ent.id)
+                tokens.append(meta.get("token", ""))
+                cats.append(key)
+                nums.append((p.x, p.y, p.z, size.x, size.y, size.z, q.w, q.x, q.y, q.z))
+    m = len(frames)
     if m == 0:
         return Agents.empty()
-    frame = np.array(cols["frame"], np.int32)
-    track = strings(cols["track"])
-    center = np.array(cols["center"], np.float64)
-    quat = quat_normalize(np.array(cols["quat"], np.float64))
+    frame = np.array(frames, np.int32)
+    arr = np.array(nums, np.float64)
+    center, quat = arr[:, :3], quat_normalize(arr[:, 6:])
+    t = (kf_t - kf_t[0]) * 1e-9
+    track = _track_names(strings(ids), frame, center, t)
+    unified = {k: _unified(*k) for k in set(cats)}
     vel = np.full((m, 2), np.nan)
     for tid in np.unique(track):
         idx = np.nonzero(track == tid)[0]
         if len(idx) > 1:
-            vel[idx] = centred_difference(center[idx, :2], (kf_t[frame[idx]] - kf_t[0]) * 1e-9)
-    return Agents(frame, track, strings(cols["token"]), strings(cols["cat"]), strings(cols["src"]), center,
-                  np.array(cols["size"], np.float64), yaw_from_quat(quat), quat, vel, np.full(m, -1, np.int32),
-                  np.full(m, -1, np.int32), strings([""] * m), strings([""] * m))
+            vel[idx] = centred_difference(center[idx, :2], t[frame[idx]])
+    return Agents(frame, track, strings(tokens), strings([unified[k] for k in cats]), strings([k[0] for k in cats]),
+                  np.ascontiguousarray(center), np.ascontiguousarray(arr[:, 3:6]), yaw_from_quat(quat), quat, vel,
+                  np.full(m, -1, np.int32), np.full(m, -1, np.int32), strings([""] * m), strings([""] * m))
 
 
 def _cameras(msgs: dict[str, list[tuple[str, int, Any]]], calib: dict[str, np.ndarray], kf_t: np.ndarray,
