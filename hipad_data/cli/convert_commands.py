@@ -90,18 +90,33 @@ def bench2drive(
 @app.command("mcap")
 @handle_errors
 def mcap(
-    input_paths: Annotated[list[Path], typer.Option("--input", help="MCAP file(s) or folders of them (repeat).")],
+    input_paths: Annotated[list[Path], typer.Option(
+        "--input", help="Log(s): .mcap files, rosbag2 directories, ROS 1 .bag files, or folders of them (repeat).")],
     out_dir: OutOpt,
-    profile: Annotated[str, typer.Option(help="nuscenes2mcap (foxglove protobuf, foxglove's nuScenes layout).")]
+    profile: Annotated[str, typer.Option(
+        help="nuscenes2mcap (foxglove protobuf, foxglove's nuScenes layout), ros2, ros1, or a TOML profile file.")]
     = "nuscenes2mcap",
+    extract_images: Annotated[Path | None, typer.Option(
+        help="Write the referenced images as JPEGs under DIR/<clip>/<camera>/<ns>.jpg (default: keep them in "
+             "the log, referenced as file#topic@time).")] = None,
     workers: WorkersOpt = 1,
     overwrite: OverwriteOpt = False,
     keep_going: KeepGoingOpt = False,
     executor: ExecutorOpt = "process",
 ) -> None:
-    """MCAP logs -> one clip per file (ROS 1 / ROS 2 profiles are not built yet)."""
-    if profile != "nuscenes2mcap":
-        raise typer.BadParameter("only the nuscenes2mcap profile is built so far", param_hint="--profile")
-    from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
+    """MCAP / ROS logs -> one clip per log (topic mapping by profile; see the README for the TOML keys)."""
+    images = str(extract_images.resolve()) if extract_images else ""
+    if profile == "nuscenes2mcap":
+        from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
 
-    run_and_report(convert_log, list_units(list(input_paths)), out_dir, workers, overwrite, keep_going, executor)
+        run_and_report(convert_log, list_units(list(input_paths), images), out_dir, workers, overwrite, keep_going,
+                       executor)
+        return
+    from hipad_data.converters.mcap.ros import convert_bag, list_ros_units
+    from hipad_data.converters.mcap.ros_profile import BUILTIN, load_profile
+
+    if profile not in BUILTIN and not Path(profile).is_file():
+        raise typer.BadParameter(f"expected nuscenes2mcap, {', '.join(BUILTIN)} or a TOML file, got {profile!r}",
+                                 param_hint="--profile")
+    units = list_ros_units(list(input_paths), load_profile(profile), images)
+    run_and_report(convert_bag, units, out_dir, workers, overwrite, keep_going, executor)

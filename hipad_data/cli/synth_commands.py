@@ -60,25 +60,54 @@ def bench2drive(
 @app.command("mcap")
 @handle_errors
 def mcap(
-    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the .mcap files.")],
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the logs.")],
+    profile: Annotated[str, typer.Option(
+        help="nuscenes2mcap (foxglove protobuf MCAP), ros2 (rosbag2) or ros1 (.bag).")] = "nuscenes2mcap",
     scenes: Annotated[int, typer.Option(help="Synthetic nuScenes scenes to write as logs.", min=1)] = 2,
     samples_per_scene: Annotated[int, typer.Option(help="Keyframes per scene.", min=2)] = 20,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    uppercase: Annotated[bool, typer.Option(help="The older UPPERCASE topic style.")] = False,
+    uppercase: Annotated[bool, typer.Option(help="nuscenes2mcap: the older UPPERCASE topic style.")] = False,
     short_ids: Annotated[bool, typer.Option(
-        help="4-character entity ids, as foxglove's converter writes them (they collide).")] = True,
+        help="nuscenes2mcap: 4-character entity ids, as foxglove's converter writes them (they collide).")] = True,
+    storage: Annotated[str, typer.Option(help="ros2: mcap, sqlite3 (rosbag2 directories) or bare-mcap (a "
+                                              "single .mcap file).")] = "mcap",
+    boxes: Annotated[str, typer.Option(help="ros1/ros2: detections (vision_msgs/Detection3DArray, ROS 2) or "
+                                            "markers (visualization_msgs/MarkerArray).")] = "detections",
+    ego: Annotated[str, typer.Option(help="ros1/ros2: odometry (/odom) or tf (/tf map -> base_link).")] = "odometry",
+    box_frame: Annotated[str, typer.Option(help="ros1/ros2: frame of the boxes, map or base_link.")] = "map",
+    images: Annotated[bool, typer.Option(help="Render camera JPEGs and embed them in the logs.")] = False,
 ) -> None:
-    """Foxglove protobuf MCAP logs in the layout of foxglove's nuScenes converter (profile nuscenes2mcap)."""
+    """Synthetic logs from synthetic nuScenes scenes: foxglove protobuf MCAP in the layout of foxglove's nuScenes
+    converter (profile nuscenes2mcap), or ROS 2 / ROS 1 logs written with rosbags (profiles ros2 / ros1)."""
     import tempfile
 
+    from hipad_data.cache.store import ClipStore
     from hipad_data.converters.driver import run_conversion
     from hipad_data.converters.mcap.export import export_mcap
     from hipad_data.converters.nuscenes import convert_scene, plan_units
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
+    choices = {"profile": (profile, ("nuscenes2mcap", "ros2", "ros1")),
+               "storage": (storage, ("mcap", "sqlite3", "bare-mcap")), "boxes": (boxes, ("detections", "markers")),
+               "ego": (ego, ("odometry", "tf")), "box-frame": (box_frame, ("map", "base_link"))}
+    for name, (value, allowed) in choices.items():
+        if value not in allowed:
+            raise typer.BadParameter(f"expected one of {', '.join(allowed)}", param_hint=f"--{name}")
+    if profile == "ros1" and boxes == "detections":
+        raise typer.BadParameter("ros1 logs carry boxes as markers", param_hint="--boxes")
     with tempfile.TemporaryDirectory() as tmp:
         data, cache = Path(tmp) / "data", Path(tmp) / "cache"
-        generate(data, SynthConfig(n_scenes=scenes, samples_per_scene=samples_per_scene, seed=seed))
+        generate(data, SynthConfig(n_scenes=scenes, samples_per_scene=samples_per_scene, seed=seed,
+                                   with_images=images))
         run_conversion(convert_scene, plan_units(data, "v1.0-mini"), cache, executor="serial")
-        files = export_mcap(cache, out_dir, id_chars=4 if short_ids else None, uppercase=uppercase)
-    out.print(f"wrote {len(files)} MCAP logs to {out_dir}", markup=False)
+        if profile == "nuscenes2mcap":
+            files = export_mcap(cache, out_dir, source_root=data, id_chars=4 if short_ids else None,
+                                uppercase=uppercase)
+        else:
+            from hipad_data.testing.ros_logs import write_ros_log
+
+            out_dir.mkdir(parents=True, exist_ok=True)
+            store = ClipStore(cache)
+            files = [write_ros_log(store.read(c), out_dir / c, profile, storage, boxes, ego, box_frame, data)
+                     for c in store.clip_ids()]
+    out.print(f"wrote {len(files)} {profile} logs to {out_dir}", markup=False)

@@ -21,11 +21,11 @@ import numpy as np
 
 from hipad_data._arrays import strings
 from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIES
-from hipad_data.clip import Agents, CameraRig, Clip, EgoTrack, Keyframes, MapElements, Provenance
-from hipad_data.converters.nuscenes.convert import centred_difference
+from hipad_data.clip import Agents, CameraRig, Clip, Keyframes, MapElements, Provenance
+from hipad_data.converters.mcap.images import extract_images
+from hipad_data.converters.mcap.timeline import camera_rig, ego_track, poses_at, track_velocities
 from hipad_data.errors import HipadInputError
-from hipad_data.geometry import matrix_from_pose, quat_normalize, quat_slerp, yaw_from_quat
-from hipad_data.gt.waypoints import interpolate
+from hipad_data.geometry import matrix_from_pose, quat_normalize, yaw_from_quat
 from hipad_data.version import __version__
 
 
@@ -34,9 +34,10 @@ class McapUnit:
     path: str
     clip_id: str
     fingerprint: str
+    extract_images: str = ""  # folder for JPEGs ('' = keep the images in the log)
 
 
-def list_units(paths: list[str | Path]) -> list[McapUnit]:
+def list_units(paths: list[str | Path], extract_images: str | Path = "") -> list[McapUnit]:
     units = []
     for p in paths:
         path = Path(p)
@@ -45,9 +46,10 @@ def list_units(paths: list[str | Path]) -> list[McapUnit]:
             if not f.is_file():
                 raise HipadInputError("no such file", file=str(f))
             st = f.stat()
-            fp = hashlib.blake2b(f"{__version__};{st.st_size};{st.st_mtime_ns}".encode(), digest_size=16).hexdigest()
+            key = f"{__version__};{st.st_size};{st.st_mtime_ns};{extract_images}"
+            fp = hashlib.blake2b(key.encode(), digest_size=16).hexdigest()
             units.append(McapUnit(str(f), "mcap-" + "".join(ch if ch.isalnum() or ch in "._-" else "_"
-                                                             for ch in f.stem), fp))
+                                                             for ch in f.stem), fp, str(extract_images or "")))
     return units
 
 
@@ -153,25 +155,20 @@ def convert_log(u: McapUnit) -> Clip:
     pose = np.asarray(ego_pose, np.float64)[order]
     pos = np.ascontiguousarray(pose[:, :3])
     quat = quat_normalize(pose[:, 3:])
-    ts = (t_ns - t_ns[0]) * 1e-9
-    vel = centred_difference(pos, ts)
-    ego = EgoTrack(t_ns, strings([f"tf@{t}" for t in t_ns]), pos, quat, vel, centred_difference(vel, ts),
-                   centred_difference(np.unwrap(yaw_from_quat(quat)), ts))
+    ego = ego_track(t_ns, pos, quat, "tf")
     # Keyframes: the annotation messages, each at its own timestamp, with the ego pose interpolated there.
     kf_t = np.array([_ns(m.entities[0].timestamp) if len(m.entities) else lt for _, lt, m in msgs["ann"]], np.int64)
     if len(kf_t) > 1 and (np.diff(kf_t) <= 0).any():
         i = int(np.argmax(np.diff(kf_t) <= 0))
         raise HipadInputError("annotation messages are not strictly increasing in time", file=str(path),
                               record=str(int(kf_t[i + 1])), field="/markers/annotations")
-    kf_pos = interpolate(t_ns, pos, kf_t)
-    j = np.clip(np.searchsorted(t_ns, kf_t, side="right") - 1, 0, max(len(t_ns) - 2, 0))
-    frac = np.clip((kf_t - t_ns[j]) / np.maximum(t_ns[np.minimum(j + 1, len(t_ns) - 1)] - t_ns[j], 1), 0, 1)
-    kf_q = quat_slerp(quat[j], quat[np.minimum(j + 1, len(quat) - 1)], frac)
+    kf_pos, kf_q = poses_at(t_ns, pos, quat, kf_t)
     keyframes = Keyframes(kf_t, strings([f"{path.name}@{t}" for t in kf_t]), kf_pos, kf_q)
     agents = _agents(msgs["ann"], kf_t)
     rig = _cameras(msgs, calib, kf_t, path, t_ns, pos, quat)
     prov = Provenance("mcap", "nuscenes2mcap", path.stem, "", __version__, attributes={"file": str(path)})
-    return Clip(u.clip_id, prov, keyframes, ego, agents, MapElements.empty(), rig, None)
+    clip = Clip(u.clip_id, prov, keyframes, ego, agents, MapElements.empty(), rig, None)
+    return extract_images(clip, u.extract_images, "protobuf") if u.extract_images else clip
 
 
 Center = tuple[float, float, float]
@@ -258,11 +255,7 @@ def _agents(ann: list[tuple[str, int, Any]], kf_t: np.ndarray) -> Agents:
     t = (kf_t - kf_t[0]) * 1e-9
     track = _track_names(strings(ids), frame, center, t)
     unified = {k: _unified(*k) for k in set(cats)}
-    vel = np.full((m, 2), np.nan)
-    for tid in np.unique(track):
-        idx = np.nonzero(track == tid)[0]
-        if len(idx) > 1:
-            vel[idx] = centred_difference(center[idx, :2], t[frame[idx]])
+    vel = track_velocities(track, frame, center, t)
     return Agents(frame, track, strings(tokens), strings([unified[k] for k in cats]), strings([k[0] for k in cats]),
                   np.ascontiguousarray(center), np.ascontiguousarray(arr[:, 3:6]), yaw_from_quat(quat), quat, vel,
                   np.full(m, -1, np.int32), np.full(m, -1, np.int32), strings([""] * m), strings([""] * m))
@@ -274,32 +267,12 @@ def _cameras(msgs: dict[str, list[tuple[str, int, Any]]], calib: dict[str, np.nd
     for topic, _, info in msgs["info"]:
         infos.setdefault(topic.rsplit("/", 1)[0].strip("/"), info)
     names = sorted(infos)
-    n, c = len(kf_t), len(names)
+    c = len(names)
     k = np.array([np.asarray(infos[nm].K, np.float64).reshape(3, 3) for nm in names]).reshape(c, 3, 3)
     ego_from_cam = np.array([calib.get(infos[nm].frame_id, np.eye(4)) for nm in names]).reshape(c, 4, 4)
     size = np.array([[infos[nm].width, infos[nm].height] for nm in names], np.int32).reshape(c, 2)
-    images: dict[str, list[int]] = {}
+    images: dict[str, list[tuple[int, str]]] = {}
     for topic, lt, _ in msgs["img"]:
-        images.setdefault(topic.rsplit("/", 2)[-2] if topic.count("/") >= 2 else topic, []).append(lt)
-    paths = np.full((n, c), "", dtype=object)
-    stamps = np.zeros((n, c), np.int64)
-    valid = np.zeros((n, c), bool)
-    for j, nm in enumerate(names):
-        times = np.array(sorted(images.get(nm, [])), np.int64)
-        if not len(times):
-            continue
-        idx = np.clip(np.searchsorted(times, kf_t), 1, len(times) - 1) if len(times) > 1 else np.zeros(n, int)
-        nearest = np.where(np.abs(times[idx - 1] - kf_t) <= np.abs(times[idx] - kf_t), idx - 1, idx) \
-            if len(times) > 1 else idx
-        for i in range(n):
-            stamps[i, j] = times[nearest[i]]
-            paths[i, j] = f"{path}#/{nm}/image_rect_compressed@{stamps[i, j]}"
-            valid[i, j] = True
-    img_pos = interpolate(t_ns, pos, stamps.reshape(-1)).reshape(n, c, 3) if c else np.zeros((n, 0, 3))
-    jj = np.clip(np.searchsorted(t_ns, stamps.reshape(-1), side="right") - 1, 0, max(len(t_ns) - 2, 0))
-    fr = np.clip((stamps.reshape(-1) - t_ns[jj]) / np.maximum(t_ns[np.minimum(jj + 1, len(t_ns) - 1)] - t_ns[jj], 1),
-                 0, 1)
-    img_q = quat_slerp(quat[jj], quat[np.minimum(jj + 1, len(quat) - 1)], fr).reshape(n, c, 4) if c else \
-        np.zeros((n, 0, 4))
-    return CameraRig(strings(names), k, ego_from_cam, size, paths.astype(str).reshape(n, c), stamps, valid, img_pos,
-                     img_q)
+        name = topic.rsplit("/", 2)[-2] if topic.count("/") >= 2 else topic
+        images.setdefault(name, []).append((lt, f"{path}#{topic}@{lt}"))
+    return camera_rig(names, k, ego_from_cam, size, images, kf_t, t_ns, pos, quat)

@@ -1,0 +1,173 @@
+"""Write a clip as a ROS 2 or ROS 1 log (rosbags): the inputs of ``convert mcap --profile ros2|ros1``.
+
+Ego on ``/odom`` (nav_msgs/Odometry) or ``/tf``; boxes on ``/detections`` as vision_msgs/Detection3DArray (ROS 2)
+or visualization_msgs/MarkerArray, in the map or the base_link frame; cameras ``/<CAM>/camera_info`` and
+``/<CAM>/image/compressed`` with base_link -> camera on ``/tf_static``.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hipad_data.clip import Clip
+from hipad_data.converters.mcap.ros import DETECTIONS, MARKERS, typestore
+from hipad_data.geometry import invert_rigid, matrix_from_pose, pose_from_matrix
+
+
+class _Msgs:
+    def __init__(self, store: Any, ros1: bool) -> None:
+        self.s, self.ros1 = store, ros1
+
+    def __call__(self, name: str, **kw: Any) -> Any:
+        return self.s.types[name](**kw)
+
+    def header(self, ns: int, frame: str) -> Any:
+        sec, nsec = divmod(int(ns), 1_000_000_000)
+        stamp = self("builtin_interfaces/msg/Time", sec=sec, nanosec=nsec)
+        if self.ros1:
+            return self("std_msgs/msg/Header", seq=0, stamp=stamp, frame_id=frame)
+        return self("std_msgs/msg/Header", stamp=stamp, frame_id=frame)
+
+    def pose(self, t: np.ndarray, q: np.ndarray) -> Any:
+        return self("geometry_msgs/msg/Pose", position=self("geometry_msgs/msg/Point", x=float(t[0]), y=float(t[1]),
+                                                             z=float(t[2])),
+                    orientation=self("geometry_msgs/msg/Quaternion", x=float(q[1]), y=float(q[2]), z=float(q[3]),
+                                     w=float(q[0])))
+
+    def vec(self, v: np.ndarray) -> Any:
+        return self("geometry_msgs/msg/Vector3", x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+    def tf(self, ns: int, parent: str, child: str, t: np.ndarray, q: np.ndarray) -> Any:
+        tr = self("geometry_msgs/msg/Transform", translation=self.vec(t),
+                  rotation=self("geometry_msgs/msg/Quaternion", x=float(q[1]), y=float(q[2]), z=float(q[3]),
+                                w=float(q[0])))
+        return self("tf2_msgs/msg/TFMessage", transforms=[self("geometry_msgs/msg/TransformStamped",
+                                                               header=self.header(ns, parent), child_frame_id=child,
+                                                               transform=tr)])
+
+
+def write_ros_log(clip: Clip, out: str | Path, flavour: str = "ros2", storage: str = "mcap", boxes: str = "detections",
+                  ego: str = "odometry", box_frame: str = "map", source_root: str | Path | None = None) -> Path:
+    """Write ``clip``; returns the log path (rosbag2 directory, ``.mcap`` file when storage is ``bare-mcap``, or a
+    ROS 1 ``.bag``). Detection ids are the clip's track ids, marker ids the index of the track among the sorted
+    track ids (marker namespace = source category); categories are the source categories."""
+    ros1 = flavour == "ros1"
+    store = typestore(ros1)
+    m = _Msgs(store, ros1)
+    out = Path(out)
+    records: list[tuple[str, str, int, Any]] = []
+    e, k, a, rig = clip.ego, clip.keyframes, clip.agents, clip.cameras
+    for i in range(len(e)):
+        ns = int(e.timestamp_ns[i])
+        if ego == "odometry":
+            cov = np.zeros(36)
+            msg = m("nav_msgs/msg/Odometry", header=m.header(ns, "map"), child_frame_id="base_link",
+                    pose=m("geometry_msgs/msg/PoseWithCovariance", pose=m.pose(e.translation_m[i], e.rotation_wxyz[i]),
+                           covariance=cov),
+                    twist=m("geometry_msgs/msg/TwistWithCovariance", twist=m("geometry_msgs/msg/Twist",
+                            linear=m.vec(np.zeros(3)), angular=m.vec(np.zeros(3))), covariance=cov))
+            records.append(("/odom", "nav_msgs/msg/Odometry", ns, msg))
+        else:
+            records.append(("/tf", "tf2_msgs/msg/TFMessage", ns,
+                            m.tf(ns, "map", "base_link", e.translation_m[i], e.rotation_wxyz[i])))
+    marker_id = {t: j for j, t in enumerate(np.unique(a.track_id).tolist())}  # a stable integer per track
+    ns0 = int(k.timestamp_ns[0])
+    for c in range(rig.n_cameras):
+        t, q = pose_from_matrix(rig.ego_from_camera[c])
+        records.append(("/tf_static", "tf2_msgs/msg/TFMessage", ns0, m.tf(ns0, "base_link", str(rig.name[c]), t, q)))
+    for i in range(len(k)):
+        ns = int(k.timestamp_ns[i])
+        sl = clip.agents_at(i)
+        world_from_ego = matrix_from_pose(k.ego_translation_m[i], k.ego_rotation_wxyz[i])
+        to_frame = invert_rigid(world_from_ego) if box_frame == "base_link" else np.eye(4)
+        items = []
+        for r in range(sl.start, sl.stop):
+            t, q = pose_from_matrix(to_frame @ matrix_from_pose(a.center_m[r], a.rotation_wxyz[r]))
+            if boxes == "detections":
+                hyp = m("vision_msgs/msg/ObjectHypothesisWithPose",
+                        hypothesis=m("vision_msgs/msg/ObjectHypothesis", class_id=str(a.source_category[r]), score=1.0),
+                        pose=m("geometry_msgs/msg/PoseWithCovariance", pose=m.pose(t, q), covariance=np.zeros(36)))
+                items.append(m("vision_msgs/msg/Detection3D", header=m.header(ns, box_frame), results=[hyp],
+                               bbox=m("vision_msgs/msg/BoundingBox3D", center=m.pose(t, q), size=m.vec(a.size_m[r])),
+                               id=str(a.track_id[r])))
+            else:
+                items.append(_marker(m, ns, box_frame, str(a.source_category[r]), marker_id[str(a.track_id[r])], t, q,
+                                     a.size_m[r], ros1))
+        if boxes == "detections":
+            records.append(("/detections", DETECTIONS, ns, m(DETECTIONS, header=m.header(ns, box_frame),
+                                                               detections=items)))
+        else:
+            records.append(("/detections", MARKERS, ns, m(MARKERS, markers=items)))
+        for c in range(rig.n_cameras):
+            name = str(rig.name[c])
+            kk = rig.intrinsics[c]
+            p = np.concatenate([kk, np.zeros((3, 1))], axis=1).reshape(-1)
+            fields = dict(header=m.header(ns, name), height=int(rig.image_size[c, 1]), width=int(rig.image_size[c, 0]),
+                          distortion_model="plumb_bob", binning_x=0, binning_y=0,
+                          roi=m("sensor_msgs/msg/RegionOfInterest", x_offset=0, y_offset=0, height=0, width=0,
+                                do_rectify=False))
+            mats = {"D": np.zeros(5), "K": kk.reshape(-1), "R": np.eye(3).reshape(-1), "P": p}
+            fields.update({key if ros1 else key.lower(): v for key, v in mats.items()})
+            records.append((f"/{name}/camera_info", "sensor_msgs/msg/CameraInfo", ns, m("sensor_msgs/msg/CameraInfo",
+                                                                                        **fields)))
+            img = Path(source_root) / str(rig.image_path[i, c]) if source_root and rig.image_valid[i, c] else None
+            if img is not None and img.is_file():
+                t_img = int(rig.image_timestamp_ns[i, c])
+                records.append((f"/{name}/image/compressed", "sensor_msgs/msg/CompressedImage", t_img,
+                                m("sensor_msgs/msg/CompressedImage", header=m.header(t_img, name), format="jpeg",
+                                  data=np.frombuffer(img.read_bytes(), np.uint8))))
+    records.sort(key=lambda r: r[2])
+    return _write(records, out, store, ros1, storage)
+
+
+def _marker(m: _Msgs, ns: int, frame: str, label: str, idx: int, t: np.ndarray, q: np.ndarray, size: np.ndarray,
+            ros1: bool) -> Any:
+    kw: dict[str, Any] = dict(header=m.header(ns, frame), ns=label, id=idx, type=1, action=0, pose=m.pose(t, q),
+                              scale=m.vec(size), color=m("std_msgs/msg/ColorRGBA", r=1.0, g=0.5, b=0.0, a=0.5),
+                              lifetime=m("builtin_interfaces/msg/Duration", sec=0, nanosec=0), frame_locked=False,
+                              points=[], colors=[], text="", mesh_resource="", mesh_use_embedded_materials=False)
+    if not ros1:
+        kw.update(texture_resource="", texture=m("sensor_msgs/msg/CompressedImage", header=m.header(0, ""),
+                                                 format="", data=np.zeros(0, np.uint8)), uv_coordinates=[],
+                  mesh_file=m("visualization_msgs/msg/MeshFile", filename="", data=np.zeros(0, np.uint8)))
+    return m(MARKERS.replace("Array", ""), **kw)
+
+
+def _write(records: list[tuple[str, str, int, Any]], out: Path, store: Any, ros1: bool, storage: str) -> Path:
+    if ros1:
+        from rosbags.rosbag1 import Writer as Writer1
+
+        path = out.with_suffix(".bag")
+        path.unlink(missing_ok=True)
+        with Writer1(path) as w1:
+            conns: dict[str, Any] = {}
+            for topic, msgtype, t, msg in records:
+                if topic not in conns:
+                    conns[topic] = w1.add_connection(topic, msgtype, typestore=store)
+                w1.write(conns[topic], t, store.serialize_ros1(msg, msgtype))
+        return path
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    bare = storage == "bare-mcap"
+    target = Path(tempfile.mkdtemp()) / out.name if bare else out
+    if target.exists():
+        shutil.rmtree(target)
+    plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
+    with Writer(target, version=9, storage_plugin=plugin) as w2:
+        conns2: dict[str, Any] = {}
+        for topic, msgtype, t, msg in records:
+            if topic not in conns2:
+                conns2[topic] = w2.add_connection(topic, msgtype, typestore=store)
+            w2.write(conns2[topic], t, store.serialize_cdr(msg, msgtype))
+    if not bare:
+        return target
+    (mcap_file,) = target.glob("*.mcap")
+    dest = out.with_suffix(".mcap")
+    shutil.move(str(mcap_file), dest)
+    shutil.rmtree(target.parent)
+    return dest

@@ -1,0 +1,158 @@
+"""ROS 2 / ROS 1 logs (rosbags): synthetic nuScenes clip -> log -> convert mcap --profile ros2|ros1 -> the clip's
+ego poses, boxes and cameras back; TOML profiles; extracted images; broken logs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hipad_data.cache.store import ClipStore
+from hipad_data.cli.data_app import app
+from hipad_data.clip import Clip
+from hipad_data.converters.driver import run_conversion
+from hipad_data.converters.mcap.ros import convert_bag, list_ros_units
+from hipad_data.converters.mcap.ros_profile import RosProfile, load_profile
+from hipad_data.converters.nuscenes import convert_scene, plan_units
+from hipad_data.errors import HipadInputError
+from hipad_data.testing.nuscenes.generator import SynthConfig, generate
+from hipad_data.testing.ros_logs import write_ros_log
+
+pytest.importorskip("rosbags")
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Clip]:
+    root = tmp_path_factory.mktemp("ros")
+    generate(root / "data", SynthConfig(n_scenes=1, samples_per_scene=10, seed=11, with_images=True))
+    run_conversion(convert_scene, plan_units(root / "data", "v1.0-mini"), root / "cache", executor="serial")
+    store = ClipStore(root / "cache")
+    return root / "data", store.read(store.clip_ids()[0])
+
+
+def _rot_close(a: np.ndarray, b: np.ndarray) -> None:
+    np.testing.assert_allclose(np.abs(np.sum(a * b, axis=-1)), 1.0, atol=1e-9)
+
+
+VARIANTS = [  # flavour, storage, boxes, ego, box frame
+    ("ros2", "mcap", "detections", "odometry", "map"),
+    ("ros2", "sqlite3", "markers", "tf", "base_link"),
+    ("ros2", "bare-mcap", "detections", "tf", "base_link"),
+    ("ros1", "bag", "markers", "odometry", "base_link"),
+]
+
+
+@pytest.mark.parametrize(("flavour", "storage", "boxes", "ego", "frame"), VARIANTS)
+def test_round_trip(source, tmp_path: Path, flavour: str, storage: str, boxes: str, ego: str,  # type: ignore[no-untyped-def]
+                    frame: str) -> None:
+    data, orig = source
+    log = write_ros_log(orig, tmp_path / "log", flavour, storage, boxes, ego, frame, source_root=data)
+    prof = RosProfile(name=flavour, ego_source=ego)
+    (unit,) = list_ros_units([log], prof)
+    back = convert_bag(unit)
+    np.testing.assert_array_equal(back.keyframes.timestamp_ns, orig.keyframes.timestamp_ns)
+    np.testing.assert_allclose(back.keyframes.ego_translation_m, orig.keyframes.ego_translation_m, atol=1e-6)
+    _rot_close(back.keyframes.ego_rotation_wxyz, orig.keyframes.ego_rotation_wxyz)
+    np.testing.assert_allclose(back.ego.translation_m, orig.ego.translation_m, atol=1e-6)
+    a, b = orig.agents, back.agents
+    assert len(a) == len(b)
+    np.testing.assert_array_equal(b.frame_index, a.frame_index)
+    # Rows keep their order within a message; tracks map one to one.
+    pairs = set(zip(a.track_id.tolist(), b.track_id.tolist(), strict=True))
+    assert len(pairs) == len(np.unique(a.track_id)) == len(np.unique(b.track_id))
+    if boxes == "detections":
+        np.testing.assert_array_equal(b.track_id, a.track_id)
+    np.testing.assert_allclose(b.center_m, a.center_m, atol=1e-6)  # back in the world frame when given in base_link
+    np.testing.assert_allclose(b.size_m, a.size_m, atol=1e-9)
+    np.testing.assert_allclose((b.yaw_rad - a.yaw_rad + np.pi) % (2 * np.pi) - np.pi, 0, atol=1e-6)
+    np.testing.assert_array_equal(b.source_category, a.source_category)
+    np.testing.assert_array_equal(b.category, a.category)
+    order = np.argsort(orig.cameras.name)
+    np.testing.assert_array_equal(back.cameras.name, orig.cameras.name[order])
+    np.testing.assert_allclose(back.cameras.intrinsics, orig.cameras.intrinsics[order], atol=1e-9)
+    np.testing.assert_allclose(back.cameras.ego_from_camera, orig.cameras.ego_from_camera[order], atol=1e-6)
+    np.testing.assert_array_equal(back.cameras.image_timestamp_ns, orig.cameras.image_timestamp_ns[:, order])
+    assert back.cameras.image_valid.all()
+
+
+def test_extract_images_writes_the_recorded_jpegs(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    data, orig = source
+    log = write_ros_log(orig, tmp_path / "log", source_root=data)
+    r = runner.invoke(app, ["convert", "mcap", "--profile", "ros2", "--input", str(log), "--out", str(tmp_path / "c"),
+                            "--extract-images", str(tmp_path / "img")])
+    assert r.exit_code == 0 and "1 converted" in r.output, r.output
+    clip = ClipStore(tmp_path / "c").read("ros-log")
+    order = np.argsort(orig.cameras.name)
+    for i in (0, orig.n_frames - 1):
+        for c in range(clip.cameras.n_cameras):
+            got = Path(str(clip.cameras.image_path[i, c]))
+            assert got.parent.parent == tmp_path / "img" / "ros-log"
+            assert got.read_bytes() == (data / str(orig.cameras.image_path[i, order[c]])).read_bytes()
+
+
+def test_toml_profile(tmp_path: Path, source) -> None:  # type: ignore[no-untyped-def]
+    _, orig = source
+    p = tmp_path / "car_only.toml"
+    p.write_text('[ego]\nsource = "tf"\n[boxes]\ntopic = "/detections"\n[categories]\n'
+                 '"vehicle.car" = "car"\n"human.pedestrian.adult" = "ignore"\n')
+    prof = load_profile(str(p))
+    assert prof.ego_source == "tf" and prof.categories["human.pedestrian.adult"] == "ignore"
+    log = write_ros_log(orig, tmp_path / "log", ego="tf")
+    back = convert_bag(list_ros_units([log], prof)[0])
+    adult = back.agents.source_category == "human.pedestrian.adult"
+    assert adult.any() and (back.agents.category[adult] == "ignore").all()
+    bad = tmp_path / "typo.toml"
+    bad.write_text('[ego]\nsorce = "tf"\n')
+    with pytest.raises(HipadInputError, match=r"ego\.sorce"):
+        load_profile(str(bad))
+
+
+def _cli_error(tmp_path: Path, log: Path, *words: str, profile: str = "ros2") -> None:
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["convert", "mcap", "--profile", profile, "--input", str(log), "--out", str(out),
+                            "--executor", "serial"])
+    assert r.exit_code == 2, r.output
+    lines = [ln for ln in r.output.splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1 and str(log) in lines[0], r.output
+    for w in words:
+        assert w in lines[0], lines[0]
+    assert not list(out.rglob("*.arrow"))
+
+
+def test_truncated_bag_and_missing_topic(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _, orig = source
+    bag = write_ros_log(orig, tmp_path / "log1", "ros1", "bag", "markers")
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(bag.read_bytes()[: bag.stat().st_size // 3])
+    _cli_error(tmp_path, cut, "unreadable log", profile="ros1")
+    tf_only = write_ros_log(orig, tmp_path / "log2", ego="tf")  # no /odom: the ros2 profile expects Odometry
+    _cli_error(tmp_path, tf_only, "missing topic", "/odom")
+
+
+def test_non_monotonic_box_time(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from hipad_data.converters.mcap.ros import typestore
+
+    _, orig = source
+    good = write_ros_log(orig, tmp_path / "good")
+    store = typestore(False)
+    back_to = int(orig.keyframes.timestamp_ns[1])
+    bad = tmp_path / "bad"
+    with AnyReader([good], default_typestore=store) as r, Writer(bad, version=9,
+                                                                  storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {c.topic: w.add_connection(c.topic, c.msgtype, typestore=store) for c in r.connections}
+        n = 0
+        for c, t, raw in r.messages():
+            if c.topic == "/detections":
+                n += 1
+                if n == 4:
+                    msg = r.deserialize(raw, c.msgtype)
+                    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(back_to, 1_000_000_000)
+                    raw = store.serialize_cdr(msg, c.msgtype)
+            w.write(conns[c.topic], t, raw)
+    _cli_error(tmp_path, bad, "not strictly increasing", str(back_to), "/detections")
