@@ -242,3 +242,44 @@ def test_extract_images(source, tmp_path: Path) -> None:  # type: ignore[no-unty
             got = Path(str(back.cameras.image_path[i, c]))
             assert got.parent == tmp_path / "img" / u.clip_id / str(back.cameras.name[c])
             assert got.read_bytes() == (data / str(orig.cameras.image_path[i, order[c]])).read_bytes()
+
+
+def test_export_mcap_draws_gt_and_predicted_waypoints(tmp_path: Path) -> None:
+    import json
+
+    import pyarrow.parquet as pq
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    data, cache = tmp_path / "data", tmp_path / "cache"
+    generate(data, SynthConfig(n_scenes=1, samples_per_scene=12, seed=2))
+    run_conversion(convert_scene, plan_units(data, "v1.0-mini"), cache, executor="serial")
+    assert runner.invoke(app, ["gen-gt", "--cache", str(cache), "--out", str(tmp_path / "GT.parquet"),
+                               "--no-agents"]).exit_code == 0
+    gt = pq.read_table(tmp_path / "GT.parquet").to_pylist()
+    row = gt[2]
+    token = row["token"]
+    plan = [[1.0, 0.1], [2.0, 0.3], [3.0, 0.6], [4.0, 1.0], [5.0, 1.5], [6.0, 2.1]]
+    (tmp_path / "preds.json").write_text(json.dumps({"meta": {"use_camera": True}, "results": {
+        token: {"boxes": [], "plan": {"temporal_2hz": plan}}}}))
+    r = runner.invoke(app, ["export-mcap", str(cache), "--gt", str(tmp_path / "GT.parquet"), "--pred",
+                            str(tmp_path / "preds.json"), "--out", str(tmp_path / "viz")])
+    assert r.exit_code == 0, r.output
+    (log,) = sorted((tmp_path / "viz").glob("*.mcap"))
+    lines: dict[str, list[tuple[int, list[list[float]]]]] = {}
+    with open(log, "rb") as f:
+        for _, ch, msg, dec in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            if ch.topic.startswith("/plan/") or ch.topic == "/map":
+                pts = [[p.x, p.y] for p in dec.entities[0].lines[0].points]
+                lines.setdefault(ch.topic, []).append((msg.log_time, pts))
+    assert {"/plan/gt/temporal_2hz", "/plan/gt/spatial_2m", "/plan/pred/temporal_2hz", "/map"} <= set(lines)
+    gt_line = dict(lines["/plan/gt/temporal_2hz"])[row["timestamp_ns"]]
+    want = np.asarray(row["temporal_2hz"])[np.asarray(row["temporal_2hz_valid"], bool)]
+    np.testing.assert_allclose(gt_line, [[0.0, 0.0], *want.tolist()], atol=1e-9)  # drawn from the ego origin
+    ((t, pred_line),) = lines["/plan/pred/temporal_2hz"]
+    assert t == row["timestamp_ns"]
+    np.testing.assert_allclose(pred_line, [[0.0, 0.0], *plan], atol=1e-9)
+    (tmp_path / "bad.json").write_text('{"results": {"x": {"plan": {"temporal_2hz": [[1, "a"]]}}}}')
+    r = runner.invoke(app, ["export-mcap", str(cache), "--pred", str(tmp_path / "bad.json"), "--out",
+                            str(tmp_path / "viz2")])
+    assert r.exit_code == 2 and "bad.json" in r.output

@@ -29,17 +29,26 @@ def export_mcap(
     if gt is not None:
         import pyarrow.parquet as pq
 
-        table = pq.read_table(gt)
+        from hipad_data.errors import HipadInputError
+
+        try:
+            table = pq.read_table(gt)
+        except (OSError, ValueError) as e:
+            raise HipadInputError(f"unreadable GT file ({e})", file=str(gt)) from e
+        cfg = json.loads((table.schema.metadata or {}).get(b"hipad.gt_config", b"{}").decode())
+        if cfg.get("as_offsets") or cfg.get("preset") or cfg.get("frame", "ego") != "ego":
+            raise HipadInputError("export-mcap draws ego-frame positions: write the GT with gen-gt's defaults "
+                                  "(no --as-offsets, --frame ego, no --preset)", file=str(gt), field="hipad.gt_config")
         for name in ("temporal_2hz", "temporal_5hz", "spatial_2m", "spatial_5m"):
             if name in table.column_names:
                 rows = table.select(["token", name, f"{name}_valid"]).to_pylist()
                 plans[f"gt/{name}"] = {r["token"]: np.asarray(r[name])[np.asarray(r[f"{name}_valid"], bool)]
                                        for r in rows}
     if pred is not None:
-        doc = json.loads(pred.read_text())
-        for token, entry in doc.get("results", {}).items():
-            if isinstance(entry, dict):
-                for name, pts in (entry.get("plan") or {}).items():
-                    plans.setdefault(f"pred/{name}", {})[token] = np.asarray(pts, np.float64)
+        from hipad_data.metrics.predictions import load_predictions
+
+        for token, by_name in load_predictions(pred).plans.items():  # validated: one line, exit 2 on bad input
+            for name, pts in by_name.items():
+                plans.setdefault(f"pred/{name}", {})[token] = np.asarray(pts, np.float64)
     files = run(cache, out_dir, source_root, plans)
     out.print(f"wrote {len(files)} MCAP files to {out_dir}", markup=False)

@@ -137,7 +137,7 @@ def write_clip_mcap(clip: Clip, path: Path, source_root: Path | None = None,
                             log_time=t_img, publish_time=t_img)
                 for key, by_token in (plans or {}).items():
                     pts = by_token.get(str(k.token[i]))
-                    if pts is not None:
+                    if pts is not None and len(pts):  # nothing to draw where every point is masked
                         xyz = np.concatenate([np.zeros((1, 2)), np.asarray(pts)[:, :2]])
                         ent = _lines(pb, ns, "base_link", key, [np.concatenate([xyz, np.zeros((len(xyz), 1))], 1)],
                                      (0.2, 1.0, 0.2, 1.0) if key.startswith("gt") else (1.0, 0.2, 0.2, 1.0))
