@@ -133,7 +133,8 @@ class ClipStore:
         if not self.index_path.exists():
             return {}
         try:
-            table = pq.read_table(self.index_path)
+            # ParquetFile, not read_table: read_table imports pyarrow.dataset (0.2 s of every CLI start).
+            table = pq.ParquetFile(self.index_path).read()
         except (pa.ArrowInvalid, OSError) as e:
             raise CacheError(f"unreadable index ({e})", file=str(self.index_path)) from e
         version = (table.schema.metadata or {}).get(META_INDEX_VERSION, b"?").decode()

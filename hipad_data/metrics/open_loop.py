@@ -55,7 +55,7 @@ def _forward_left(xy: F64, frame: str) -> F64:
 def _gt_trajectories(clips: list[Clip], opts: OpenLoopOptions) -> tuple[F64, NDArray[np.bool_], Any]:
     """(S, 6, 2) GT positions and masks, in the prediction frame, from --gt or computed from the cache."""
     if opts.gt_path:
-        table = pq.read_table(opts.gt_path)
+        table = pq.ParquetFile(opts.gt_path).read()  # read_table would import pyarrow.dataset
         meta = table.schema.metadata or {}
         cfg_json = meta.get(b"hipad.gt_config", b"{}").decode()
         import json
