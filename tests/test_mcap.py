@@ -82,7 +82,7 @@ def _check_round_trip(orig: Clip, back: Clip, same_track_ids: bool = True) -> No
 
 def test_round_trip_poses_boxes_and_cameras(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     _, data, clips = source
-    files = export_mcap(next(iter([source[0] / "cache"])), tmp_path, source_root=data)
+    files = export_mcap(source[0] / "cache", tmp_path, source_root=data)
     assert len(files) == len(clips)
     for f in files:
         orig = clips[f.stem]
@@ -149,7 +149,7 @@ def _one_error_line(out_dir: Path, inp: Path, *words: str) -> None:
     assert len(lines) == 1 and str(inp) in lines[0], r.output
     for w in words:
         assert w in lines[0], lines[0]
-    assert not list((out_dir / "clips").glob("*.arrow")) if (out_dir / "clips").exists() else True
+    assert not list(out_dir.rglob("*.arrow"))
     assert not [p for p in out_dir.rglob("*") if ".tmp" in p.name]
 
 

@@ -4,6 +4,7 @@ ego poses, boxes and cameras back; TOML profiles; extracted images; broken logs.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -132,17 +133,14 @@ def test_truncated_bag_and_missing_topic(source, tmp_path: Path) -> None:  # typ
     _cli_error(tmp_path, tf_only, "missing topic", "/odom")
 
 
-def test_non_monotonic_box_time(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def _edit_detections(good: Path, bad: Path, nth: int, edit: Any) -> None:
+    """Copy a ROS 2 log, passing its ``nth`` (1-based) /detections message through ``edit(msg)``."""
     from rosbags.highlevel import AnyReader
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     from hipad_data.converters.mcap.ros import typestore
 
-    _, orig = source
-    good = write_ros_log(orig, tmp_path / "good")
     store = typestore(False)
-    back_to = int(orig.keyframes.timestamp_ns[1])
-    bad = tmp_path / "bad"
     with AnyReader([good], default_typestore=store) as r, Writer(bad, version=9,
                                                                   storage_plugin=StoragePlugin.MCAP) as w:
         conns = {c.topic: w.add_connection(c.topic, c.msgtype, typestore=store) for c in r.connections}
@@ -150,9 +148,30 @@ def test_non_monotonic_box_time(source, tmp_path: Path) -> None:  # type: ignore
         for c, t, raw in r.messages():
             if c.topic == "/detections":
                 n += 1
-                if n == 4:
+                if n == nth:
                     msg = r.deserialize(raw, c.msgtype)
-                    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(back_to, 1_000_000_000)
+                    edit(msg)
                     raw = store.serialize_cdr(msg, c.msgtype)
             w.write(conns[c.topic], t, raw)
-    _cli_error(tmp_path, bad, "not strictly increasing", str(back_to), "/detections")
+
+
+def test_non_monotonic_box_time(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _, orig = source
+    back_to = int(orig.keyframes.timestamp_ns[1])
+
+    def back_in_time(msg: Any) -> None:
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(back_to, 1_000_000_000)
+
+    _edit_detections(write_ros_log(orig, tmp_path / "good"), tmp_path / "bad", 4, back_in_time)
+    _cli_error(tmp_path, tmp_path / "bad", "not strictly increasing", str(back_to), "/detections")
+
+
+def test_track_id_twice_in_one_message(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _, orig = source
+
+    def repeat_id(msg: Any) -> None:
+        msg.detections[2].id = msg.detections[0].id
+
+    _edit_detections(write_ros_log(orig, tmp_path / "good"), tmp_path / "bad", 3, repeat_id)
+    track = str(orig.agents.track_id[orig.agents.frame_index == 2][0])
+    _cli_error(tmp_path, tmp_path / "bad", "twice in one message", track, str(int(orig.keyframes.timestamp_ns[2])))

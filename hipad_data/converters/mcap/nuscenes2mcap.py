@@ -11,7 +11,6 @@ instance token) are disambiguated by continuity with the previous frame's boxes.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIE
 from hipad_data.clip import Agents, CameraRig, Clip, Keyframes, MapElements, Provenance
 from hipad_data.converters.mcap.images import extract_images
 from hipad_data.converters.mcap.timeline import camera_rig, ego_track, poses_at, track_velocities
+from hipad_data.converters.mcap.units import files_fingerprint, log_clip_id
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import matrix_from_pose, quat_normalize, yaw_from_quat
 from hipad_data.version import __version__
@@ -45,11 +45,8 @@ def list_units(paths: list[str | Path], extract_images: str | Path = "") -> list
         for f in files:
             if not f.is_file():
                 raise HipadInputError("no such file", file=str(f))
-            st = f.stat()
-            key = f"{__version__};{st.st_size};{st.st_mtime_ns};{extract_images}"
-            fp = hashlib.blake2b(key.encode(), digest_size=16).hexdigest()
-            units.append(McapUnit(str(f), "mcap-" + "".join(ch if ch.isalnum() or ch in "._-" else "_"
-                                                             for ch in f.stem), fp, str(extract_images or "")))
+            units.append(McapUnit(str(f), log_clip_id("mcap", f.stem), files_fingerprint([f], extract_images),
+                                  str(extract_images or "")))
     return units
 
 

@@ -17,7 +17,6 @@ topic mapping is a :class:`RosProfile` (``ros2``, ``ros1`` or a TOML file; see `
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +30,7 @@ from hipad_data.clip import Agents, Clip, Keyframes, MapElements, Provenance
 from hipad_data.converters.mcap.images import extract_images
 from hipad_data.converters.mcap.ros_profile import RosProfile
 from hipad_data.converters.mcap.timeline import camera_rig, ego_track, poses_at, track_velocities
+from hipad_data.converters.mcap.units import files_fingerprint, log_clip_id
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import matrix_from_pose, quat_multiply, quat_normalize, quat_rotate, yaw_from_quat
 from hipad_data.version import __version__
@@ -88,10 +88,8 @@ def list_ros_units(paths: list[str | Path], profile: RosProfile, extract_images:
     units = []
     for log in logs:
         files = sorted(log.iterdir()) if log.is_dir() else [log]
-        key = ";".join(f"{f.name}:{f.stat().st_size}:{f.stat().st_mtime_ns}" for f in files)
-        fp = hashlib.blake2b(f"{__version__};{profile};{key};{extract_images}".encode(), digest_size=16).hexdigest()
-        stem = log.name[: -len(log.suffix)] if log.suffix in (".bag", ".mcap") else log.name
-        units.append(RosUnit(str(log), "ros-" + "".join(c if c.isalnum() or c in "._-" else "_" for c in stem), fp,
+        stem = log.stem if log.suffix in (".bag", ".mcap") else log.name
+        units.append(RosUnit(str(log), log_clip_id("ros", stem), files_fingerprint(files, profile, extract_images),
                              profile, str(extract_images or "")))
     return units
 
@@ -231,12 +229,12 @@ def _agents(boxes: list[tuple[int, str, Any]], prof: RosProfile, kf_t: np.ndarra
         center[ego_rows] = kf_pos[f[ego_rows]] + quat_rotate(kf_q[f[ego_rows]], center[ego_rows])
         quat[ego_rows] = quat_normalize(quat_multiply(kf_q[f[ego_rows]], quat[ego_rows]))
     tracks = strings(track)
-    for fi in np.unique(f):
-        ids = tracks[f == fi]
-        if len(np.unique(ids)) != len(ids):
-            dup = ids[np.argmax([int((ids == x).sum()) for x in ids])]
-            raise HipadInputError(f"track id {dup} twice in one message", file=str(path), record=str(kf_t[fi]),
-                                  field=prof.boxes_topic)
+    order = np.lexsort((tracks, f))  # rows sorted by message, then track id: a repeat sits next to its twin
+    twice = np.flatnonzero((f[order][1:] == f[order][:-1]) & (tracks[order][1:] == tracks[order][:-1]))
+    if len(twice):
+        r = order[twice[0]]
+        raise HipadInputError(f"track id {tracks[r]} twice in one message", file=str(path), record=str(kf_t[f[r]]),
+                              field=prof.boxes_topic)
     vel = track_velocities(tracks, f, center, (kf_t - kf_t[0]) * 1e-9)
     return Agents(f, tracks, strings([""] * m), strings([_category(x, prof) for x in label]), strings(label),
                   center, np.ascontiguousarray(arr[:, 3:6]), yaw_from_quat(quat), quat, vel,
