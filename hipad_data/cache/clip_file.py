@@ -19,6 +19,7 @@ import numpy as np
 import pyarrow as pa
 from numpy.typing import NDArray
 
+from hipad_data._arrow_numpy import as_numpy
 from hipad_data.clip import Agents, CameraRig, Clip, EgoTrack, Keyframes, MapElements, Provenance
 from hipad_data.errors import CacheError, ClipValidationError
 from hipad_data.version import CACHE_SCHEMA_VERSION, __version__
@@ -113,13 +114,10 @@ def read_clip_header(path: Path) -> dict[str, Any]:
 
 def _to_numpy(path: Path, field: pa.Field, col: pa.Array) -> NDArray[Any]:
     shape = tuple(json.loads((field.metadata or {})[b"shape"]))
-    values = col.flatten()
-    if pa.types.is_string(values.type) or pa.types.is_large_string(values.type):
-        arr: NDArray[Any] = values.to_numpy(zero_copy_only=False).astype(str)
-    elif pa.types.is_boolean(values.type):
-        arr = values.to_numpy(zero_copy_only=False)
-    else:
-        arr = values.to_numpy(zero_copy_only=True)
+    try:
+        arr = as_numpy(col.flatten())
+    except (ValueError, TypeError) as e:
+        raise CacheError(f"unreadable column ({e})", file=str(path), field=field.name) from e
     if arr.size != int(np.prod(shape)):
         raise CacheError(f"column holds {arr.size} values, its shape says {shape}", file=str(path),
                          field=field.name)
@@ -148,8 +146,10 @@ def read_columns(path: Path, names: list[str], optional: tuple[str, ...] = ()) -
                 out[name] = col
             else:
                 shape = tuple(json.loads((field.metadata or {})[b"shape"]))
-                arr = col.to_numpy(zero_copy_only=not pa.types.is_boolean(col.type))
-                out[name] = arr.reshape(shape)
+                try:
+                    out[name] = as_numpy(col).reshape(shape)
+                except (ValueError, TypeError) as e:
+                    raise CacheError(f"unreadable column ({e})", file=str(path), field=name) from e
         return out, header
     except (pa.ArrowInvalid, OSError, json.JSONDecodeError) as e:
         raise CacheError(f"unreadable clip file ({e})", file=str(path)) from e
