@@ -1,11 +1,12 @@
 """Benchmark: nuscenes-devkit ``DetectionEval.main`` vs ``hipad-eval --metrics detection``, whole processes.
 
-    python benchmarks/bench_detection.py [--scenes 50] [--boxes 300]
+    python benchmarks/bench_detection.py [--scenes 50] [--boxes 300] [--repeat 3]
 
 Synthesises v1.0-trainval-format tables whose ``val`` split holds 1000 samples (25 val scenes x 40), converts
 the val scenes, writes a submission with about ``--boxes`` predictions per sample (GT with noise plus seeded
-false positives), then times both evaluators end to end (process start, loading, evaluation) on the same files
-and prints the ratio and both mAP / NDS (which must agree).
+false positives), then times both evaluators end to end (process start, loading, evaluation) on the same files,
+``--repeat`` times each, alternating, and prints every run, the ratio of the medians and both mAP / NDS (which
+must agree).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -38,6 +40,7 @@ def main() -> int:
     ap.add_argument("--scenes", type=int, default=50)
     ap.add_argument("--boxes", type=int, default=300)
     ap.add_argument("--venv", type=Path, default=REPO / ".venv-devkit")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each evaluator; the medians are compared")
     ap.add_argument("--keep", type=Path, default=None, help="keep the data, cache and submission here")
     args = ap.parse_args()
     python = ensure_venv(args.venv)
@@ -75,23 +78,32 @@ def main() -> int:
         n_samples, n_boxes = len(results), sum(len(v) for v in results.values())
         print(f"{n_samples} samples, {n_boxes} predictions ({n_boxes / n_samples:.0f} per sample)")
         (tmp / "devkit-out").mkdir()
-        dev = measure([str(python), "-c", DEVKIT, str(data), str(sub), str(tmp / "devkit-out")])
-        if dev.returncode:
-            print(dev.output)
-            return 1
-        ours = measure([*hd[:1], "-m", "hipad_data.cli.eval_app", "--pred", str(sub), "--cache", str(cache),
-                        "--metrics", "detection", "--out", str(tmp / "report.json")])
-        if ours.returncode:
-            print(ours.output)
-            return 1
-        dm = json.loads(dev.output.strip().splitlines()[-1])
+        devs, ours_runs = [], []
+        for _ in range(args.repeat):
+            dev = measure([str(python), "-c", DEVKIT, str(data), str(sub), str(tmp / "devkit-out")])
+            if dev.returncode:
+                print(dev.output)
+                return 1
+            ours = measure([*hd[:1], "-m", "hipad_data.cli.eval_app", "--pred", str(sub), "--cache", str(cache),
+                            "--metrics", "detection", "--out", str(tmp / "report.json")])
+            if ours.returncode:
+                print(ours.output)
+                return 1
+            devs.append(dev)
+            ours_runs.append(ours)
+        dm = json.loads(devs[0].output.strip().splitlines()[-1])
         om = json.loads((tmp / "report.json").read_text())["detection"]
-    print(f"nuscenes-devkit 1.2.0 DetectionEval.main: {dev.seconds:6.1f} s, peak {dev.peak_rss_mb:6.0f} MB, "
-          f"mAP {dm['mAP']:.6f} NDS {dm['NDS']:.6f}")
-    print(f"hipad-eval --metrics detection      : {ours.seconds:6.1f} s, peak {ours.peak_rss_mb:6.0f} MB, "
-          f"mAP {om['mAP']:.6f} NDS {om['NDS']:.6f}")
-    print(f"speed-up: {dev.seconds / ours.seconds:.1f}x; numbers agree: "
-          f"{abs(dm['mAP'] - om['mAP']) < 1e-9 and abs(dm['NDS'] - om['NDS']) < 1e-9}")
+    dev_s = statistics.median(m.seconds for m in devs)
+    ours_s = statistics.median(m.seconds for m in ours_runs)
+    runs = ", ".join(f"{d.seconds:.1f}/{o.seconds:.2f}" for d, o in zip(devs, ours_runs, strict=True))
+    print(f"nuscenes-devkit 1.2.0 DetectionEval.main: {dev_s:6.1f} s (median of {args.repeat}), peak "
+          f"{max(m.peak_rss_mb for m in devs):6.0f} MB, mAP {dm['mAP']:.6f} NDS {dm['NDS']:.6f}")
+    print(f"hipad-eval --metrics detection      : {ours_s:6.2f} s (median of {args.repeat}), peak "
+          f"{max(m.peak_rss_mb for m in ours_runs):6.0f} MB, mAP {om['mAP']:.6f} NDS {om['NDS']:.6f}")
+    print(f"runs (devkit s / hipad-eval s): {runs}")
+    print(f"speed-up: {dev_s / ours_s:.1f}x (per run: "
+          f"{', '.join(f'{d.seconds / o.seconds:.1f}x' for d, o in zip(devs, ours_runs, strict=True))}); "
+          f"numbers agree: {abs(dm['mAP'] - om['mAP']) < 1e-9 and abs(dm['NDS'] - om['NDS']) < 1e-9}")
     return 0
 
 

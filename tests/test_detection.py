@@ -12,6 +12,7 @@ import pytest
 
 from hipad_data.metrics.detection.config import DetectionConfig
 from hipad_data.metrics.detection.evaluate import DetBoxes, accumulate, calc_ap, cummean, evaluate_detection
+from hipad_data.metrics.prediction_scan import scan_boxes
 
 GOLDEN = Path(__file__).parent / "golden" / "detection_devkit.json"
 
@@ -84,6 +85,7 @@ def test_devkit_golden_numbers(golden_run) -> None:  # type: ignore[no-untyped-d
     golden = json.loads(GOLDEN.read_text())
     assert golden["synth"] == ref.SYNTH
     for p in preds:
+        assert scan_boxes(p, 500) is not None, p  # the numbers come from the fast reader
         want = golden["sets"][p.stem]
         bad = ref.compare(want, ref.ours_flat(ref.ours(cache, p)))
         assert bad == [], (p.stem, bad[:5])

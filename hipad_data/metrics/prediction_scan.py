@@ -1,0 +1,211 @@
+"""The fast reader of prediction files: numpy locates the boxes, Arrow's C++ JSON reader parses them.
+
+A submission is ``{"meta": ..., "results": {token: [box, ...]}}`` or ``{token: {"boxes": [box, ...], "plan": ...}}``,
+where every box is an *innermost* object (it holds no object) that is a list element. numpy finds those objects
+on the byte buffer (an opening brace whose next brace closes it, preceded by ``[`` or ``,``); the buffer is then
+rewritten in place into newline-delimited JSON (the bytes between boxes become blanks, a newline follows each
+box) for ``pyarrow.json``, and the bytes between boxes, with a ``0`` standing for each box, form a small
+*skeleton* document that orjson parses for the tokens, the box counts, the meta and the plans.
+
+Every step checks its assumption and returns None when one fails: a backslash anywhere (so no brace hides in a
+string behind an escaped quote), a brace inside a string (the box text then holds an odd number of quotes and
+Arrow rejects it), a box count that differs between the skeleton and Arrow, a box under the wrong token, a
+missing field, a wrong length, a non-finite number, an unknown class or attribute. The caller then reads the
+file record by record, which names the problem or returns the same numbers.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import orjson
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.json as pajson
+from numpy.typing import NDArray
+
+from hipad_data._arrow_numpy import as_numpy, buffer_values
+from hipad_data.categories import DETECTION_CLASSES
+from hipad_data.metrics.detection.config import ATTRIBUTE_NAMES
+
+BOX_SCHEMA = pa.schema([("sample_token", pa.string()), ("translation", pa.list_(pa.float64())),
+                        ("size", pa.list_(pa.float64())), ("rotation", pa.list_(pa.float64())),
+                        ("velocity", pa.list_(pa.float64())), ("detection_name", pa.string()),
+                        ("detection_score", pa.float64()), ("attribute_name", pa.string())])
+_WHITESPACE = (32, 10, 13, 9)
+_CLASSES = {n: i for i, n in enumerate(DETECTION_CLASSES)}
+_ATTRS = {"": 0, **{a: i + 1 for i, a in enumerate(ATTRIBUTE_NAMES)}}  # stored as index - 1 ('' -> -1)
+
+
+def read_writable(path: Path) -> NDArray[np.uint8]:
+    """The file's bytes in a writable buffer (rewritten in place by :func:`scan_boxes`)."""
+    with open(path, "rb") as f:
+        size = f.seek(0, 2)
+        f.seek(0)
+        buf = np.empty(size, np.uint8)
+        if f.readinto(buf.data) != size:
+            raise OSError(0, "the file changed while it was read")
+    return buf
+
+
+def _box_spans(b: NDArray[np.uint8]) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
+    """Start and end offsets of the innermost objects that are list elements."""
+    opens = np.flatnonzero(b == ord("{"))
+    closes = np.flatnonzero(b == ord("}"))
+    if len(opens) != len(closes) or len(opens) < 2:
+        return None
+    nxt = np.searchsorted(closes, opens)  # the first closing brace after each opening one
+    if nxt[-1] >= len(closes):
+        return None
+    next_open = np.append(opens[1:], len(b))
+    inner = closes[nxt] < next_open
+    s, e = opens[inner], closes[nxt[inner]]
+    s, e = s[s > 0], e[s > 0]
+    prev = s - 1
+    for _ in range(256):  # step back over whitespace to the byte before each object
+        c = b[prev]
+        ws = np.isin(c, _WHITESPACE) & (prev > 0)
+        if not ws.any():
+            break
+        prev[ws] -= 1
+    else:
+        return None
+    elem = (c == ord("[")) | (c == ord(","))
+    return s[elem], e[elem]
+
+
+def _gaps(b: NDArray[np.uint8], s: NDArray[np.int64], e: NDArray[np.int64]) -> tuple[NDArray[np.int64], bytes]:
+    """The offsets of every byte outside the boxes, and the skeleton (those bytes, ``0`` for each box)."""
+    starts = np.concatenate([[0], e + 1])
+    lengths = np.concatenate([s, [len(b)]]) - starts
+    total = int(lengths.sum())
+    before = np.cumsum(lengths) - lengths  # bytes of earlier gaps
+    src = np.arange(total, dtype=np.int64) + np.repeat(starts - before, lengths)
+    dst = np.arange(total, dtype=np.int64) + np.repeat(np.arange(len(lengths), dtype=np.int64), lengths)
+    skeleton = np.empty(total + len(s), np.uint8)
+    skeleton[dst] = b[src]
+    skeleton[(before + lengths)[:-1] + np.arange(len(s))] = ord("0")
+    return src, skeleton.tobytes()
+
+
+def _plan(plan: Any) -> dict[str, NDArray[np.float64]] | None:
+    if not isinstance(plan, dict):
+        return None
+    out = {}
+    for gran, pts in plan.items():
+        try:
+            arr = np.asarray(pts, dtype=np.float64)
+        except (TypeError, ValueError):
+            return None
+        if arr.ndim != 2 or arr.shape[1] != 2 or not len(arr) or not np.isfinite(arr).all() or \
+                any(isinstance(v, bool) for xy in pts for v in xy):
+            return None
+        out[str(gran)] = arr
+    return out
+
+
+def _layout(skeleton: bytes, n_boxes: int, max_boxes: int) -> tuple[list[str], list[int], dict[str, Any],
+                                                                    dict[str, Any]] | None:
+    """Tokens, box counts, plans and meta from the skeleton; None unless every placeholder is a box slot."""
+    try:
+        doc = orjson.loads(skeleton)
+    except orjson.JSONDecodeError:
+        return None
+    if not isinstance(doc, dict) or not isinstance(doc.get("results"), dict):
+        return None
+    meta = doc.get("meta")
+    if meta is not None and not isinstance(meta, dict):
+        return None
+    tokens, counts, plans = list(doc["results"]), [], {}
+    for token, entry in doc["results"].items():
+        if isinstance(entry, dict):
+            if not set(entry) <= {"boxes", "plan"}:
+                return None
+            if entry.get("plan") is not None:
+                plan = _plan(entry["plan"])
+                if plan is None:
+                    return None
+                plans[token] = plan
+            entry = entry.get("boxes", [])
+        if not isinstance(entry, list) or entry.count(0) != len(entry) or len(entry) > max_boxes:
+            return None
+        counts.append(len(entry))
+    if sum(counts) != n_boxes:  # a literal 0 among the boxes, or a placeholder outside a box list
+        return None
+    return tokens, counts, plans, dict(meta or {})
+
+
+def _codes(col: pa.ChunkedArray, lookup: dict[str, int]) -> NDArray[np.int64] | None:
+    """Per-row index into ``lookup`` (dictionary-encoded: only the distinct strings reach Python); None when a
+    value is null or not in ``lookup``."""
+    enc = pc.dictionary_encode(col).combine_chunks()
+    if enc.indices.null_count:
+        return None
+    table = np.array([lookup.get(v, -1) for v in enc.dictionary.to_pylist()] + [-1], np.int64)
+    codes = table[buffer_values(enc.indices)]
+    return None if (codes < 0).any() else codes
+
+
+def _vectors(table: pa.Table, name: str, width: int, nan_ok: bool) -> NDArray[np.float64] | None:
+    col = table.column(name).combine_chunks()
+    if col.null_count or not (np.diff(buffer_values(col.offsets)) == width).all():
+        return None
+    values = col.flatten()
+    if values.null_count and not nan_ok:
+        return None
+    arr = as_numpy(values, null=np.nan).astype(np.float64, copy=False).reshape(len(col), width)
+    if nan_ok:
+        return None if np.isinf(arr).any() else arr
+    return arr if np.isfinite(arr).all() else None
+
+
+def scan_boxes(path: Path, max_boxes: int) -> dict[str, Any] | None:
+    """The Predictions fields of a submission (boxes in file order), or None (see the module docstring)."""
+    b = read_writable(path)
+    if not len(b) or (b == ord("\\")).any():
+        return None
+    spans = _box_spans(b)
+    if spans is None or not len(spans[0]):
+        return None
+    s, e = spans
+    gap_bytes, skeleton = _gaps(b, s, e)
+    layout = _layout(skeleton, len(s), max_boxes)
+    if layout is None:
+        return None
+    tokens, counts, plans, meta = layout
+    b[gap_bytes] = ord(" ")
+    after = e[e + 1 < len(b)] + 1
+    b[after] = ord("\n")
+    newlines_inside = int(np.count_nonzero(b == ord("\n"))) != len(after)  # an indented file
+    opts = pajson.ParseOptions(explicit_schema=BOX_SCHEMA, unexpected_field_behavior="ignore",
+                               newlines_in_values=newlines_inside)
+    try:
+        table = pajson.read_json(pa.BufferReader(pa.py_buffer(b)), parse_options=opts,
+                                 read_options=pajson.ReadOptions(block_size=8 << 20))
+    except pa.ArrowInvalid:
+        return None
+    n = table.num_rows
+    if n != len(s):
+        return None
+    for name in ("sample_token", "detection_name", "detection_score"):
+        if table.column(name).null_count:
+            return None
+    box_sample = np.repeat(np.arange(len(tokens), dtype=np.int64), counts)
+    said = _codes(table.column("sample_token"), {t: i for i, t in enumerate(tokens)})
+    if said is None or not np.array_equal(said, box_sample):
+        return None
+    tr, sz = _vectors(table, "translation", 3, False), _vectors(table, "size", 3, False)
+    rot, vel = _vectors(table, "rotation", 4, False), _vectors(table, "velocity", 2, True)
+    score = as_numpy(table.column("detection_score")).astype(np.float64, copy=False)
+    if tr is None or sz is None or rot is None or vel is None or not np.isfinite(score).all() or \
+            not (sz > 0).all() or not ((rot * rot).sum(axis=1) > 0).all():
+        return None
+    cls = _codes(table.column("detection_name"), _CLASSES)
+    attr = _codes(table.column("attribute_name"), _ATTRS)  # null: missing ('') or null (an error), unknown here
+    if cls is None or attr is None:
+        return None
+    return {"tokens": tokens, "box_sample": box_sample, "translation": tr, "size_wlh": sz, "rotation": rot,
+            "velocity": vel, "cls": cls, "score": score, "attribute": attr - 1, "plans": plans, "meta": meta,
+            "has_boxes": n > 0}
