@@ -197,3 +197,16 @@ def test_as_numpy_bools_strings_chunks() -> None:
     np.testing.assert_array_equal(as_numpy(chunked), [1.0, 2.0, 3.0])
     with pytest.raises(TypeError):
         as_numpy(pa.array([[1.0]]))
+
+
+def test_mostly_plans_goes_to_orjson(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import hipad_data.metrics.prediction_scan as scan
+
+    results = _results(11, 6, wrapped=True, max_boxes=2)
+    for v in results.values():
+        v["plan"].update({f"spatial_{k}m": [[float(k), 1.0]] * 40 for k in range(8)})
+    path = _write(tmp_path / "plans.json", {"results": results}, "default")
+    assert scan.scan_boxes(path, 500) is not None
+    monkeypatch.setattr(scan, "MAX_SKELETON_BYTES", 0)
+    assert scan.scan_boxes(path, 500) is None  # over a quarter of the file is not boxes
+    _same(load_predictions(path), _reference(path))

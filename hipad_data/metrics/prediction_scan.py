@@ -35,6 +35,7 @@ BOX_SCHEMA = pa.schema([("sample_token", pa.string()), ("translation", pa.list_(
                         ("velocity", pa.list_(pa.float64())), ("detection_name", pa.string()),
                         ("detection_score", pa.float64()), ("attribute_name", pa.string())])
 _WHITESPACE = (32, 10, 13, 9)
+MAX_SKELETON_BYTES = 16 << 20  # the byte offsets of the skeleton take 16x its size
 _CLASSES = {n: i for i, n in enumerate(DETECTION_CLASSES)}
 _ATTRS = {"": 0, **{a: i + 1 for i, a in enumerate(ATTRIBUTE_NAMES)}}  # stored as index - 1 ('' -> -1)
 
@@ -170,6 +171,8 @@ def scan_boxes(path: Path, max_boxes: int) -> dict[str, Any] | None:
     if spans is None or not len(spans[0]):
         return None
     s, e = spans
+    if len(b) - int((e - s + 1).sum()) > max(MAX_SKELETON_BYTES, len(b) // 4):
+        return None  # mostly not boxes (long plans, a large meta): orjson is the better reader
     gap_bytes, skeleton = _gaps(b, s, e)
     layout = _layout(skeleton, len(s), max_boxes)
     if layout is None:
