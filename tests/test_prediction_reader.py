@@ -210,3 +210,27 @@ def test_mostly_plans_goes_to_orjson(tmp_path: Path, monkeypatch: pytest.MonkeyP
     monkeypatch.setattr(scan, "MAX_SKELETON_BYTES", 0)
     assert scan.scan_boxes(path, 500) is None  # over a quarter of the file is not boxes
     _same(load_predictions(path), _reference(path))
+
+
+def test_reads_from_a_pipe(tmp_path: Path) -> None:
+    import os
+    import threading
+
+    path = _write(tmp_path / "p.json", {"results": _results(5, 4, wrapped=False)}, "default")
+    bad = path.read_bytes().replace(b'"detection_name": "', b'"detection_name": "ufo-')
+    assert bad != path.read_bytes()
+    for text in (path.read_bytes(), bad):
+        fifo = tmp_path / "fifo"
+        if fifo.exists():
+            fifo.unlink()
+        os.mkfifo(fifo)
+        writer = threading.Thread(target=fifo.write_bytes, args=(text,))
+        writer.start()
+        try:
+            if text is bad:  # declined by the fast reader, then named by the slow one from the same bytes
+                with pytest.raises(HipadInputError, match="unknown class 'ufo-"):
+                    load_predictions(fifo)
+            else:
+                _same(load_predictions(fifo), _reference(path))
+        finally:
+            writer.join()

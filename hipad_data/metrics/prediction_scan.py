@@ -162,9 +162,11 @@ def _vectors(table: pa.Table, name: str, width: int, nan_ok: bool) -> NDArray[np
     return arr if np.isfinite(arr).all() else None
 
 
-def scan_boxes(path: Path, max_boxes: int) -> dict[str, Any] | None:
-    """The Predictions fields of a submission (boxes in file order), or None (see the module docstring)."""
-    b = read_writable(path)
+def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, Any] | None:
+    """The Predictions fields of a submission (boxes in file order), or None (see the module docstring).
+
+    ``source`` is a file or its bytes in a writable buffer, which is then rewritten."""
+    b = read_writable(source) if isinstance(source, Path) else source
     if not len(b) or (b == ord("\\")).any():
         return None
     spans = _box_spans(b)

@@ -79,10 +79,16 @@ def load_predictions(path: str | Path, max_boxes: int = MAX_BOXES_PER_SAMPLE) ->
     """Load and validate; every problem raises a HipadInputError naming the token and the field."""
     p = Path(path)
     try:
-        quick = scan_boxes(p, max_boxes)
+        with open(p, "rb") as f:
+            regular = f.seekable()
+        if regular:  # read twice only when the fast reader declines
+            quick = scan_boxes(p, max_boxes)
+            raw = p.read_bytes() if quick is None else b""
+        else:  # a pipe, such as --pred <(zcat preds.json.gz), is read once
+            raw = p.read_bytes()
+            quick = scan_boxes(np.frombuffer(raw, np.uint8).copy(), max_boxes)
         if quick is not None:
             return Predictions(**quick)
-        raw = p.read_bytes()
     except OSError as e:
         raise HipadInputError(f"cannot read ({e.strerror})", file=str(p)) from e
     try:
