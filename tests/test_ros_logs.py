@@ -19,7 +19,7 @@ from hipad_data.converters.mcap.ros_profile import RosProfile, load_profile
 from hipad_data.converters.nuscenes import convert_scene, plan_units
 from hipad_data.errors import HipadInputError
 from hipad_data.testing.nuscenes.generator import SynthConfig, generate
-from hipad_data.testing.ros_logs import write_ros_log
+from hipad_data.testing.ros_logs import ROS1_LABELS, ros1_labels_profile, write_ros_log
 
 pytest.importorskip("rosbags")
 runner = CliRunner()
@@ -43,6 +43,7 @@ VARIANTS = [  # flavour, storage, boxes, ego, box frame
     ("ros2", "sqlite3", "markers", "tf", "base_link"),
     ("ros2", "bare-mcap", "detections", "tf", "base_link"),
     ("ros1", "bag", "markers", "odometry", "base_link"),
+    ("ros1", "bag", "detections", "tf", "map"),  # noetic vision_msgs: integer class ids, tracking_id
 ]
 
 
@@ -52,6 +53,10 @@ def test_round_trip(source, tmp_path: Path, flavour: str, storage: str, boxes: s
     data, orig = source
     log = write_ros_log(orig, tmp_path / "log", flavour, storage, boxes, ego, frame, source_root=data)
     prof = RosProfile(name=flavour, ego_source=ego)
+    integer_labels = flavour == "ros1" and boxes == "detections"
+    if integer_labels:  # the class ids need the profile that maps them
+        (tmp_path / "labels.toml").write_text(ros1_labels_profile(ego))
+        prof = load_profile(str(tmp_path / "labels.toml"))
     (unit,) = list_ros_units([log], prof)
     back = convert_bag(unit)
     np.testing.assert_array_equal(back.keyframes.timestamp_ns, orig.keyframes.timestamp_ns)
@@ -69,7 +74,8 @@ def test_round_trip(source, tmp_path: Path, flavour: str, storage: str, boxes: s
     np.testing.assert_allclose(b.center_m, a.center_m, atol=1e-6)  # back in the world frame when given in base_link
     np.testing.assert_allclose(b.size_m, a.size_m, atol=1e-9)
     np.testing.assert_allclose((b.yaw_rad - a.yaw_rad + np.pi) % (2 * np.pi) - np.pi, 0, atol=1e-6)
-    np.testing.assert_array_equal(b.source_category, a.source_category)
+    labels = [str(ROS1_LABELS[c]) for c in a.source_category] if integer_labels else a.source_category
+    np.testing.assert_array_equal(b.source_category, labels)  # ROS 1: the stronger of two hypotheses
     np.testing.assert_array_equal(b.category, a.category)
     order = np.argsort(orig.cameras.name)
     np.testing.assert_array_equal(back.cameras.name, orig.cameras.name[order])
@@ -77,6 +83,30 @@ def test_round_trip(source, tmp_path: Path, flavour: str, storage: str, boxes: s
     np.testing.assert_allclose(back.cameras.ego_from_camera, orig.cameras.ego_from_camera[order], atol=1e-6)
     np.testing.assert_array_equal(back.cameras.image_timestamp_ns, orig.cameras.image_timestamp_ns[:, order])
     assert back.cameras.image_valid.all()
+
+
+@pytest.mark.parametrize("flavour", ["ros2", "ros1"])
+def test_untracked_detections_are_their_own_tracks(source, tmp_path: Path, flavour: str) -> None:  # type: ignore[no-untyped-def]
+    _, orig = source
+    log = write_ros_log(orig, tmp_path / "log", flavour, "mcap" if flavour == "ros2" else "bag", tracked=False)
+    back = convert_bag(list_ros_units([log], RosProfile(name=flavour))[0])
+    assert len(back.agents) == len(orig.agents)
+    assert len(np.unique(back.agents.track_id)) == len(back.agents)  # no association across messages
+    assert np.isnan(back.agents.velocity_mps).all()  # so no velocity either
+    np.testing.assert_allclose(back.agents.center_m, orig.agents.center_m, atol=1e-6)
+
+
+def test_synth_ros1_detections_cli(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["synth", "mcap", "--profile", "ros1", "--boxes", "detections", "--scenes", "1",
+                            "--samples-per-scene", "4", "--out", str(tmp_path / "logs")])
+    assert r.exit_code == 0, r.output
+    labels = tmp_path / "logs" / "ros1_labels.toml"
+    assert str(labels) in r.output
+    r = runner.invoke(app, ["convert", "mcap", "--profile", str(labels), "--input", str(tmp_path / "logs"),
+                            "--out", str(tmp_path / "c"), "--executor", "serial"])
+    assert r.exit_code == 0 and "1 converted" in r.output, r.output
+    clip = ClipStore(tmp_path / "c").read(ClipStore(tmp_path / "c").clip_ids()[0])
+    assert {"car", "pedestrian"} <= set(clip.agents.category.tolist())
 
 
 def test_extract_images_writes_the_recorded_jpegs(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]

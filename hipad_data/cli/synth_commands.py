@@ -71,8 +71,11 @@ def mcap(
         help="nuscenes2mcap: 4-character entity ids, as foxglove's converter writes them (they collide).")] = True,
     storage: Annotated[str, typer.Option(help="ros2: mcap, sqlite3 (rosbag2 directories) or bare-mcap (a "
                                               "single .mcap file).")] = "mcap",
-    boxes: Annotated[str, typer.Option(help="ros1/ros2: detections (vision_msgs/Detection3DArray, ROS 2) or "
-                                            "markers (visualization_msgs/MarkerArray).")] = "detections",
+    boxes: Annotated[str, typer.Option(help="ros1/ros2: detections (vision_msgs/Detection3DArray; ROS 1 with "
+                                            "integer class ids, mapped by the ros1_labels.toml profile written "
+                                            "beside the logs) or markers (visualization_msgs/MarkerArray).")
+                     ] = "detections",
+    untracked: Annotated[bool, typer.Option(help="ros1/ros2 detections: leave the track ids empty.")] = False,
     ego: Annotated[str, typer.Option(help="ros1/ros2: odometry (/odom) or tf (/tf map -> base_link).")] = "odometry",
     box_frame: Annotated[str, typer.Option(help="ros1/ros2: frame of the boxes, map or base_link.")] = "map",
     images: Annotated[bool, typer.Option(help="Render camera JPEGs and embed them in the logs.")] = False,
@@ -93,8 +96,6 @@ def mcap(
     for name, (value, allowed) in choices.items():
         if value not in allowed:
             raise typer.BadParameter(f"expected one of {', '.join(allowed)}", param_hint=f"--{name}")
-    if profile == "ros1" and boxes == "detections":
-        raise typer.BadParameter("ros1 logs carry boxes as markers", param_hint="--boxes")
     with tempfile.TemporaryDirectory() as tmp:
         data, cache = Path(tmp) / "data", Path(tmp) / "cache"
         generate(data, SynthConfig(n_scenes=scenes, samples_per_scene=samples_per_scene, seed=seed,
@@ -104,10 +105,16 @@ def mcap(
             files = export_mcap(cache, out_dir, source_root=data, id_chars=4 if short_ids else None,
                                 uppercase=uppercase)
         else:
-            from hipad_data.testing.ros_logs import write_ros_log
+            from hipad_data.testing.ros_logs import ros1_labels_profile, write_ros_log
 
             out_dir.mkdir(parents=True, exist_ok=True)
             store = ClipStore(cache)
-            files = [write_ros_log(store.read(c), out_dir / c, profile, storage, boxes, ego, box_frame, data)
-                     for c in store.clip_ids()]
+            files = [write_ros_log(store.read(c), out_dir / c, profile, storage, boxes, ego, box_frame, data,
+                                   tracked=not untracked) for c in store.clip_ids()]
     out.print(f"wrote {len(files)} {profile} logs to {out_dir}", markup=False)
+    if profile == "ros1" and boxes == "detections":
+        labels = out_dir / "ros1_labels.toml"
+        tmp_labels = labels.with_suffix(".toml.tmp")
+        tmp_labels.write_text(ros1_labels_profile(ego))
+        tmp_labels.replace(labels)
+        out.print(f"ROS 1 class ids are integers: convert with --profile {labels}", markup=False)

@@ -1,6 +1,7 @@
 """Write a clip as a ROS 2 or ROS 1 log (rosbags): the inputs of ``convert mcap --profile ros2|ros1``.
 
-Ego on ``/odom`` (nav_msgs/Odometry) or ``/tf``; boxes on ``/detections`` as vision_msgs/Detection3DArray (ROS 2)
+Ego on ``/odom`` (nav_msgs/Odometry) or ``/tf``; boxes on ``/detections`` as vision_msgs/Detection3DArray (ROS 2:
+vision_msgs 4, string class ids; ROS 1: noetic, integer class ids from :data:`ROS1_LABELS` and ``tracking_id``)
 or visualization_msgs/MarkerArray, in the map or the base_link frame; cameras ``/<CAM>/camera_info`` and
 ``/<CAM>/image/compressed`` with base_link -> camera on ``/tf_static``.
 """
@@ -14,9 +15,22 @@ from typing import Any
 
 import numpy as np
 
+from hipad_data.categories import NUSCENES_TO_UNIFIED
 from hipad_data.clip import Clip
 from hipad_data.converters.mcap.ros import DETECTIONS, MARKERS, typestore
 from hipad_data.geometry import invert_rigid, matrix_from_pose, pose_from_matrix
+
+# ROS 1 vision_msgs class ids are integers: 1, 2, ... for the nuScenes categories in sorted order.
+ROS1_LABELS = {name: i + 1 for i, name in enumerate(sorted(NUSCENES_TO_UNIFIED))}
+
+
+def ros1_labels_profile(ego_source: str = "odometry") -> str:
+    """A TOML profile (the ros1 defaults plus ``[categories]``) that maps :data:`ROS1_LABELS` to categories."""
+    lines = ["# hipad-data convert mcap --profile this.toml: the ros1 profile, with the integer class ids of",
+             "# the synthetic ROS 1 Detection3DArray messages mapped to categories.",
+             "[ego]", f'source = "{ego_source}"', "[categories]"]
+    lines += [f'"{code}" = "{NUSCENES_TO_UNIFIED[name]}"  # {name}' for name, code in ROS1_LABELS.items()]
+    return "\n".join(lines) + "\n"
 
 
 class _Msgs:
@@ -52,10 +66,12 @@ class _Msgs:
 
 
 def write_ros_log(clip: Clip, out: str | Path, flavour: str = "ros2", storage: str = "mcap", boxes: str = "detections",
-                  ego: str = "odometry", box_frame: str = "map", source_root: str | Path | None = None) -> Path:
+                  ego: str = "odometry", box_frame: str = "map", source_root: str | Path | None = None,
+                  tracked: bool = True) -> Path:
     """Write ``clip``; returns the log path (rosbag2 directory, ``.mcap`` file when storage is ``bare-mcap``, or a
-    ROS 1 ``.bag``). Detection ids are the clip's track ids, marker ids the index of the track among the sorted
-    track ids (marker namespace = source category); categories are the source categories."""
+    ROS 1 ``.bag``). Detection ids are the clip's track ids ('' when not ``tracked``), marker ids the index of
+    the track among the sorted track ids (marker namespace = source category); labels are the source categories
+    (ROS 1 detections: their :data:`ROS1_LABELS` code)."""
     ros1 = flavour == "ros1"
     store = typestore(ros1)
     m = _Msgs(store, ros1)
@@ -89,12 +105,8 @@ def write_ros_log(clip: Clip, out: str | Path, flavour: str = "ros2", storage: s
         for r in range(sl.start, sl.stop):
             t, q = pose_from_matrix(to_frame @ matrix_from_pose(a.center_m[r], a.rotation_wxyz[r]))
             if boxes == "detections":
-                hyp = m("vision_msgs/msg/ObjectHypothesisWithPose",
-                        hypothesis=m("vision_msgs/msg/ObjectHypothesis", class_id=str(a.source_category[r]), score=1.0),
-                        pose=m("geometry_msgs/msg/PoseWithCovariance", pose=m.pose(t, q), covariance=np.zeros(36)))
-                items.append(m("vision_msgs/msg/Detection3D", header=m.header(ns, box_frame), results=[hyp],
-                               bbox=m("vision_msgs/msg/BoundingBox3D", center=m.pose(t, q), size=m.vec(a.size_m[r])),
-                               id=str(a.track_id[r])))
+                items.append(_detection(m, ns, box_frame, str(a.source_category[r]),
+                                        str(a.track_id[r]) if tracked else "", t, q, a.size_m[r]))
             else:
                 items.append(_marker(m, ns, box_frame, str(a.source_category[r]), marker_id[str(a.track_id[r])], t, q,
                                      a.size_m[r], ros1))
@@ -123,6 +135,22 @@ def write_ros_log(clip: Clip, out: str | Path, flavour: str = "ros2", storage: s
                                   data=np.frombuffer(img.read_bytes(), np.uint8))))
     records.sort(key=lambda r: r[2])
     return _write(records, out, store, ros1, storage)
+
+
+def _detection(m: _Msgs, ns: int, frame: str, label: str, track: str, t: np.ndarray, q: np.ndarray,
+               size: np.ndarray) -> Any:
+    pose = m("geometry_msgs/msg/PoseWithCovariance", pose=m.pose(t, q), covariance=np.zeros(36))
+    bbox = m("vision_msgs/msg/BoundingBox3D", center=m.pose(t, q), size=m.vec(size))
+    if m.ros1:  # noetic: an integer class id, a tracking id, the source cloud (empty here)
+        hyps = [m("vision_msgs/msg/ObjectHypothesisWithPose", id=ROS1_LABELS[label], score=0.9, pose=pose),
+                m("vision_msgs/msg/ObjectHypothesisWithPose", id=0, score=0.1, pose=pose)]  # a weaker second guess
+        cloud = m("sensor_msgs/msg/PointCloud2", header=m.header(ns, frame), height=0, width=0, fields=[],
+                  is_bigendian=False, point_step=0, row_step=0, data=np.zeros(0, np.uint8), is_dense=True)
+        return m("vision_msgs/msg/Detection3D", header=m.header(ns, frame), results=hyps[::-1], bbox=bbox,
+                 source_cloud=cloud, is_tracking=bool(track), tracking_id=track)
+    hyp = m("vision_msgs/msg/ObjectHypothesisWithPose",
+            hypothesis=m("vision_msgs/msg/ObjectHypothesis", class_id=label, score=1.0), pose=pose)
+    return m("vision_msgs/msg/Detection3D", header=m.header(ns, frame), results=[hyp], bbox=bbox, id=track)
 
 
 def _marker(m: _Msgs, ns: int, frame: str, label: str, idx: int, t: np.ndarray, q: np.ndarray, size: np.ndarray,

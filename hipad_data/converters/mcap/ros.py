@@ -7,9 +7,11 @@ topic mapping is a :class:`RosProfile` (``ros2``, ``ros1`` or a TOML file; see `
   world_frame -> ego_frame on ``/tf``; velocity, acceleration and yaw rate by centred differences;
 - one keyframe per box message (``vision_msgs/Detection3DArray`` or ``visualization_msgs/MarkerArray``), at its
   header stamp, with the ego pose interpolated there; boxes in the ego frame are moved to the world frame;
-- Detection3D: track id ``id``, category the first hypothesis's ``class_id`` (ROS 2) or ``id`` (ROS 1, an
-  integer label), size ``bbox.size``; Marker: CUBE markers with action ADD, track id ``<ns>/<id>``, category
-  ``ns``, size ``scale``;
+- Detection3D, in each vision_msgs version: track id ``id`` (ROS 2, vision_msgs >= 3) or ``tracking_id``
+  (ROS 1 and ROS 2 vision_msgs 2); a detection without one is its own track (no velocity). Label: the
+  highest-scoring hypothesis's ``hypothesis.class_id`` (vision_msgs >= 3) or ``id`` (ROS 1: an integer, which a
+  profile's ``[categories]`` maps, e.g. ``"3" = "car"``; vision_msgs 2: a string); size ``bbox.size``;
+- Marker: CUBE markers with action ADD, track id ``<ns>/<id>``, category ``ns``, size ``scale``;
 - box velocities by centred differences over keyframes;
 - cameras from ``sensor_msgs/CameraInfo`` (K, size; extrinsics from the ego_frame -> camera frame transform on
   ``/tf_static`` or ``/tf``), images from ``sensor_msgs/CompressedImage``, recorded as ``<file>#<topic>@<ns>``.
@@ -46,6 +48,15 @@ VISION_MSGS = {
                                    "vision_msgs/BoundingBox3D bbox\nstring id\n",
     "vision_msgs/msg/Detection3DArray": "std_msgs/Header header\nvision_msgs/Detection3D[] detections\n",
 }
+# ROS 1 (noetic) vision_msgs: integer class ids on the hypotheses, tracking ids on the detections.
+VISION_MSGS_ROS1 = {
+    "vision_msgs/msg/ObjectHypothesisWithPose": "int64 id\nfloat64 score\ngeometry_msgs/PoseWithCovariance pose\n",
+    "vision_msgs/msg/BoundingBox3D": "geometry_msgs/Pose center\ngeometry_msgs/Vector3 size\n",
+    "vision_msgs/msg/Detection3D": "std_msgs/Header header\nvision_msgs/ObjectHypothesisWithPose[] results\n"
+                                   "vision_msgs/BoundingBox3D bbox\nsensor_msgs/PointCloud2 source_cloud\n"
+                                   "bool is_tracking\nstring tracking_id\n",
+    "vision_msgs/msg/Detection3DArray": "std_msgs/Header header\nvision_msgs/Detection3D[] detections\n",
+}
 DETECTIONS = "vision_msgs/msg/Detection3DArray"
 MARKERS = "visualization_msgs/msg/MarkerArray"
 
@@ -54,7 +65,8 @@ def typestore(ros1: bool) -> Any:
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-    extra = {"tf2_msgs/msg/TFMessage": "geometry_msgs/TransformStamped[] transforms\n"} if ros1 else VISION_MSGS
+    extra = {"tf2_msgs/msg/TFMessage": "geometry_msgs/TransformStamped[] transforms\n", **VISION_MSGS_ROS1} if ros1 \
+        else VISION_MSGS
     for name, text in extra.items():
         if name not in store.types:
             store.register(get_types_from_msg(text, name))
@@ -188,6 +200,27 @@ def _category(label: str, prof: RosProfile) -> str:
     return NUSCENES_TO_UNIFIED.get(label, IGNORE)
 
 
+def _detection_track(d: Any) -> str:
+    """``id`` (vision_msgs >= 3) or ``tracking_id`` (ROS 1, vision_msgs 2); '' when the detection has none."""
+    for name in ("id", "tracking_id"):
+        value = getattr(d, name, None)
+        if value is not None and str(value) != "":
+            return str(value)
+    return ""
+
+
+def _detection_label(d: Any) -> str:
+    """The label of the highest-scoring hypothesis (the first of equal ones, NaN lowest); '' without any."""
+    found: list[tuple[float, str]] = []
+    for hyp in d.results:
+        src = getattr(hyp, "hypothesis", None) or hyp  # vision_msgs >= 3: hypothesis.class_id; else hyp.id
+        score = float(getattr(src, "score", 0.0))
+        found.append((score if score == score else -np.inf, str(getattr(src, "class_id", getattr(src, "id", "")))))
+    if not found:
+        return ""
+    return found[max(range(len(found)), key=lambda i: (found[i][0], -i))][1]
+
+
 def _agents(boxes: list[tuple[int, str, Any]], prof: RosProfile, kf_t: np.ndarray, kf_pos: np.ndarray,
             kf_q: np.ndarray, path: Path) -> Agents:
     frame: list[int] = []
@@ -198,14 +231,11 @@ def _agents(boxes: list[tuple[int, str, Any]], prof: RosProfile, kf_t: np.ndarra
     for fi, (_, msgtype, msg) in enumerate(boxes):
         if msgtype == DETECTIONS:
             ego_frame = msg.header.frame_id.strip("/") == prof.ego_frame
-            for d in msg.detections:
-                hyp = d.results[0] if len(d.results) else None
-                inner = getattr(hyp, "hypothesis", None)  # ROS 2: hypothesis.class_id; ROS 1: an integer id
-                cls = "" if hyp is None else str(inner.class_id) if inner is not None else str(hyp.id)
+            for k, d in enumerate(msg.detections):
                 c, q, s = d.bbox.center.position, d.bbox.center.orientation, d.bbox.size
                 frame.append(fi)
-                track.append(str(d.id))
-                label.append(cls)
+                track.append(_detection_track(d) or f"untracked/{fi}/{k}")
+                label.append(_detection_label(d))
                 nums.append((c.x, c.y, c.z, s.x, s.y, s.z, q.w, q.x, q.y, q.z))
                 in_ego.append(ego_frame)
         else:
