@@ -205,3 +205,17 @@ def test_track_id_twice_in_one_message(source, tmp_path: Path) -> None:  # type:
     _edit_detections(write_ros_log(orig, tmp_path / "good"), tmp_path / "bad", 3, repeat_id)
     track = str(orig.agents.track_id[orig.agents.frame_index == 2][0])
     _cli_error(tmp_path, tmp_path / "bad", "twice in one message", track, str(int(orig.keyframes.timestamp_ns[2])))
+
+
+def test_detection_fields_of_each_vision_msgs_version() -> None:
+    from types import SimpleNamespace as N
+
+    from hipad_data.converters.mcap.ros import _detection_label, _detection_track
+
+    v4 = N(id="t1", results=[N(hypothesis=N(class_id="car", score=0.2)), N(hypothesis=N(class_id="bus", score=0.7))])
+    v2 = N(tracking_id="t2", is_tracking=True, results=[N(id="truck", score=0.5)])  # foxy: string id on hyp
+    noetic_old = N(results=[N(id=3, score=float("nan")), N(id=5, score=0.1)])  # no tracking fields at all
+    tie = N(id="", tracking_id="", results=[N(id=7, score=0.5), N(id=8, score=0.5)])
+    assert [_detection_track(d) for d in (v4, v2, noetic_old, tie)] == ["t1", "t2", "", ""]
+    assert [_detection_label(d) for d in (v4, v2, noetic_old, tie)] == ["bus", "truck", "5", "7"]
+    assert _detection_label(N(results=[])) == ""
