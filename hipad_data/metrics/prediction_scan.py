@@ -17,7 +17,7 @@ file record by record, which names the problem or returns the same numbers.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 import orjson
@@ -35,26 +35,44 @@ BOX_SCHEMA = pa.schema([("sample_token", pa.string()), ("translation", pa.list_(
                         ("velocity", pa.list_(pa.float64())), ("detection_name", pa.string()),
                         ("detection_score", pa.float64()), ("attribute_name", pa.string())])
 _WHITESPACE = (32, 10, 13, 9)
+CHUNK = 1 << 22  # bytes per vectorised scan step
 MAX_SKELETON_BYTES = 16 << 20  # the byte offsets of the skeleton take 16x its size
 _CLASSES = {n: i for i, n in enumerate(DETECTION_CLASSES)}
 _ATTRS = {"": 0, **{a: i + 1 for i, a in enumerate(ATTRIBUTE_NAMES)}}  # stored as index - 1 ('' -> -1)
 
 
-def read_writable(path: Path) -> NDArray[np.uint8]:
-    """The file's bytes in a writable buffer (rewritten in place by :func:`scan_boxes`)."""
-    with open(path, "rb") as f:
-        size = f.seek(0, 2)
-        f.seek(0)
-        buf = np.empty(size, np.uint8)
-        if f.readinto(buf.data) != size:
-            raise OSError(0, "the file changed while it was read")
+def read_writable(source: Path | BinaryIO) -> NDArray[np.uint8]:
+    """A (seekable) file's bytes in a writable buffer (rewritten in place by :func:`scan_boxes`)."""
+    if isinstance(source, Path):
+        with open(source, "rb") as f:
+            return read_writable(f)
+    size = source.seek(0, 2)
+    source.seek(0)
+    buf = np.empty(size, np.uint8)
+    if source.readinto(buf.data) != size:  # type: ignore[attr-defined]
+        raise OSError(0, "the file changed while it was read")
     return buf
+
+
+def _braces(b: NDArray[np.uint8], chunk: int = CHUNK) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
+    """Offsets of every ``{`` and ``}``; None when the file holds a backslash. In chunks that stay in the CPU
+    cache: a comparison over the whole buffer would allocate (and fault in) a mask as large as the file."""
+    opens, closes = [], []
+    for start in range(0, len(b), chunk):
+        part = b[start:start + chunk]
+        if (part == ord("\\")).any():
+            return None
+        opens.append(np.flatnonzero(part == ord("{")) + start)
+        closes.append(np.flatnonzero(part == ord("}")) + start)
+    return np.concatenate(opens), np.concatenate(closes)
 
 
 def _box_spans(b: NDArray[np.uint8]) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
     """Start and end offsets of the innermost objects that are list elements."""
-    opens = np.flatnonzero(b == ord("{"))
-    closes = np.flatnonzero(b == ord("}"))
+    braces = _braces(b)
+    if braces is None:
+        return None
+    opens, closes = braces
     if len(opens) != len(closes) or len(opens) < 2:
         return None
     nxt = np.searchsorted(closes, opens)  # the first closing brace after each opening one
@@ -167,9 +185,7 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
 
     ``source`` is a file or its bytes in a writable buffer, which is then rewritten."""
     b = read_writable(source) if isinstance(source, Path) else source
-    if not len(b) or (b == ord("\\")).any():
-        return None
-    spans = _box_spans(b)
+    spans = _box_spans(b) if len(b) else None
     if spans is None or not len(spans[0]):
         return None
     s, e = spans
@@ -183,7 +199,8 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     b[gap_bytes] = ord(" ")
     after = e[e + 1 < len(b)] + 1
     b[after] = ord("\n")
-    newlines_inside = int(np.count_nonzero(b == ord("\n"))) != len(after)  # an indented file
+    newlines = sum(int(np.count_nonzero(b[i:i + CHUNK] == ord("\n"))) for i in range(0, len(b), CHUNK))
+    newlines_inside = newlines != len(after)  # an indented file
     opts = pajson.ParseOptions(explicit_schema=BOX_SCHEMA, unexpected_field_behavior="ignore",
                                newlines_in_values=newlines_inside)
     try:

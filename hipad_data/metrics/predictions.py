@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.errors import HipadInputError
 from hipad_data.metrics.detection.config import ATTRIBUTE_NAMES
-from hipad_data.metrics.prediction_scan import scan_boxes
+from hipad_data.metrics.prediction_scan import read_writable, scan_boxes
 
 SCHEMA_PATH = Path(__file__).resolve().parents[1] / "schemas" / "predictions.schema.json"
 MAX_BOXES_PER_SAMPLE = 500
@@ -79,14 +79,15 @@ def load_predictions(path: str | Path, max_boxes: int = MAX_BOXES_PER_SAMPLE) ->
     """Load and validate; every problem raises a HipadInputError naming the token and the field."""
     p = Path(path)
     try:
-        with open(p, "rb") as f:
-            regular = f.seekable()
-        if regular:  # read twice only when the fast reader declines
-            quick = scan_boxes(p, max_boxes)
-            raw = p.read_bytes() if quick is None else b""
-        else:  # a pipe, such as --pred <(zcat preds.json.gz), is read once
-            raw = p.read_bytes()
-            quick = scan_boxes(np.frombuffer(raw, np.uint8).copy(), max_boxes)
+        with open(p, "rb") as f:  # opened once: a pipe (--pred <(zcat preds.json.gz)) can be read only once
+            if f.seekable():
+                quick = scan_boxes(read_writable(f), max_boxes)
+                if quick is None:  # the scan rewrote its buffer: read the file again for the slow reader
+                    f.seek(0)
+                    raw = f.read()
+            else:
+                raw = f.read()
+                quick = scan_boxes(np.frombuffer(raw, np.uint8).copy(), max_boxes)
         if quick is not None:
             return Predictions(**quick)
     except OSError as e:
