@@ -1,11 +1,11 @@
 """The fast reader of prediction files: numpy locates the boxes, Arrow's C++ JSON reader parses them.
 
 A submission is ``{"meta": ..., "results": {token: [box, ...]}}`` or ``{"results": {token: {"boxes": [box, ...],
-"plan": ...}}}``, where every box is an *innermost* object (it holds no object) that is a list element. numpy finds those objects
-on the byte buffer (an opening brace whose next brace closes it, preceded by ``[`` or ``,``); the buffer is then
-rewritten in place into newline-delimited JSON (the bytes between boxes become blanks, a newline follows each
-box) for ``pyarrow.json``, and the bytes between boxes, with a ``0`` standing for each box, form a small
-*skeleton* document that orjson parses for the tokens, the box counts, the meta and the plans.
+"plan": ...}}}``, where every box is an *innermost* object (it holds no object) that is a list element. numpy
+finds those objects on the byte buffer (an opening brace whose next brace closes it, preceded by ``[`` or ``,``);
+the buffer is then rewritten in place into newline-delimited JSON (the bytes between boxes become blanks, a
+newline follows each box) for ``pyarrow.json``, and the bytes between boxes, with a ``0`` standing for each box,
+form a small *skeleton* document that orjson parses for the tokens, the box counts, the meta and the plans.
 
 Every step checks its assumption and returns None when one fails: a backslash anywhere (so no brace hides in a
 string behind an escaped quote), a brace inside a string (the box text then holds an odd number of quotes and
