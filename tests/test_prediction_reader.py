@@ -234,3 +234,23 @@ def test_reads_from_a_pipe(tmp_path: Path) -> None:
                 _same(load_predictions(fifo), _reference(path))
         finally:
             writer.join()
+
+
+@settings(max_examples=40, deadline=None)
+@given(note=st.text(alphabet='{}[],: a0"', max_size=12), where=st.sampled_from(["meta", "box", "token"]),
+       style=st.sampled_from(["default", "compact", "indent"]))
+def test_json_syntax_inside_strings(tmp_path_factory: pytest.TempPathFactory, note: str, where: str,
+                                    style: str) -> None:
+    """Braces, brackets, commas and quotes inside strings never change what is read."""
+    results = _results(17, 3, wrapped=False, max_boxes=3)
+    first = next(iter(results))
+    results[first] = [_box(np.random.default_rng(2), first)]
+    doc: dict[str, Any] = {"meta": {"use_camera": True}, "results": results}
+    if where == "meta":
+        doc["meta"]["note"] = note
+    elif where == "box":
+        results[first][0]["note"] = note
+    else:
+        results[note] = []
+    path = _write(tmp_path_factory.mktemp("s") / "p.json", doc, style)
+    _same(load_predictions(path), _reference(path))
