@@ -91,3 +91,28 @@ def test_devkit_golden_numbers(golden_run) -> None:  # type: ignore[no-untyped-d
         assert bad == [], (p.stem, bad[:5])
     # The devkit quirk: copying every GT box, zero-point ones included, scores below 1.
     assert golden["sets"]["perfect"]["mAP"] < 0.95
+
+
+def test_detection_tables_hand_computed() -> None:
+    """GT at (0, 0) and (10, 0) in sample 0. Predictions (file order): 0.7 m off the first GT (score 0.9), 0.3 m
+    off the second (0.8), a far false positive (0.5), one in sample 1 (0.4), one dropped by the filter (0.95)."""
+    from hipad_data.metrics.detection.tables import detection_tables
+
+    cfg = DetectionConfig()
+    gt = boxes([[0, 0], [10, 0]])
+    pred = boxes([[0.7, 0], [10, 0.3], [50, 0], [3, 3], [0, 0]], score=[0.9, 0.8, 0.5, 0.4, 0.95],
+                 sample=[0, 0, 0, 1, 1])
+    kept = np.array([True, True, True, True, False])
+    t = detection_tables(gt, pred, kept, 2, cfg, ["s0", "s1"], np.array([0, 1, 2, 0, 1]))
+    b = t["detection_boxes"]
+    assert b["token"].tolist() == ["s0", "s0", "s0", "s1", "s1"] and b["box"].tolist() == [0, 1, 2, 0, 1]
+    assert b["tp@0.5"].tolist() == [False, True, False, False, False]
+    assert b["tp@1.0"].tolist() == [True, True, False, False, False]
+    assert b["tp@4.0"].tolist() == [True, True, False, False, False]
+    np.testing.assert_allclose(b["trans_err"][:2], [0.7, 0.3], atol=1e-12)
+    assert np.isnan(b["trans_err"][2:]).all()
+    np.testing.assert_allclose(b["scale_err"][:2], 0.0, atol=1e-12)  # equal unit boxes
+    s = t["detection_per_sample"]
+    assert s["token"].tolist() == ["s0", "s1"] and s["class"].tolist() == ["car", "car"]
+    assert s["gt"].tolist() == [2, 0] and s["pred"].tolist() == [3, 1]  # the dropped box is not counted
+    assert s["tp@0.5"].tolist() == [1, 0] and s["tp@2.0"].tolist() == [2, 0]

@@ -175,6 +175,30 @@ def test_baselines_order(nuscenes_cache, eval_setup) -> None:  # type: ignore[no
     assert (tmp / "csv-gt-noise" / "planning_per_sample.parquet").exists()
 
 
+def test_csv_detection_tables(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]
+    import pandas as pd
+
+    tmp, gt, preds = eval_setup
+    out = tmp / "csv-det"
+    r = _run("--pred", str(preds["gt-noise"]), "--cache", str(nuscenes_cache.root), "--gt", str(gt), "--out",
+             str(tmp / "det-report.json"), "--csv", str(out))
+    assert r.exit_code == 0, r.output
+    doc = json.loads(preds["gt-noise"].read_text())["results"]
+    boxes = pd.read_parquet(out / "detection_boxes.parquet")
+    assert len(boxes) == sum(len(v["boxes"]) for v in doc.values())
+    for _, row in boxes.sample(20, random_state=0).iterrows():  # each row is the file's box it names
+        src = doc[row["token"]]["boxes"][row["box"]]
+        assert (src["detection_score"], src["detection_name"]) == (row["score"], row["class"])
+    assert not boxes.loc[~boxes.kept, ["tp@0.5", "tp@1.0", "tp@2.0", "tp@4.0"]].any().any()
+    assert boxes.loc[boxes["tp@2.0"], "trans_err"].between(0, 2).all()
+    assert boxes.loc[~boxes["tp@2.0"], "trans_err"].isna().all()
+    per = pd.read_parquet(out / "detection_per_sample.parquet")
+    assert per["pred"].sum() == boxes.kept.sum() and (per["tp@2.0"] <= per["gt"]).all()
+    assert per["tp@2.0"].sum() == boxes["tp@2.0"].sum()
+    assert pd.read_csv(out / "detection_per_sample.csv").shape == per.shape
+    assert (out / "planning_per_sample.parquet").exists() and not list(out.glob(".*.tmp"))
+
+
 def _bad(tmp: Path, results: dict, name: str) -> Path:  # type: ignore[type-arg]
     p = tmp / name
     p.write_text(json.dumps({"results": results}))

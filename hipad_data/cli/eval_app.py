@@ -108,20 +108,29 @@ def evaluate(
         raise typer.BadParameter("choose ego or lidar", param_hint="--pred-frame")
     opts = OpenLoopOptions(metrics=chosen, protocol=Protocol(protocol), plan_key=plan_key, pred_frame=pred_frame,
                            allow_missing=allow_missing, gt_path=str(gt) if gt else None,
-                           detection=load_detection_config(config), source=source)
-    report, per_sample = evaluate_open_loop(cache, pred, opts)
+                           detection=load_detection_config(config), source=source, tables=csv is not None)
+    report, tables = evaluate_open_loop(cache, pred, opts)
     for t in _open_loop_tables(report):
         out.print(t)
     if out_path is not None:
         write_report(report, out_path)
         out.print(f"report written to {out_path}", markup=False)
-    if csv is not None and per_sample:
+    if csv is not None and tables:
         import pandas as pd
 
         csv.mkdir(parents=True, exist_ok=True)
-        df = pd.DataFrame(per_sample)
-        df.to_parquet(csv / "planning_per_sample.parquet", index=False)
-        df.to_csv(csv / "planning_per_sample.csv", index=False)
+        for name, columns in tables.items():
+            df = pd.DataFrame(columns)
+            _atomic(csv / f"{name}.parquet", lambda p, df=df: df.to_parquet(p, index=False))
+            _atomic(csv / f"{name}.csv", lambda p, df=df: df.to_csv(p, index=False))
+        out.print(f"per-sample tables ({', '.join(tables)}) written to {csv}", markup=False)
+
+
+def _atomic(path: Path, write: Any) -> None:
+    """Write through a temp file in the same folder, then rename: nothing partial on disk."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    write(tmp)
+    tmp.replace(path)
 
 
 def _closed_loop(results: Path, routes: Path | None, metric_dir: Path | None, comfort: str, denominator: int | None,
@@ -163,8 +172,8 @@ def _closed_loop(results: Path, routes: Path | None, metric_dir: Path | None, co
 
         csv.mkdir(parents=True, exist_ok=True)
         df = pd.DataFrame(per_route)
-        df.to_parquet(csv / "closed_loop_per_route.parquet", index=False)
-        df.to_csv(csv / "closed_loop_per_route.csv", index=False)
+        _atomic(csv / "closed_loop_per_route.parquet", lambda p: df.to_parquet(p, index=False))
+        _atomic(csv / "closed_loop_per_route.csv", lambda p: df.to_csv(p, index=False))
 
 
 def main() -> None:

@@ -16,9 +16,10 @@ from hipad_data.clip import Clip
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import invert_rigid, matrix_from_pose
 from hipad_data.gt import GTConfig, GTInput, batch_ground_truth, load_config
-from hipad_data.metrics.detection.boxes import filter_boxes, gt_from_clips, yaw_of
+from hipad_data.metrics.detection.boxes import filter_boxes, filter_mask, gt_from_clips, yaw_of
 from hipad_data.metrics.detection.config import DetectionConfig
 from hipad_data.metrics.detection.evaluate import DetBoxes, evaluate_detection
+from hipad_data.metrics.detection.tables import detection_tables
 from hipad_data.metrics.planning import VEHICLE_CLASSES, PlanningInputs, Protocol, StepBoxes, planning_metrics
 from hipad_data.metrics.predictions import Predictions, check_tokens, load_predictions
 
@@ -37,6 +38,7 @@ class OpenLoopOptions:
     detection: DetectionConfig = field(default_factory=DetectionConfig)
     boundary: bool = True
     source: str | None = None  # score only the clips of this source (e.g. nuscenes); None: every clip
+    tables: bool = False  # also build the per-box / per-sample detection tables (--csv)
 
 
 def _pred_boxes(preds: Predictions, index: dict[str, int]) -> DetBoxes:
@@ -175,7 +177,8 @@ def _planning_inputs(clips: list[Clip], rows: NDArray[np.int64], pred: F64, gt: 
 
 def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopOptions) -> tuple[dict[str, Any],
                                                                                                  dict[str, Any]]:
-    """The report and per-sample columns (for --csv)."""
+    """The report and the per-sample tables for --csv, by name (``planning_per_sample``; with ``opts.tables``
+    also ``detection_boxes`` and ``detection_per_sample``), each a dict of columns."""
     store = ClipStore(cache)
     ids = [c for c, r in store.rows().items() if opts.source is None or r.source == opts.source]
     if not ids:
@@ -189,12 +192,17 @@ def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopO
                                          "plan_key": opts.plan_key, "pred_frame": opts.pred_frame,
                                          "allow_missing": opts.allow_missing,
                                          "detection": opts.detection.to_dict()}}
-    per_sample: dict[str, Any] = {}
+    tables: dict[str, Any] = {}
     if "detection" in opts.metrics:
         gt, scene = gt_from_clips(clips, opts.detection)
         gt_f = filter_boxes(gt, scene, opts.detection)
-        pred_f = filter_boxes(_pred_boxes(preds, index), scene, opts.detection)
-        report["detection"] = evaluate_detection(gt_f, pred_f, len(tokens), opts.detection).to_report()
+        pred_all = _pred_boxes(preds, index)
+        kept = filter_mask(pred_all, scene, opts.detection)
+        report["detection"] = evaluate_detection(gt_f, pred_all.take(kept), len(tokens), opts.detection).to_report()
+        if opts.tables:
+            b = preds.box_sample
+            in_sample = np.arange(len(b)) - np.searchsorted(b, b)  # boxes are grouped by sample, in file order
+            tables.update(detection_tables(gt_f, pred_all, kept, len(tokens), opts.detection, tokens, in_sample))
     if "planning" in opts.metrics:
         rows = np.array([index[t] for t in tokens if t in preds.plans and opts.plan_key in preds.plans[t]],
                         np.int64)
@@ -215,5 +223,5 @@ def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopO
         x = _planning_inputs(clips, rows, np.asarray(pred), gt_traj[rows], gt_valid[rows], opts)
         plan_report, samples = planning_metrics(x, opts.protocol)
         report["planning"] = plan_report
-        per_sample = {"token": [tokens[r] for r in rows], **samples}
-    return report, per_sample
+        tables["planning_per_sample"] = {"token": [tokens[r] for r in rows], **samples}
+    return report, tables

@@ -102,12 +102,17 @@ def _in_racks(boxes: DetBoxes, scene: EvalScene) -> NDArray[np.bool_]:
 
 
 def filter_boxes(boxes: DetBoxes, scene: EvalScene, cfg: DetectionConfig) -> DetBoxes:
-    """The devkit's ``filter_eval_boxes``: class range from the LIDAR_TOP ego pose (xy), no box without points
-    (predictions carry -1), no bicycle or motorcycle inside a bike rack."""
+    """The devkit's ``filter_eval_boxes``: the boxes that :func:`filter_mask` keeps."""
+    return boxes.take(filter_mask(boxes, scene, cfg))
+
+
+def filter_mask(boxes: DetBoxes, scene: EvalScene, cfg: DetectionConfig) -> NDArray[np.bool_]:
+    """True for the boxes the devkit's ``filter_eval_boxes`` keeps: within the class range of the LIDAR_TOP ego
+    pose (xy), with points (predictions carry -1), no bicycle or motorcycle inside a bike rack."""
     d = boxes.translation[:, :2] - scene.ego_xy[boxes.sample]
     ego_dist = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
     limit = np.array([cfg.class_range[n] for n in cfg.class_names], np.float64)[boxes.cls]
     keep = (ego_dist < limit) & (boxes.num_pts != 0)
     cycles = np.isin(boxes.cls, [cfg.class_names.index(c) for c in ("bicycle", "motorcycle")])
     keep &= ~(cycles & _in_racks(boxes, scene))
-    return boxes.take(keep)
+    return np.asarray(keep, bool)

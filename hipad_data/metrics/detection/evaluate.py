@@ -119,6 +119,25 @@ def match_class(gt: DetBoxes, pred: DetBoxes, n_samples: int, dist_th: float) ->
     return order, matched
 
 
+def match_errors(g: DetBoxes, p: DetBoxes, gi: I64, pi: I64, class_name: str) -> dict[str, F64]:
+    """The devkit's five TP errors of the matched pairs (GT row ``gi``, prediction row ``pi``)."""
+    dxy = p.translation[pi, :2] - g.translation[gi, :2]
+    dv = p.velocity[pi] - g.velocity[gi]
+    w_min = np.minimum(g.size_wlh[gi], p.size_wlh[pi])
+    inter = w_min[:, 0] * w_min[:, 1] * w_min[:, 2]
+    vol_g = g.size_wlh[gi, 0] * g.size_wlh[gi, 1] * g.size_wlh[gi, 2]
+    vol_p = p.size_wlh[pi, 0] * p.size_wlh[pi, 1] * p.size_wlh[pi, 2]
+    period = np.pi if class_name == "barrier" else 2 * np.pi
+    attr_g = g.attribute[gi]
+    return {
+        "trans_err": np.sqrt(dxy[:, 0] * dxy[:, 0] + dxy[:, 1] * dxy[:, 1]),
+        "vel_err": np.sqrt(dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1]),
+        "scale_err": 1 - inter / (vol_g + vol_p - inter),
+        "orient_err": np.abs(angle_diff(g.yaw[gi], p.yaw[pi], period)),
+        "attr_err": np.where(attr_g < 0, np.nan, 1 - (attr_g == p.attribute[pi]).astype(float)),
+    }
+
+
 def accumulate(gt: DetBoxes, pred: DetBoxes, n_samples: int, cls: int, class_name: str,
                dist_th: float, *, filtered: bool = False) -> MetricData:
     """One class and one distance threshold: the devkit's ``accumulate``. ``filtered``: the boxes are already
@@ -141,21 +160,7 @@ def accumulate(gt: DetBoxes, pred: DetBoxes, n_samples: int, cls: int, class_nam
     prec_i = np.interp(rec_interp, rec, prec, right=0)
     conf_i = np.interp(rec_interp, rec, conf_all, right=0)
     gi, pi = matched[is_tp], order[is_tp]
-    dxy = p.translation[pi, :2] - g.translation[gi, :2]
-    dv = p.velocity[pi] - g.velocity[gi]
-    w_min = np.minimum(g.size_wlh[gi], p.size_wlh[pi])
-    inter = w_min[:, 0] * w_min[:, 1] * w_min[:, 2]
-    vol_g = g.size_wlh[gi, 0] * g.size_wlh[gi, 1] * g.size_wlh[gi, 2]
-    vol_p = p.size_wlh[pi, 0] * p.size_wlh[pi, 1] * p.size_wlh[pi, 2]
-    period = np.pi if class_name == "barrier" else 2 * np.pi
-    attr_g = g.attribute[gi]
-    errors = {
-        "trans_err": np.sqrt(dxy[:, 0] * dxy[:, 0] + dxy[:, 1] * dxy[:, 1]),
-        "vel_err": np.sqrt(dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1]),
-        "scale_err": 1 - inter / (vol_g + vol_p - inter),
-        "orient_err": np.abs(angle_diff(g.yaw[gi], p.yaw[pi], period)),
-        "attr_err": np.where(attr_g < 0, np.nan, 1 - (attr_g == p.attribute[pi]).astype(float)),
-    }
+    errors = match_errors(g, p, gi, pi, class_name)
     match_conf = p.score[pi]
     out = {k: np.interp(conf_i[::-1], match_conf[::-1], cummean(v)[::-1])[::-1] for k, v in errors.items()}
     return MetricData(rec_interp, prec_i, conf_i, out)
