@@ -70,3 +70,22 @@ def buffer_values(arr: pa.Array) -> NDArray[Any]:
     if len(arr) == 0:
         return np.zeros(0, dtype)
     return np.frombuffer(arr.buffers()[1], dtype, count=len(arr), offset=arr.offset * dtype.itemsize)
+
+
+def arrow_strings(values: Any) -> pa.Array:
+    """An Arrow string array from Python or numpy strings, built from buffers (``pa.array`` imports pandas)."""
+    data = [str(v).encode() for v in values]
+    offsets = np.zeros(len(data) + 1, np.int64)
+    np.cumsum(np.fromiter(map(len, data), np.int64, len(data)), out=offsets[1:])
+    if offsets[-1] >= 1 << 31:  # beyond 32-bit offsets: let pyarrow pick its way
+        return pa.array([d.decode() for d in data], pa.string())
+    return pa.Array.from_buffers(pa.string(), len(data), [None, pa.py_buffer(offsets.astype(np.int32)),
+                                                          pa.py_buffer(b"".join(data))])
+
+
+def arrow_numbers(values: NDArray[Any]) -> pa.Array:
+    """A fixed-width numeric Arrow array of a 1-D numpy array (its buffer, copied only when not contiguous)."""
+    arr = np.ascontiguousarray(values)
+    if arr.ndim != 1 or arr.dtype.kind not in "iuf":
+        raise TypeError(f"expected a 1-D numeric array, got {arr.dtype} with shape {arr.shape}")
+    return pa.Array.from_buffers(pa.from_numpy_dtype(arr.dtype), len(arr), [None, pa.py_buffer(arr)])

@@ -199,6 +199,21 @@ def test_csv_detection_tables(nuscenes_cache, eval_setup) -> None:  # type: igno
     assert (out / "planning_per_sample.parquet").exists() and not list(out.glob(".*.tmp"))
 
 
+def test_scoring_does_not_import_pandas(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]
+    """pyarrow's pandas shim costs ~0.2 s per command; the scoring path builds and reads Arrow arrays without it."""
+    import subprocess
+    import sys
+
+    _, _, preds = eval_setup
+    code = ("import sys; from hipad_data.metrics.open_loop import OpenLoopOptions, evaluate_open_loop; "
+            "from hipad_data.metrics.planning import Protocol; "
+            "[evaluate_open_loop(sys.argv[1], sys.argv[2], OpenLoopOptions(protocol=p)) for p in Protocol]; "
+            "print('pandas' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code, str(nuscenes_cache.root), str(preds["gt-noise"])],
+                       capture_output=True, text=True, check=True)
+    assert r.stdout.strip() == "False", r.stdout + r.stderr
+
+
 def _bad(tmp: Path, results: dict, name: str) -> Path:  # type: ignore[type-arg]
     p = tmp / name
     p.write_text(json.dumps({"results": results}))

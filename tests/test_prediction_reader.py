@@ -254,3 +254,16 @@ def test_json_syntax_inside_strings(tmp_path_factory: pytest.TempPathFactory, no
         results[note] = []
     path = _write(tmp_path_factory.mktemp("s") / "p.json", doc, style)
     _same(load_predictions(path), _reference(path))
+
+
+def test_arrow_builders() -> None:
+    from hipad_data._arrow_numpy import arrow_numbers, arrow_strings
+
+    for values in (["a", "", "ünï", "dd"], np.array(["x", "yy"]), []):
+        got = arrow_strings(values)
+        assert got.type == pa.string() and got.to_pylist() == [str(v) for v in values]
+    for arr in (np.arange(5, dtype=np.int64), np.linspace(0, 1, 4), np.arange(10, dtype=np.int32)[::3]):
+        got = arrow_numbers(arr)
+        assert got.type == pa.from_numpy_dtype(arr.dtype) and got.to_pylist() == arr.tolist()
+    with pytest.raises(TypeError):
+        arrow_numbers(np.zeros((2, 2)))

@@ -18,6 +18,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 from numpy.typing import NDArray
 
+from hipad_data._arrow_numpy import arrow_numbers, arrow_strings, buffer_values
 from hipad_data.clip import Clip
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import invert_rigid, matrix_from_pose, quat_to_matrix, yaw_from_quat
@@ -80,8 +81,8 @@ class GTInput:
     def from_columns(cls, cols: dict[str, Any], header: dict[str, Any]) -> GTInput:
         c = cols
         if "agents.frame_index" not in c:  # planning ground truth only
-            c = {**c, "agents.frame_index": np.zeros(0, np.int32), "agents.track_id": pa.array([], pa.string()),
-                 "agents.category": pa.array([], pa.string()), "agents.center_m": np.zeros((0, 3))}
+            c = {**c, "agents.frame_index": np.zeros(0, np.int32), "agents.track_id": arrow_strings([]),
+                 "agents.category": arrow_strings([]), "agents.center_m": np.zeros((0, 3))}
         calib = c["calibration.ego_from_lidar"]
         return cls(header["clip_id"], c["keyframes.timestamp_ns"], c["keyframes.token"],
                    c["keyframes.ego_translation_m"], c["keyframes.ego_rotation_wxyz"], c["ego.timestamp_ns"],
@@ -130,14 +131,14 @@ def _to_frame(frame_from_world: F64, pts: F64) -> F64:
 
 
 def _concat_strings(parts: Sequence[Any]) -> pa.Array:
-    arrays = [p if isinstance(p, pa.Array) else pa.array(np.asarray(p).tolist(), pa.string()) for p in parts]
-    return pa.concat_arrays(arrays) if arrays else pa.array([], pa.string())
+    arrays = [p if isinstance(p, pa.Array) else arrow_strings(p) for p in parts]
+    return pa.concat_arrays(arrays) if arrays else arrow_strings([])
 
 
 def _empty_batch(cfg: GTConfig) -> GTBatch:
     sizes = {s.name: s.n for s in cfg.temporal} | {s.name: s.n for s in cfg.spatial}
     z = np.zeros(0)
-    none = pa.array([], pa.string())
+    none = arrow_strings([])
     agents = _agent_futures([], np.zeros((0, 4, 4)), np.zeros(0, np.int64), np.zeros(0, np.int64),
                             np.zeros(0, np.int64), none, cfg)
     return GTBatch(none, np.zeros(0, np.int32), none, np.zeros(0, np.int64),
@@ -255,9 +256,9 @@ def batch_ground_truth(inputs: Sequence[GTInput], cfg: GTConfig, *, with_agents:
 
     source_command = cat([np.asarray(x.source_command, np.int64) if x.source_command is not None
                           else np.full(len(x.kf_t), -1, np.int64) for x in inputs])
-    clip_ids = pa.array([x.clip_id for x in inputs], pa.string())
+    clip_ids = arrow_strings([x.clip_id for x in inputs])
     frame_index = cat([np.arange(n, dtype=np.int32) for n in n_kf]) if inputs else np.zeros(0, np.int32)
-    return GTBatch(clip_ids.take(pa.array(clip_of_kf)), frame_index,
+    return GTBatch(clip_ids.take(arrow_numbers(clip_of_kf)), frame_index,
                    _concat_strings([x.kf_token for x in inputs]), origins - slot[clip_of_kf] + base[clip_of_kf],
                    points, valid, label, speed, active, command, source_command, ego_speed, ego_acc, yaw_rate,
                    _agent_futures(inputs if with_agents else [], frame_from_world, n_kf, base, slot, clip_ids, cfg))
@@ -299,9 +300,9 @@ def _agent_futures(inputs: Sequence[GTInput], frame_from_world: F64, n_kf: I64, 
     n_ag = np.array([len(x.agent_frame) for x in inputs], np.int64)
     m = int(n_ag.sum())
     kf_start = np.concatenate([[0], np.cumsum(n_kf)[:-1]]) if len(n_kf) else np.zeros(0, np.int64)
-    empty = {"clip_id": pa.array([], pa.string()), "frame_index": np.zeros(0, np.int32),
-             "token": pa.array([], pa.string()), "track_id": pa.array([], pa.string()),
-             "category": pa.array([], pa.string()), "future": np.zeros((0, steps, 2)),
+    empty = {"clip_id": arrow_strings([]), "frame_index": np.zeros(0, np.int32),
+             "token": arrow_strings([]), "track_id": arrow_strings([]),
+             "category": arrow_strings([]), "future": np.zeros((0, steps, 2)),
              "valid": np.zeros((0, steps), bool), "current": np.zeros((0, 2))}
     if m == 0:
         return empty
@@ -315,8 +316,8 @@ def _agent_futures(inputs: Sequence[GTInput], frame_from_world: F64, n_kf: I64, 
     codes, offset = [], 0
     for x in inputs:
         enc = pc.dictionary_encode(x.agent_track if isinstance(x.agent_track, pa.Array)
-                                   else pa.array(np.asarray(x.agent_track).tolist(), pa.string()))
-        codes.append(enc.indices.to_numpy(zero_copy_only=False).astype(np.int64) + offset)
+                                   else arrow_strings(x.agent_track))
+        codes.append(buffer_values(enc.indices).astype(np.int64) + offset)
         offset += len(enc.dictionary)
     code = np.concatenate(codes)
     center = np.concatenate([x.agent_center for x in inputs])
@@ -351,7 +352,7 @@ def _agent_futures(inputs: Sequence[GTInput], frame_from_world: F64, n_kf: I64, 
     fut[~ok] = 0.0
     cur = _to_frame(ff, center[:, None, :])[:, 0]
     tokens = _concat_strings([x.kf_token for x in inputs])
-    return {"clip_id": clip_ids.take(pa.array(clip_of_ag)), "frame_index": frame_local.astype(np.int32),
-            "token": tokens.take(pa.array(kf_global)), "track_id": tracks,
+    return {"clip_id": clip_ids.take(arrow_numbers(clip_of_ag)), "frame_index": frame_local.astype(np.int32),
+            "token": tokens.take(arrow_numbers(kf_global)), "track_id": tracks,
             "category": _concat_strings([x.agent_category for x in inputs]), "future": fut, "valid": ok,
             "current": cur}

@@ -84,7 +84,7 @@ def _gt_trajectories(clips: list[Clip], opts: OpenLoopOptions) -> tuple[F64, NDA
         valid = np.array([ok[by_token[t]] for t in tokens], bool)
         return gt, valid, None
     cfg = load_config(None, preset="sparsedrive") if opts.pred_frame == "lidar" else GTConfig()
-    batch = batch_ground_truth([GTInput.from_clip(c) for c in clips], cfg)
+    batch = batch_ground_truth([GTInput.from_clip(c) for c in clips], cfg, with_agents=False)  # positions only
     return batch.points[opts.plan_key], batch.valid[opts.plan_key], batch
 
 
