@@ -73,14 +73,39 @@ def buffer_values(arr: pa.Array) -> NDArray[Any]:
 
 
 def arrow_strings(values: Any) -> pa.Array:
-    """An Arrow string array from Python or numpy strings, built from buffers (``pa.array`` imports pandas)."""
-    data = [str(v).encode() for v in values]
-    offsets = np.zeros(len(data) + 1, np.int64)
-    np.cumsum(np.fromiter(map(len, data), np.int64, len(data)), out=offsets[1:])
+    """An Arrow string array from Python or numpy strings, built from buffers (``pa.array`` imports pandas).
+    ASCII text (the usual tokens and ids) is packed without a per-string loop."""
+    data, lengths = _ascii_bytes(values)
+    if data is None:  # non-ASCII: encode one by one
+        encoded = [str(v).encode() for v in values]
+        data, lengths = b"".join(encoded), np.fromiter(map(len, encoded), np.int64, len(encoded))
+    offsets = np.zeros(len(lengths) + 1, np.int64)
+    np.cumsum(lengths, out=offsets[1:])
     if offsets[-1] >= 1 << 31:  # beyond 32-bit offsets: let pyarrow pick its way
-        return pa.array([d.decode() for d in data], pa.string())
-    return pa.Array.from_buffers(pa.string(), len(data), [None, pa.py_buffer(offsets.astype(np.int32)),
-                                                          pa.py_buffer(b"".join(data))])
+        return pa.array([str(v) for v in values], pa.string())
+    return pa.Array.from_buffers(pa.string(), len(lengths), [None, pa.py_buffer(offsets.astype(np.int32)),
+                                                             pa.py_buffer(data)])
+
+
+def _ascii_bytes(values: Any) -> tuple[bytes | None, NDArray[np.int64]]:
+    """The concatenated bytes and the lengths of ASCII strings; (None, _) when any is not ASCII."""
+    if isinstance(values, np.ndarray) and values.dtype.kind == "U":
+        flat = np.ascontiguousarray(values.reshape(-1))
+        lengths = np.strings.str_len(flat).astype(np.int64)
+        width = flat.dtype.itemsize // 4
+        if not len(flat) or width == 0:
+            return b"", lengths
+        points = flat.view(np.uint32).reshape(len(flat), width)  # UTF-32 code points, NUL-padded
+        if points.max() >= 128:
+            return None, lengths
+        if (lengths == width).all():  # tokens: one width, no padding to drop
+            return points.astype(np.uint8).tobytes(), lengths
+        return points[np.arange(width) < lengths[:, None]].astype(np.uint8).tobytes(), lengths
+    strs = [str(v) for v in values]
+    joined = "".join(strs)
+    if not joined.isascii():
+        return None, np.zeros(0, np.int64)
+    return joined.encode(), np.fromiter(map(len, strs), np.int64, len(strs))
 
 
 def arrow_numbers(values: NDArray[Any]) -> pa.Array:
