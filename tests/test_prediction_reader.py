@@ -259,9 +259,12 @@ def test_json_syntax_inside_strings(tmp_path_factory: pytest.TempPathFactory, no
 def test_arrow_builders() -> None:
     from hipad_data._arrow_numpy import arrow_numbers, arrow_strings
 
-    for values in (["a", "", "ünï", "dd"], np.array(["x", "yy"]), []):
+    cases = (["a", "", "ünï", "dd"], np.array(["x", "yy"]), [], np.array(["ab", "cd"]), np.array(["ä", "b"]),
+             np.array(["a\x00b", ""]), np.zeros(0, dtype=str), np.array(["", ""]), ("t1", "t22"))
+    for values in cases:
         got = arrow_strings(values)
-        assert got.type == pa.string() and got.to_pylist() == [str(v) for v in values]
+        assert got.type == pa.string() and got.to_pylist() == [str(v) for v in values], values
+    assert arrow_strings(np.array([["a", "bc"], ["d", ""]])).to_pylist() == ["a", "bc", "d", ""]
     for arr in (np.arange(5, dtype=np.int64), np.linspace(0, 1, 4), np.arange(10, dtype=np.int32)[::3]):
         got = arrow_numbers(arr)
         assert got.type == pa.from_numpy_dtype(arr.dtype) and got.to_pylist() == arr.tolist()
