@@ -196,7 +196,7 @@ def test_csv_detection_tables(nuscenes_cache, eval_setup) -> None:  # type: igno
     assert per["pred"].sum() == boxes.kept.sum() and (per["tp@2.0"] <= per["gt"]).all()
     assert per["tp@2.0"].sum() == boxes["tp@2.0"].sum()
     assert pd.read_csv(out / "detection_per_sample.csv").shape == per.shape
-    assert (out / "planning_per_sample.parquet").exists() and not list(out.glob(".*.tmp"))
+    assert (out / "planning_per_sample.parquet").exists() and not list(out.glob(".*tmp*"))
 
 
 def test_scoring_does_not_import_pandas(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -28,9 +27,9 @@ def _clean(x: Any) -> Any:
 
 def write_report(report: dict[str, Any], path: Path) -> None:
     """JSON (NaN -> null), written atomically."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(_clean(report), indent=2, sort_keys=False))
-    os.replace(tmp, path)
+    from hipad_data.cache.store import atomic_write_bytes
+
+    atomic_write_bytes(path, json.dumps(_clean(report), indent=2, sort_keys=False).encode())
 
 
 def _open_loop_tables(report: dict[str, Any]) -> list[Table]:
@@ -120,17 +119,20 @@ def evaluate(
 
         csv.mkdir(parents=True, exist_ok=True)
         for name, columns in tables.items():
-            df = pd.DataFrame(columns)
-            _atomic(csv / f"{name}.parquet", lambda p, df=df: df.to_parquet(p, index=False))
-            _atomic(csv / f"{name}.csv", lambda p, df=df: df.to_csv(p, index=False))
+            _write_table(pd.DataFrame(columns), csv / name)
         out.print(f"per-sample tables ({', '.join(tables)}) written to {csv}", markup=False)
 
 
-def _atomic(path: Path, write: Any) -> None:
-    """Write through a temp file in the same folder, then rename: nothing partial on disk."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    write(tmp)
-    tmp.replace(path)
+def _write_table(df: Any, stem: Path) -> None:
+    """``stem``.parquet and ``stem``.csv, each written atomically."""
+    import io
+
+    from hipad_data.cache.store import atomic_write_bytes
+
+    buf = io.BytesIO()
+    df.to_parquet(buf, index=False)
+    atomic_write_bytes(stem.with_suffix(".parquet"), buf.getvalue())
+    atomic_write_bytes(stem.with_suffix(".csv"), df.to_csv(index=False).encode())
 
 
 def _closed_loop(results: Path, routes: Path | None, metric_dir: Path | None, comfort: str, denominator: int | None,
@@ -171,9 +173,7 @@ def _closed_loop(results: Path, routes: Path | None, metric_dir: Path | None, co
         import pandas as pd
 
         csv.mkdir(parents=True, exist_ok=True)
-        df = pd.DataFrame(per_route)
-        _atomic(csv / "closed_loop_per_route.parquet", lambda p: df.to_parquet(p, index=False))
-        _atomic(csv / "closed_loop_per_route.csv", lambda p: df.to_csv(p, index=False))
+        _write_table(pd.DataFrame(per_route), csv / "closed_loop_per_route")
 
 
 def main() -> None:

@@ -113,8 +113,8 @@ def mcap(
                                    tracked=not untracked) for c in store.clip_ids()]
     out.print(f"wrote {len(files)} {profile} logs to {out_dir}", markup=False)
     if profile == "ros1" and boxes == "detections":
+        from hipad_data.cache.store import atomic_write_bytes
+
         labels = out_dir / "ros1_labels.toml"
-        tmp_labels = labels.with_suffix(".toml.tmp")
-        tmp_labels.write_text(ros1_labels_profile(ego))
-        tmp_labels.replace(labels)
+        atomic_write_bytes(labels, ros1_labels_profile(ego).encode())
         out.print(f"ROS 1 class ids are integers: convert with --profile {labels}", markup=False)
