@@ -103,7 +103,10 @@ def test_detection_tables_hand_computed() -> None:
     pred = boxes([[0.7, 0], [10, 0.3], [50, 0], [3, 3], [0, 0]], score=[0.9, 0.8, 0.5, 0.4, 0.95],
                  sample=[0, 0, 0, 1, 1])
     kept = np.array([True, True, True, True, False])
-    t = detection_tables(gt, pred, kept, 2, cfg, ["s0", "s1"], np.array([0, 1, 2, 0, 1]))
+    matches: dict = {}  # type: ignore[type-arg]
+    evaluate_detection(gt, pred.take(kept), 2, cfg, matches)
+    assert sorted(matches) == [(0, th) for th in cfg.dist_ths]  # only car has GT
+    t = detection_tables(gt, pred, kept, matches, cfg, ["s0", "s1"], np.array([0, 1, 2, 0, 1]))
     b = t["detection_boxes"]
     assert b["token"].tolist() == ["s0", "s0", "s0", "s1", "s1"] and b["box"].tolist() == [0, 1, 2, 0, 1]
     assert b["tp@0.5"].tolist() == [False, True, False, False, False]

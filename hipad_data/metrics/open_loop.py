@@ -18,7 +18,7 @@ from hipad_data.geometry import invert_rigid, matrix_from_pose
 from hipad_data.gt import GTConfig, GTInput, batch_ground_truth, load_config
 from hipad_data.metrics.detection.boxes import filter_boxes, filter_mask, gt_from_clips, yaw_of
 from hipad_data.metrics.detection.config import DetectionConfig
-from hipad_data.metrics.detection.evaluate import DetBoxes, evaluate_detection
+from hipad_data.metrics.detection.evaluate import DetBoxes, Matches, evaluate_detection
 from hipad_data.metrics.detection.tables import detection_tables
 from hipad_data.metrics.planning import VEHICLE_CLASSES, PlanningInputs, Protocol, StepBoxes, planning_metrics
 from hipad_data.metrics.predictions import Predictions, check_tokens, load_predictions
@@ -198,11 +198,13 @@ def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopO
         gt_f = filter_boxes(gt, scene, opts.detection)
         pred_all = _pred_boxes(preds, index)
         kept = filter_mask(pred_all, scene, opts.detection)
-        report["detection"] = evaluate_detection(gt_f, pred_all.take(kept), len(tokens), opts.detection).to_report()
-        if opts.tables:
+        matches: Matches | None = {} if opts.tables else None
+        report["detection"] = evaluate_detection(gt_f, pred_all.take(kept), len(tokens), opts.detection,
+                                                 matches).to_report()
+        if matches is not None:
             b = preds.box_sample
             in_sample = np.arange(len(b)) - np.searchsorted(b, b)  # boxes are grouped by sample, in file order
-            tables.update(detection_tables(gt_f, pred_all, kept, len(tokens), opts.detection, tokens, in_sample))
+            tables.update(detection_tables(gt_f, pred_all, kept, matches, opts.detection, tokens, in_sample))
     if "planning" in opts.metrics:
         rows = np.array([index[t] for t in tokens if t in preds.plans and opts.plan_key in preds.plans[t]],
                         np.int64)

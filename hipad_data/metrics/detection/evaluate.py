@@ -138,16 +138,21 @@ def match_errors(g: DetBoxes, p: DetBoxes, gi: I64, pi: I64, class_name: str) ->
     }
 
 
+Matches = dict[tuple[int, float], tuple[I64, I64]]  # (class, threshold) -> match_class's (order, matched)
+
+
 def accumulate(gt: DetBoxes, pred: DetBoxes, n_samples: int, cls: int, class_name: str,
-               dist_th: float, *, filtered: bool = False) -> MetricData:
+               dist_th: float, *, filtered: bool = False, matches: Matches | None = None) -> MetricData:
     """One class and one distance threshold: the devkit's ``accumulate``. ``filtered``: the boxes are already
-    only those of class ``cls``."""
+    only those of class ``cls``. ``matches`` receives the greedy matching (none when the class has no GT)."""
     g = gt if filtered else gt.take(gt.cls == cls)
     npos = len(g)
     if npos == 0:
         return MetricData.no_predictions()
     p = pred if filtered else pred.take(pred.cls == cls)
     order, matched = match_class(g, p, n_samples, dist_th)
+    if matches is not None:
+        matches[(cls, dist_th)] = (order, matched)
     is_tp = matched >= 0
     if not is_tp.any():
         return MetricData.no_predictions()
@@ -214,8 +219,10 @@ class DetectionResult:
                 "per_class": per_class}
 
 
-def evaluate_detection(gt: DetBoxes, pred: DetBoxes, n_samples: int, cfg: DetectionConfig) -> DetectionResult:
-    """The devkit's ``DetectionEval.evaluate`` on already filtered boxes."""
+def evaluate_detection(gt: DetBoxes, pred: DetBoxes, n_samples: int, cfg: DetectionConfig,
+                       matches: Matches | None = None) -> DetectionResult:
+    """The devkit's ``DetectionEval.evaluate`` on already filtered boxes; ``matches`` (optional) collects each
+    class's and threshold's matching, for the per-box tables."""
     label_aps: dict[str, dict[float, float]] = {}
     label_tp: dict[str, dict[str, float]] = {}
     for ci, name in enumerate(cfg.class_names):
@@ -223,7 +230,7 @@ def evaluate_detection(gt: DetBoxes, pred: DetBoxes, n_samples: int, cfg: Detect
         tp_md = None
         g_c, p_c = gt.take(gt.cls == ci), pred.take(pred.cls == ci)
         for th in cfg.dist_ths:
-            md = accumulate(g_c, p_c, n_samples, ci, name, th, filtered=True)
+            md = accumulate(g_c, p_c, n_samples, ci, name, th, filtered=True, matches=matches)
             label_aps[name][th] = calc_ap(md, cfg.min_recall, cfg.min_precision)
             if th == cfg.dist_th_tp:
                 tp_md = md

@@ -2,8 +2,8 @@
 
 ``detection_boxes``: one row per prediction, in file order: its sample token, its index in that sample's list
 (``box``), class, score, ``kept`` (it passed the devkit's range / bike-rack filter), ``tp@<d>`` for each
-distance threshold (the greedy match of :func:`~hipad_data.metrics.detection.evaluate.match_class`; a dropped
-box is never a TP), and the five TP errors of its match at the TP threshold (2 m; NaN otherwise).
+distance threshold (the greedy matching the metric itself made; a dropped box is never a TP), and the five TP
+errors of its match at the TP threshold (2 m; NaN otherwise).
 
 ``detection_per_sample``: one row per sample and class with a kept GT box or prediction: ``gt`` and ``pred``
 counts after the filters, and ``tp@<d>`` counts.
@@ -17,49 +17,46 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hipad_data.metrics.detection.config import TP_METRICS, DetectionConfig
-from hipad_data.metrics.detection.evaluate import DetBoxes, match_class, match_errors
+from hipad_data.metrics.detection.evaluate import DetBoxes, Matches, match_errors
 
 
 def _th(d: float) -> str:
     return f"tp@{d:.1f}"
 
 
-def detection_tables(gt: DetBoxes, pred: DetBoxes, kept: NDArray[np.bool_], n_samples: int, cfg: DetectionConfig,
-                     tokens: list[str], box_in_sample: NDArray[np.int64]) -> dict[str, dict[str, Any]]:
+def detection_tables(gt: DetBoxes, pred: DetBoxes, kept: NDArray[np.bool_], matches: Matches,
+                     cfg: DetectionConfig, tokens: list[str], box_in_sample: NDArray[np.int64]
+                     ) -> dict[str, dict[str, Any]]:
     """``gt``: the filtered GT; ``pred``: every prediction in file order; ``kept``: the filter's mask over them;
-    ``box_in_sample``: each prediction's index in its sample's list."""
+    ``matches``: what :func:`evaluate_detection` collected on ``gt`` and ``pred[kept]``; ``box_in_sample``: each
+    prediction's index in its sample's list."""
     n = len(pred)
     kept_idx = np.flatnonzero(kept)
     pred_f = pred.take(kept_idx)
     tp = {th: np.zeros(n, bool) for th in cfg.dist_ths}
     errors = {m: np.full(n, np.nan) for m in TP_METRICS}
-    for ci, name in enumerate(cfg.class_names):
-        g_c = gt.take(gt.cls == ci)
-        sel = np.flatnonzero(pred_f.cls == ci)
-        if not len(sel):
-            continue
-        p_c = pred_f.take(sel)
-        for th in cfg.dist_ths:
-            order, matched = match_class(g_c, p_c, n_samples, th)
-            hit = matched >= 0
-            rows = kept_idx[sel[order]]
-            tp[th][rows] = hit
-            if th == cfg.dist_th_tp and hit.any():
-                for m, v in match_errors(g_c, p_c, matched[hit], order[hit], name).items():
-                    errors[m][rows[hit]] = v
+    for (ci, th), (order, matched) in matches.items():
+        sel = np.flatnonzero(pred_f.cls == ci)  # the class's predictions, as evaluate_detection took them
+        hit = matched >= 0
+        rows = kept_idx[sel[order]]
+        tp[th][rows] = hit
+        if th == cfg.dist_th_tp and hit.any():
+            g_c, p_c = gt.take(gt.cls == ci), pred_f.take(sel)
+            for m, v in match_errors(g_c, p_c, matched[hit], order[hit], cfg.class_names[ci]).items():
+                errors[m][rows[hit]] = v
     names = np.asarray(cfg.class_names, dtype=object)
     token_arr = np.asarray(tokens, dtype=object)
     boxes: dict[str, Any] = {"token": token_arr[pred.sample], "box": box_in_sample, "class": names[pred.cls],
                              "score": pred.score, "kept": kept, **{_th(th): tp[th] for th in cfg.dist_ths},
                              **errors}
     n_cls = len(cfg.class_names)
-    size = n_samples * n_cls
+    size = len(tokens) * n_cls
     key_p = pred_f.sample * n_cls + pred_f.cls
     counts = {"gt": np.bincount(gt.sample * n_cls + gt.cls, minlength=size),
               "pred": np.bincount(key_p, minlength=size),
               **{_th(th): np.bincount(key_p, weights=tp[th][kept_idx], minlength=size).astype(np.int64)
                  for th in cfg.dist_ths}}
-    rows = np.flatnonzero((counts["gt"] > 0) | (counts["pred"] > 0))
-    samples: dict[str, Any] = {"token": token_arr[rows // n_cls], "class": names[rows % n_cls],
-                               **{k: v[rows] for k, v in counts.items()}}
+    cells = np.flatnonzero((counts["gt"] > 0) | (counts["pred"] > 0))
+    samples: dict[str, Any] = {"token": token_arr[cells // n_cls], "class": names[cells % n_cls],
+                               **{k: v[cells] for k, v in counts.items()}}
     return {"detection_boxes": boxes, "detection_per_sample": samples}
