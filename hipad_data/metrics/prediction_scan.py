@@ -27,8 +27,7 @@ import pyarrow.json as pajson
 from numpy.typing import NDArray
 
 from hipad_data._arrow_numpy import as_numpy, buffer_values
-from hipad_data.categories import DETECTION_CLASSES
-from hipad_data.metrics.detection.config import ATTRIBUTE_NAMES
+from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX
 
 BOX_SCHEMA = pa.schema([("sample_token", pa.string()), ("translation", pa.list_(pa.float64())),
                         ("size", pa.list_(pa.float64())), ("rotation", pa.list_(pa.float64())),
@@ -37,8 +36,7 @@ BOX_SCHEMA = pa.schema([("sample_token", pa.string()), ("translation", pa.list_(
 _WHITESPACE = (32, 10, 13, 9)
 CHUNK = 1 << 22  # bytes per vectorised scan step
 MAX_SKELETON_BYTES = 16 << 20  # the byte offsets of the skeleton take 16x its size
-_CLASSES = {n: i for i, n in enumerate(DETECTION_CLASSES)}
-_ATTRS = {"": 0, **{a: i + 1 for i, a in enumerate(ATTRIBUTE_NAMES)}}  # stored as index - 1 ('' -> -1)
+_UNKNOWN = -2  # a code no lookup holds
 
 
 def read_writable(source: Path | BinaryIO) -> NDArray[np.uint8]:
@@ -157,14 +155,14 @@ def _layout(skeleton: bytes, n_boxes: int, max_boxes: int) -> tuple[list[str], l
 
 
 def _codes(col: pa.ChunkedArray, lookup: dict[str, int]) -> NDArray[np.int64] | None:
-    """Per-row index into ``lookup`` (dictionary-encoded: only the distinct strings reach Python); None when a
+    """Per-row value of ``lookup`` (dictionary-encoded: only the distinct strings reach Python); None when a
     value is null or not in ``lookup``."""
     enc = pc.dictionary_encode(col).combine_chunks()
     if enc.indices.null_count:
         return None
-    table = np.array([lookup.get(v, -1) for v in enc.dictionary.to_pylist()] + [-1], np.int64)
+    table = np.array([lookup.get(v, _UNKNOWN) for v in enc.dictionary.to_pylist()] + [_UNKNOWN], np.int64)
     codes = table[buffer_values(enc.indices)]
-    return None if (codes < 0).any() else codes
+    return None if (codes == _UNKNOWN).any() else codes
 
 
 def _vectors(table: pa.Table, name: str, width: int, nan_ok: bool) -> NDArray[np.float64] | None:
@@ -224,10 +222,11 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     if tr is None or sz is None or rot is None or vel is None or not np.isfinite(score).all() or \
             not (sz > 0).all() or not ((rot * rot).sum(axis=1) > 0).all():
         return None
-    cls = _codes(table.column("detection_name"), _CLASSES)
-    attr = _codes(table.column("attribute_name"), _ATTRS)  # null: missing ('') or null (an error), unknown here
+    cls = _codes(table.column("detection_name"), CLASS_INDEX)
+    # A null attribute is missing ('') or null (an error): the two look alike here, so the slow reader decides.
+    attr = _codes(table.column("attribute_name"), {"": -1, **ATTRIBUTE_INDEX})
     if cls is None or attr is None:
         return None
     return {"tokens": tokens, "box_sample": box_sample, "translation": tr, "size_wlh": sz, "rotation": rot,
-            "velocity": vel, "cls": cls, "score": score, "attribute": attr - 1, "plans": plans, "meta": meta,
+            "velocity": vel, "cls": cls, "score": score, "attribute": attr, "plans": plans, "meta": meta,
             "has_boxes": n > 0}

@@ -27,13 +27,11 @@ from numpy.typing import NDArray
 
 from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.errors import HipadInputError
-from hipad_data.metrics.detection.config import ATTRIBUTE_NAMES
+from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX
 from hipad_data.metrics.prediction_scan import read_writable, scan_boxes
 
 SCHEMA_PATH = Path(__file__).resolve().parents[1] / "schemas" / "predictions.schema.json"
 MAX_BOXES_PER_SAMPLE = 500
-_CLASSES = {n: i for i, n in enumerate(DETECTION_CLASSES)}
-_ATTRS = {n: i for i, n in enumerate(ATTRIBUTE_NAMES)}
 
 
 @dataclass
@@ -144,18 +142,18 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
             rot.append(q)
             vel.append(_vector(p, token, f"{f}.velocity", b.get("velocity", [0.0, 0.0]), 2, allow_nan=True))
             name = b["detection_name"]
-            if name not in _CLASSES:
+            if name not in CLASS_INDEX:
                 raise _err(p, token, f"{f}.detection_name", f"unknown class {name!r} (expected one of "
                                                             f"{', '.join(DETECTION_CLASSES)})")
-            cls.append(_CLASSES[name])
+            cls.append(CLASS_INDEX[name])
             s = b["detection_score"]
             if isinstance(s, bool) or not isinstance(s, int | float) or not math.isfinite(float(s)):
                 raise _err(p, token, f"{f}.detection_score", f"expected a finite number, got {s!r}")
             score.append(float(s))
             a = b.get("attribute_name", "")
-            if a != "" and a not in _ATTRS:
+            if a != "" and a not in ATTRIBUTE_INDEX:
                 raise _err(p, token, f"{f}.attribute_name", f"unknown attribute {a!r}")
-            attr.append(_ATTRS.get(a, -1))
+            attr.append(ATTRIBUTE_INDEX.get(a, -1))
             btok.append(token)
         if plan is not None:
             if not isinstance(plan, dict):

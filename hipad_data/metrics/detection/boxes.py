@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 
 from hipad_data.clip import Clip
 from hipad_data.geometry import quat_normalize, quat_to_matrix, yaw_from_quat
-from hipad_data.metrics.detection.config import ATTRIBUTE_NAMES, DetectionConfig
+from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, DetectionConfig
 from hipad_data.metrics.detection.evaluate import DetBoxes
 
 F64 = NDArray[np.float64]
@@ -32,7 +32,7 @@ class EvalScene:
 def gt_from_clips(clips: Sequence[Clip], cfg: DetectionConfig) -> tuple[DetBoxes, EvalScene]:
     """GT boxes of every keyframe of the clips, in clip then sample then annotation order."""
     names = {n: i for i, n in enumerate(cfg.class_names)}
-    attrs = {n: i for i, n in enumerate(ATTRIBUTE_NAMES)}
+    attrs = ATTRIBUTE_INDEX
     parts: list[DetBoxes] = []
     tokens: list[str] = []
     ego_xy, racks = [], []

@@ -14,6 +14,9 @@ TP_METRICS = ("trans_err", "scale_err", "orient_err", "vel_err", "attr_err")
 #: The nuScenes attributes; a box's attribute is one of these or ''.
 ATTRIBUTE_NAMES = ("cycle.with_rider", "cycle.without_rider", "pedestrian.moving", "pedestrian.sitting_lying_down",
                    "pedestrian.standing", "vehicle.moving", "vehicle.parked", "vehicle.stopped")
+#: Index of each detection class and attribute (boxes store these; '' is -1).
+CLASS_INDEX = {n: i for i, n in enumerate(DETECTION_CLASSES)}
+ATTRIBUTE_INDEX = {n: i for i, n in enumerate(ATTRIBUTE_NAMES)}
 #: TP metrics that are undefined for a class (the devkit reports NaN for them and skips them in the means).
 UNDEFINED_TP: dict[str, tuple[str, ...]] = {"traffic_cone": ("attr_err", "vel_err", "orient_err"),
                                             "barrier": ("attr_err", "vel_err")}
