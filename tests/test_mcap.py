@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from cli_checks import assert_convert_mcap_fails
 from typer.testing import CliRunner
 
 from hipad_data.cache.store import ClipStore
@@ -142,17 +143,6 @@ def _rewrite(src: Path, dst: Path, edit: Any) -> None:
         w.finish()  # type: ignore[no-untyped-call]
 
 
-def _one_error_line(out_dir: Path, inp: Path, *words: str) -> None:
-    r = runner.invoke(app, ["convert", "mcap", "--input", str(inp), "--out", str(out_dir), "--executor", "serial"])
-    assert r.exit_code == 2, r.output
-    lines = [ln for ln in r.output.splitlines() if ln.startswith("error:")]
-    assert len(lines) == 1 and str(inp) in lines[0], r.output
-    for w in words:
-        assert w in lines[0], lines[0]
-    assert not list(out_dir.rglob("*.arrow"))
-    assert not [p for p in out_dir.rglob("*") if ".tmp" in p.name]
-
-
 @pytest.fixture
 def good_log(source, tmp_path: Path) -> tuple[Path, Clip]:  # type: ignore[no-untyped-def]
     _, _, clips = source
@@ -171,7 +161,7 @@ def test_cli_convert_then_truncated_log(good_log, tmp_path: Path) -> None:  # ty
     _check_round_trip(orig, back)
     bad = tmp_path / "truncated.mcap"
     bad.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
-    _one_error_line(tmp_path / "d", bad, "unreadable MCAP")
+    assert_convert_mcap_fails(tmp_path / "d", bad, "unreadable MCAP")
 
 
 def test_bad_crc(good_log, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -186,14 +176,14 @@ def test_bad_crc(good_log, tmp_path: Path) -> None:  # type: ignore[no-untyped-d
     raw[crc_at] ^= 0xFF
     bad = tmp_path / "crc.mcap"
     bad.write_bytes(bytes(raw))
-    _one_error_line(tmp_path / "d", bad, "unreadable MCAP", "CRC")
+    assert_convert_mcap_fails(tmp_path / "d", bad, "unreadable MCAP", "CRC")
 
 
 def test_missing_topic(good_log, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     path, _ = good_log
     bad = tmp_path / "no_annotations.mcap"
     _rewrite(path, bad, lambda topic, t, m: None if topic == "/markers/annotations" else m)
-    _one_error_line(tmp_path / "d", bad, "missing topic /markers/annotations")
+    assert_convert_mcap_fails(tmp_path / "d", bad, "missing topic /markers/annotations")
 
 
 def test_non_monotonic_time(good_log, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -208,7 +198,7 @@ def test_non_monotonic_time(good_log, tmp_path: Path) -> None:  # type: ignore[n
 
     bad = tmp_path / "time.mcap"
     _rewrite(path, bad, back_in_time)
-    _one_error_line(tmp_path / "d", bad, "not strictly increasing", "/markers/annotations")
+    assert_convert_mcap_fails(tmp_path / "d", bad, "not strictly increasing", "/markers/annotations")
     with pytest.raises(HipadInputError, match=str(t3)):
         _convert(bad)
 

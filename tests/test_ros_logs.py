@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from cli_checks import assert_convert_mcap_fails
 from typer.testing import CliRunner
 
 from hipad_data.cache.store import ClipStore
@@ -141,26 +142,14 @@ def test_toml_profile(tmp_path: Path, source) -> None:  # type: ignore[no-untype
         load_profile(str(bad))
 
 
-def _cli_error(tmp_path: Path, log: Path, *words: str, profile: str = "ros2") -> None:
-    out = tmp_path / "out"
-    r = runner.invoke(app, ["convert", "mcap", "--profile", profile, "--input", str(log), "--out", str(out),
-                            "--executor", "serial"])
-    assert r.exit_code == 2, r.output
-    lines = [ln for ln in r.output.splitlines() if ln.startswith("error:")]
-    assert len(lines) == 1 and str(log) in lines[0], r.output
-    for w in words:
-        assert w in lines[0], lines[0]
-    assert not list(out.rglob("*.arrow"))
-
-
 def test_truncated_bag_and_missing_topic(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     _, orig = source
     bag = write_ros_log(orig, tmp_path / "log1", "ros1", "bag", "markers")
     cut = tmp_path / "cut.bag"
     cut.write_bytes(bag.read_bytes()[: bag.stat().st_size // 3])
-    _cli_error(tmp_path, cut, "unreadable log", profile="ros1")
+    assert_convert_mcap_fails(tmp_path / "out", cut, "unreadable log", profile="ros1")
     tf_only = write_ros_log(orig, tmp_path / "log2", ego="tf")  # no /odom: the ros2 profile expects Odometry
-    _cli_error(tmp_path, tf_only, "missing topic", "/odom")
+    assert_convert_mcap_fails(tmp_path / "out", tf_only, "missing topic", "/odom", profile="ros2")
 
 
 def _edit_detections(good: Path, bad: Path, nth: int, edit: Any) -> None:
@@ -193,7 +182,8 @@ def test_non_monotonic_box_time(source, tmp_path: Path) -> None:  # type: ignore
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(back_to, 1_000_000_000)
 
     _edit_detections(write_ros_log(orig, tmp_path / "good"), tmp_path / "bad", 4, back_in_time)
-    _cli_error(tmp_path, tmp_path / "bad", "not strictly increasing", str(back_to), "/detections")
+    assert_convert_mcap_fails(tmp_path / "out", tmp_path / "bad", "not strictly increasing", str(back_to),
+                              "/detections", profile="ros2")
 
 
 def test_track_id_twice_in_one_message(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -204,7 +194,8 @@ def test_track_id_twice_in_one_message(source, tmp_path: Path) -> None:  # type:
 
     _edit_detections(write_ros_log(orig, tmp_path / "good"), tmp_path / "bad", 3, repeat_id)
     track = str(orig.agents.track_id[orig.agents.frame_index == 2][0])
-    _cli_error(tmp_path, tmp_path / "bad", "twice in one message", track, str(int(orig.keyframes.timestamp_ns[2])))
+    assert_convert_mcap_fails(tmp_path / "out", tmp_path / "bad", "twice in one message", track,
+                              str(int(orig.keyframes.timestamp_ns[2])), profile="ros2")
 
 
 def test_detection_fields_of_each_vision_msgs_version() -> None:
