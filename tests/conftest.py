@@ -16,6 +16,13 @@ def small_cache(tmp_path: Path) -> ClipStore:
     return ClipStore(tmp_path / "cache")
 
 
+#: The public reference fixtures beside the checkout (``../shared/fixtures``). When they exist, the published-number
+#: tests run under plain ``make test`` / ``pytest`` too, not only under ``.ci/run``; HIPAD_REFERENCE_DIR overrides.
+SHARED_FIXTURES = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures"
+if "HIPAD_REFERENCE_DIR" not in os.environ and SHARED_FIXTURES.is_dir():
+    os.environ["HIPAD_REFERENCE_DIR"] = str(SHARED_FIXTURES)
+
+
 def reference_dir() -> Path | None:
     value = os.environ.get("HIPAD_REFERENCE_DIR")
     return Path(value) if value else None
