@@ -10,7 +10,6 @@
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +17,7 @@ import numpy as np
 import orjson
 import pyarrow.parquet as pq
 
+from hipad_data._atomic import atomic_write_bytes
 from hipad_data.cache.store import ClipStore
 from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.errors import HipadInputError
@@ -124,8 +124,5 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
             results[token] = {"boxes": boxes, "plan": plan}
     doc = {"meta": {"baseline": kind, "seed": seed, "frame": "ego", "use_camera": False, "use_lidar": False,
                     "use_radar": False, "use_map": False, "use_external": True}, "results": results}
-    path = Path(out)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_bytes(orjson.dumps(doc, option=orjson.OPT_SERIALIZE_NUMPY))
-    os.replace(tmp, path)
+    atomic_write_bytes(Path(out), orjson.dumps(doc, option=orjson.OPT_SERIALIZE_NUMPY))
     return len(results)

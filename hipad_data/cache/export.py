@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -10,7 +9,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from hipad_data.cache.store import TMP_MARKER, ClipStore
+from hipad_data._atomic import atomic_paths
+from hipad_data.cache.store import ClipStore
 from hipad_data.clip import Clip
 from hipad_data.geometry import yaw_from_quat
 
@@ -89,26 +89,22 @@ def export_table(store: ClipStore, table: str, out: str | Path, clip_ids: list[s
         raise ValueError(f"unknown table {table!r}; choose from {', '.join(TABLES)}")
     build = TABLES[table]
     out = Path(out)
-    tmp = out.with_name(f".{out.name}{TMP_MARKER}{os.getpid()}")
     writer: pq.ParquetWriter | None = None
     n = 0
-    try:
-        for clip_id in clip_ids if clip_ids is not None else store.clip_ids():
-            t = pa.table(build(store.read(clip_id)))
-            if writer is None:
-                writer = pq.ParquetWriter(tmp, t.schema)
-            writer.write_table(t)
-            n += t.num_rows
-        if writer is None:  # an empty cache still gets a file with the right columns
-            from hipad_data.testing.clips import make_clip
+    with atomic_paths([out]) as (tmp,):
+        try:
+            for clip_id in clip_ids if clip_ids is not None else store.clip_ids():
+                t = pa.table(build(store.read(clip_id)))
+                if writer is None:
+                    writer = pq.ParquetWriter(tmp, t.schema)
+                writer.write_table(t)
+                n += t.num_rows
+            if writer is None:  # an empty cache still gets a file with the right columns
+                from hipad_data.testing.clips import make_clip
 
-            schema = pa.table(build(make_clip(0, n_frames=1))).schema
-            writer = pq.ParquetWriter(tmp, schema)
-        writer.close()
-        writer = None
-        os.replace(tmp, out)
-    finally:
-        if writer is not None:
-            writer.close()
-        tmp.unlink(missing_ok=True)
+                schema = pa.table(build(make_clip(0, n_frames=1))).schema
+                writer = pq.ParquetWriter(tmp, schema)
+        finally:
+            if writer is not None:
+                writer.close()
     return n

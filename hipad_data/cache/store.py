@@ -10,7 +10,6 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
-import os
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -19,6 +18,10 @@ from typing import IO, Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+# TMP_MARKER and atomic_write_bytes are re-exported: callers import them from here too.
+from hipad_data._atomic import TMP_MARKER as TMP_MARKER
+from hipad_data._atomic import atomic_write_bytes as atomic_write_bytes
+from hipad_data._atomic import fsync_dir
 from hipad_data.cache.clip_file import clip_header, clip_to_bytes, read_clip, read_clip_header
 from hipad_data.clip import Clip
 from hipad_data.errors import CacheError
@@ -27,7 +30,6 @@ from hipad_data.version import CACHE_SCHEMA_VERSION
 INDEX_FILE = "index.parquet"
 CLIPS_DIR = "clips"
 CLIP_SUFFIX = ".arrow"
-TMP_MARKER = ".tmp-"
 LOCK_FILE = ".lock"
 META_INDEX_VERSION = b"hipad.schema_version"
 
@@ -89,20 +91,6 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temp file in the same directory, fsync and rename."""
-    tmp = path.with_name(f".{path.name}{TMP_MARKER}{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 class ClipStore:
     """A clip cache directory. ``ClipStore(path)`` opens an existing cache; ``create=True`` makes one."""
 
@@ -151,6 +139,10 @@ class ClipStore:
         table = pa.Table.from_pylist(ordered, schema=INDEX_SCHEMA)
         sink = pa.BufferOutputStream()
         pq.write_table(table, sink)
+        # Clip files are renamed without a directory fsync each (workers write thousands); make their names
+        # durable once here, before the index that lists them is.
+        if self.clips_dir.is_dir():
+            fsync_dir(self.clips_dir)
         atomic_write_bytes(self.index_path, bytes(sink.getvalue()))
         self._rows = dict(rows)
 
@@ -185,7 +177,7 @@ class ClipStore:
         self.clips_dir.mkdir(parents=True, exist_ok=True)
         data = clip_to_bytes(clip, fingerprint)
         path = self.clip_path(clip.clip_id)
-        atomic_write_bytes(path, data)
+        atomic_write_bytes(path, data, sync_dir=False)  # the index commit fsyncs the folder
         header = clip_header(clip, fingerprint)
         return _row_from_header(header, f"{CLIPS_DIR}/{path.name}", hashlib.sha256(data).hexdigest(), len(data))
 

@@ -11,13 +11,13 @@ each camera), ``/markers/annotations`` (SceneUpdate at each keyframe: one cube p
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hipad_data.cache.store import TMP_MARKER, ClipStore
+from hipad_data._atomic import atomic_open
+from hipad_data.cache.store import ClipStore
 from hipad_data.clip import Clip
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import pose_from_matrix
@@ -83,75 +83,70 @@ def write_clip_mcap(clip: Clip, path: Path, source_root: Path | None = None,
     from mcap_protobuf.writer import Writer
 
     pb = _pb()
-    tmp = path.with_name(f".{path.name}{TMP_MARKER}{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            w = Writer(f)
-            e, k, a, rig = clip.ego, clip.keyframes, clip.agents, clip.cameras
-            for i in range(len(e)):
-                w.write_message("/tf", _tf(pb, int(e.timestamp_ns[i]), "map", "base_link", e.translation_m[i],
-                                           e.rotation_wxyz[i]),
-                                log_time=int(e.timestamp_ns[i]), publish_time=int(e.timestamp_ns[i]))
+    with atomic_open(path) as f:
+        w = Writer(f)
+        e, k, a, rig = clip.ego, clip.keyframes, clip.agents, clip.cameras
+        for i in range(len(e)):
+            w.write_message("/tf", _tf(pb, int(e.timestamp_ns[i]), "map", "base_link", e.translation_m[i],
+                                       e.rotation_wxyz[i]),
+                            log_time=int(e.timestamp_ns[i]), publish_time=int(e.timestamp_ns[i]))
+        for c in range(rig.n_cameras):
+            t, q = pose_from_matrix(rig.ego_from_camera[c])
+            ns0 = int(k.timestamp_ns[0])
+            w.write_message("/tf", _tf(pb, ns0, "base_link", str(rig.name[c]), t, q), log_time=ns0,
+                            publish_time=ns0)
+        for i in range(len(k)):
+            ns = int(k.timestamp_ns[i])
+            sl = clip.agents_at(i)
+            ents = []
+            for r in range(sl.start, sl.stop):
+                q = a.rotation_wxyz[r]
+                cube = pb["cube"].CubePrimitive(
+                    pose=pb["pose"].Pose(position=pb["v3"].Vector3(x=float(a.center_m[r, 0]),
+                                                                   y=float(a.center_m[r, 1]),
+                                                                   z=float(a.center_m[r, 2])),
+                                         orientation=pb["q"].Quaternion(x=float(q[1]), y=float(q[2]),
+                                                                        z=float(q[3]), w=float(q[0]))),
+                    size=pb["v3"].Vector3(x=float(a.size_m[r, 0]), y=float(a.size_m[r, 1]),
+                                          z=float(a.size_m[r, 2])),
+                    color=pb["color"].Color(r=1.0, g=0.5, b=0.0, a=0.5))
+                meta = [pb["kv"].KeyValuePair(key="category", value=str(a.source_category[r])),
+                        pb["kv"].KeyValuePair(key="unified_category", value=str(a.category[r])),
+                        pb["kv"].KeyValuePair(key="token", value=str(a.token[r]))]
+                eid = str(a.track_id[r])[:id_chars] if id_chars else str(a.track_id[r])
+                ents.append(pb["ent"].SceneEntity(timestamp=_stamp(pb, ns), frame_id="map", id=eid,
+                                                  metadata=meta, cubes=[cube]))
+            w.write_message(ANNOTATIONS.upper() if uppercase else ANNOTATIONS, pb["upd"].SceneUpdate(entities=ents),
+                            log_time=ns, publish_time=ns)
             for c in range(rig.n_cameras):
-                t, q = pose_from_matrix(rig.ego_from_camera[c])
-                ns0 = int(k.timestamp_ns[0])
-                w.write_message("/tf", _tf(pb, ns0, "base_link", str(rig.name[c]), t, q), log_time=ns0,
-                                publish_time=ns0)
-            for i in range(len(k)):
-                ns = int(k.timestamp_ns[i])
-                sl = clip.agents_at(i)
-                ents = []
-                for r in range(sl.start, sl.stop):
-                    q = a.rotation_wxyz[r]
-                    cube = pb["cube"].CubePrimitive(
-                        pose=pb["pose"].Pose(position=pb["v3"].Vector3(x=float(a.center_m[r, 0]),
-                                                                       y=float(a.center_m[r, 1]),
-                                                                       z=float(a.center_m[r, 2])),
-                                             orientation=pb["q"].Quaternion(x=float(q[1]), y=float(q[2]),
-                                                                            z=float(q[3]), w=float(q[0]))),
-                        size=pb["v3"].Vector3(x=float(a.size_m[r, 0]), y=float(a.size_m[r, 1]),
-                                              z=float(a.size_m[r, 2])),
-                        color=pb["color"].Color(r=1.0, g=0.5, b=0.0, a=0.5))
-                    meta = [pb["kv"].KeyValuePair(key="category", value=str(a.source_category[r])),
-                            pb["kv"].KeyValuePair(key="unified_category", value=str(a.category[r])),
-                            pb["kv"].KeyValuePair(key="token", value=str(a.token[r]))]
-                    eid = str(a.track_id[r])[:id_chars] if id_chars else str(a.track_id[r])
-                    ents.append(pb["ent"].SceneEntity(timestamp=_stamp(pb, ns), frame_id="map", id=eid,
-                                                      metadata=meta, cubes=[cube]))
-                w.write_message(ANNOTATIONS.upper() if uppercase else ANNOTATIONS, pb["upd"].SceneUpdate(entities=ents),
-                                log_time=ns, publish_time=ns)
-                for c in range(rig.n_cameras):
-                    name = str(rig.name[c])
-                    kk = rig.intrinsics[c]
-                    p = np.concatenate([kk, np.zeros((3, 1))], axis=1)
-                    w.write_message(f"/{name}/{'CAMERA_INFO' if uppercase else 'camera_info'}",
-                                    pb["cal"].CameraCalibration(
-                        timestamp=_stamp(pb, ns), frame_id=name, width=int(rig.image_size[c, 0]),
-                        height=int(rig.image_size[c, 1]), distortion_model="plumb_bob", K=kk.reshape(-1).tolist(),
-                        R=np.eye(3).reshape(-1).tolist(), P=p.reshape(-1).tolist()), log_time=ns, publish_time=ns)
-                    img = (source_root / str(rig.image_path[i, c])) if source_root and rig.image_valid[i, c] else None
-                    if img is not None and img.is_file():
-                        t_img = int(rig.image_timestamp_ns[i, c])
-                        w.write_message(f"/{name}/image_rect_compressed", pb["img"].CompressedImage(
-                            timestamp=_stamp(pb, t_img), frame_id=name, data=img.read_bytes(), format="jpeg"),
-                            log_time=t_img, publish_time=t_img)
-                for key, by_token in (plans or {}).items():
-                    pts = by_token.get(str(k.token[i]))
-                    if pts is not None and len(pts):  # nothing to draw where every point is masked
-                        xyz = np.concatenate([np.zeros((1, 2)), np.asarray(pts)[:, :2]])
-                        ent = _lines(pb, ns, "base_link", key, [np.concatenate([xyz, np.zeros((len(xyz), 1))], 1)],
-                                     (0.2, 1.0, 0.2, 1.0) if key.startswith("gt") else (1.0, 0.2, 0.2, 1.0))
-                        w.write_message(f"/plan/{key}", pb["upd"].SceneUpdate(entities=[ent]), log_time=ns,
-                                        publish_time=ns)
-            if len(clip.map):
-                ns0 = int(k.timestamp_ns[0])
-                ent = _lines(pb, ns0, "map", "map", [clip.map.points(j) for j in range(len(clip.map))],
-                             (0.8, 0.8, 0.8, 1.0))
-                w.write_message("/map", pb["upd"].SceneUpdate(entities=[ent]), log_time=ns0, publish_time=ns0)
-            w.finish()  # type: ignore[no-untyped-call]
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+                name = str(rig.name[c])
+                kk = rig.intrinsics[c]
+                p = np.concatenate([kk, np.zeros((3, 1))], axis=1)
+                w.write_message(f"/{name}/{'CAMERA_INFO' if uppercase else 'camera_info'}",
+                                pb["cal"].CameraCalibration(
+                    timestamp=_stamp(pb, ns), frame_id=name, width=int(rig.image_size[c, 0]),
+                    height=int(rig.image_size[c, 1]), distortion_model="plumb_bob", K=kk.reshape(-1).tolist(),
+                    R=np.eye(3).reshape(-1).tolist(), P=p.reshape(-1).tolist()), log_time=ns, publish_time=ns)
+                img = (source_root / str(rig.image_path[i, c])) if source_root and rig.image_valid[i, c] else None
+                if img is not None and img.is_file():
+                    t_img = int(rig.image_timestamp_ns[i, c])
+                    w.write_message(f"/{name}/image_rect_compressed", pb["img"].CompressedImage(
+                        timestamp=_stamp(pb, t_img), frame_id=name, data=img.read_bytes(), format="jpeg"),
+                        log_time=t_img, publish_time=t_img)
+            for key, by_token in (plans or {}).items():
+                pts = by_token.get(str(k.token[i]))
+                if pts is not None and len(pts):  # nothing to draw where every point is masked
+                    xyz = np.concatenate([np.zeros((1, 2)), np.asarray(pts)[:, :2]])
+                    ent = _lines(pb, ns, "base_link", key, [np.concatenate([xyz, np.zeros((len(xyz), 1))], 1)],
+                                 (0.2, 1.0, 0.2, 1.0) if key.startswith("gt") else (1.0, 0.2, 0.2, 1.0))
+                    w.write_message(f"/plan/{key}", pb["upd"].SceneUpdate(entities=[ent]), log_time=ns,
+                                    publish_time=ns)
+        if len(clip.map):
+            ns0 = int(k.timestamp_ns[0])
+            ent = _lines(pb, ns0, "map", "map", [clip.map.points(j) for j in range(len(clip.map))],
+                         (0.8, 0.8, 0.8, 1.0))
+            w.write_message("/map", pb["upd"].SceneUpdate(entities=[ent]), log_time=ns0, publish_time=ns0)
+        w.finish()  # type: ignore[no-untyped-call]
 
 
 def export_mcap(cache: str | Path, out_dir: str | Path, source_root: str | Path | None = None,
