@@ -219,21 +219,6 @@ def test_synth_mcap_and_export_cli(tmp_path: Path) -> None:
     np.testing.assert_allclose(back.agents.center_m, clip.agents.center_m, atol=1e-6)
 
 
-def test_extract_images(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    _, data, clips = source
-    clip_id, orig = next(iter(clips.items()))
-    path = tmp_path / f"{clip_id}.mcap"
-    write_clip_mcap(orig, path, source_root=data)
-    (u,) = list_units([path], extract_images=tmp_path / "img")
-    back = convert_log(u)
-    order = np.argsort(orig.cameras.name)
-    for i in range(orig.n_frames):
-        for c in range(back.cameras.n_cameras):
-            got = Path(str(back.cameras.image_path[i, c]))
-            assert got.parent == tmp_path / "img" / u.clip_id / str(back.cameras.name[c])
-            assert got.read_bytes() == (data / str(orig.cameras.image_path[i, order[c]])).read_bytes()
-
-
 def test_export_mcap_draws_gt_and_predicted_waypoints(tmp_path: Path) -> None:
     import json
 

@@ -10,6 +10,7 @@ import typer
 
 from hipad_data.cli.common import err, handle_errors, out
 from hipad_data.converters.driver import ConversionReport, run_conversion
+from hipad_data.converters.executors import ExecutorKind, check_executor
 
 app = typer.Typer(no_args_is_help=True, help="Convert a dataset into a clip cache (resumable, parallel).")
 
@@ -18,11 +19,12 @@ WorkersOpt = Annotated[int, typer.Option(help="Worker processes (1 converts in t
 OverwriteOpt = Annotated[bool, typer.Option(help="Reconvert clips that are already complete.")]
 KeepGoingOpt = Annotated[bool, typer.Option(
     help="Skip clips that fail and report them at the end (default: stop at the first, exit 2).")]
-ExecutorOpt = Annotated[str, typer.Option(help="process or serial.")]
+ExecutorOpt = Annotated[ExecutorKind, typer.Option(
+    help="process (a pool of --workers) or serial (in-process, for debugging); ray is not implemented yet.")]
 
 
 def run_and_report(convert: Callable[[Any], Any], units: Sequence[Any], out_dir: Path, workers: int,
-                   overwrite: bool, keep_going: bool, executor: str) -> ConversionReport:
+                   overwrite: bool, keep_going: bool, executor: ExecutorKind) -> ConversionReport:
     report = run_conversion(convert, units, out_dir, workers=workers, overwrite=overwrite, keep_going=keep_going,
                             executor=executor, console=err)
     out.print(f"{out_dir}: {len(report.converted)} converted, {len(report.skipped)} already complete, "
@@ -50,9 +52,10 @@ def nuscenes(
     workers: WorkersOpt = 1,
     overwrite: OverwriteOpt = False,
     keep_going: KeepGoingOpt = False,
-    executor: ExecutorOpt = "process",
+    executor: ExecutorOpt = ExecutorKind.PROCESS,
 ) -> None:
     """nuScenes JSON tables -> one clip per scene (keyframes, 20 Hz ego track, boxes, cameras, lidar, map, CAN)."""
+    check_executor(executor)  # before reading the inputs or touching the cache
     from hipad_data.converters.nuscenes import convert_scene, plan_units
 
     names = [s.strip() for s in scenes.split(",") if s.strip()] if scenes else None
@@ -75,9 +78,10 @@ def bench2drive(
     workers: WorkersOpt = 1,
     overwrite: OverwriteOpt = False,
     keep_going: KeepGoingOpt = False,
-    executor: ExecutorOpt = "process",
+    executor: ExecutorOpt = ExecutorKind.PROCESS,
 ) -> None:
     """Bench2Drive clips -> one clip each, a keyframe per 10 Hz frame, in the right-handed world."""
+    check_executor(executor)  # before reading the inputs or touching the cache
     from hipad_data.converters.bench2drive.convert import convert_clip, list_units
 
     units = list_units(root, clips, maps, map_margin)
@@ -102,9 +106,10 @@ def mcap(
     workers: WorkersOpt = 1,
     overwrite: OverwriteOpt = False,
     keep_going: KeepGoingOpt = False,
-    executor: ExecutorOpt = "process",
+    executor: ExecutorOpt = ExecutorKind.PROCESS,
 ) -> None:
     """MCAP / ROS logs -> one clip per log (topic mapping by profile; see the README for the TOML keys)."""
+    check_executor(executor)  # before reading the inputs or touching the cache
     images = str(extract_images.resolve()) if extract_images else ""
     if profile == "nuscenes2mcap":
         from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units

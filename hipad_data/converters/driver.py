@@ -1,9 +1,11 @@
 """The conversion driver: units in, clip files and an index out, resumable, parallel, with a progress bar.
 
 A converter provides small picklable work units (each with a ``clip_id`` and a ``fingerprint`` of its input and
-options) and a pure module-level function ``convert(unit) -> Clip``. The driver skips units whose clip is already
-complete with the same fingerprint (resume), runs the rest on an executor, where each worker writes its clip file
-atomically, and commits the index as results arrive. A unit that fails leaves nothing on disk.
+options) and a pure module-level function ``convert(unit) -> Clip`` (or ``Converted``: the clip and the side
+files it references, such as extracted images, which the worker writes before the clip file). The driver skips
+units whose clip is already complete with the same fingerprint (resume), runs the rest on an executor, where
+each worker writes its clip file atomically, and commits the index as results arrive. A unit that fails leaves
+nothing on disk.
 """
 
 from __future__ import annotations
@@ -13,14 +15,15 @@ import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, TypeVar
+from typing import Any, Protocol, TypeVar, cast
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from hipad_data.cache.store import ClipStore, IndexRow
 from hipad_data.clip import Clip
-from hipad_data.converters.executors import Executor, make_executor
+from hipad_data.converters.executors import Executor, ExecutorKind, check_executor, make_executor
+from hipad_data.converters.side_files import Converted, remove_created, write_side_files
 from hipad_data.errors import ConversionError, HipadInputError
 
 #: Commit the index at least this often (seconds) while a run is going, so that a crash loses little.
@@ -59,18 +62,32 @@ class ConversionReport:
 
 @dataclass(frozen=True, slots=True)
 class _Task:
-    convert: Callable[[Any], Clip]
+    convert: Callable[[Any], Clip | Converted]
     unit: WorkUnit
     store_root: str
+
+
+def _convert_and_write(task: _Task) -> IndexRow:
+    """Convert one unit; then write its side files (extracted images), then its clip file, each atomically.
+
+    The side files are written only once the conversion succeeded, and removed again if the clip file cannot
+    be written, so a failed unit leaves nothing on disk."""
+    result = task.convert(task.unit)
+    clip = result.clip if isinstance(result, Converted) else result
+    if clip.clip_id != task.unit.clip_id:
+        raise HipadInputError(f"converter produced clip id {clip.clip_id!r}", record=task.unit.clip_id)
+    created = write_side_files(result.side_files) if isinstance(result, Converted) else []
+    try:
+        return ClipStore(task.store_root, create=True).write_clip(clip, task.unit.fingerprint)
+    except BaseException:
+        remove_created(created)
+        raise
 
 
 def _run_task(task: _Task) -> IndexRow | UnitFailure:
     """Runs in a worker: convert one unit and write its clip. Errors come back as values, never half-files."""
     try:
-        clip = task.convert(task.unit)
-        if clip.clip_id != task.unit.clip_id:
-            raise HipadInputError(f"converter produced clip id {clip.clip_id!r}", record=task.unit.clip_id)
-        return ClipStore(task.store_root, create=True).write_clip(clip, task.unit.fingerprint)
+        return _convert_and_write(task)
     except HipadInputError as e:
         return UnitFailure(task.unit.clip_id, str(e), True)
     except Exception as e:  # a bug in a converter: report it with its traceback, keep the run's state sane
@@ -78,12 +95,12 @@ def _run_task(task: _Task) -> IndexRow | UnitFailure:
 
 
 def run_conversion(
-    convert: Callable[[U], Clip],
+    convert: Callable[[U], Clip | Converted],
     units: Sequence[U],
     out: str | Path,
     *,
     workers: int = 1,
-    executor: str | Executor = "process",
+    executor: ExecutorKind | str | Executor = ExecutorKind.PROCESS,
     overwrite: bool = False,
     keep_going: bool = False,
     console: Console | None = None,
@@ -94,6 +111,7 @@ def run_conversion(
     Raises :class:`ConversionError` at the first failed unit unless ``keep_going``; clips finished before that
     stay in the cache (and are indexed), so a rerun resumes.
     """
+    kind = check_executor(executor) if isinstance(executor, str) else None  # before the cache is touched
     console = console or Console(stderr=True)
     store = ClipStore(out, create=True)
     report = ConversionReport()
@@ -116,7 +134,7 @@ def run_conversion(
                 report.skipped.append(u.clip_id)
             else:
                 todo.append(u)
-        ex = make_executor(executor, workers) if isinstance(executor, str) else executor
+        ex: Executor = make_executor(kind, workers) if kind is not None else cast(Executor, executor)
         pending_rows: list[IndexRow] = []
         last_commit = time.monotonic()
         cancelled = False

@@ -10,7 +10,10 @@ import multiprocessing as mp
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from enum import Enum
 from typing import Any, Protocol, TypeVar
+
+from hipad_data.errors import HipadInputError
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -65,10 +68,38 @@ class ProcessExecutor:
         self._pool.shutdown(wait=True, cancel_futures=cancel)
 
 
-def make_executor(kind: str, workers: int) -> Executor:
-    """``process`` (default; serial when workers == 1) or ``serial``. ``ray`` is reserved for the Ray backend."""
-    if kind == "serial" or (kind == "process" and workers <= 1):
+class ExecutorKind(str, Enum):
+    """``--executor``: ``process`` (a process pool; in-process when workers == 1), ``serial`` (in-process, in
+    order, for debugging), ``ray`` (reserved for the Ray backend, issue #18: not implemented yet)."""
+
+    PROCESS = "process"
+    SERIAL = "serial"
+    RAY = "ray"
+
+    def __str__(self) -> str:  # f-strings and messages print the value, as for a plain string
+        return self.value
+
+
+def check_executor(kind: ExecutorKind | str) -> ExecutorKind:
+    """The executor kind, or a one-line input error for an unknown or not yet available one.
+
+    Callers run this before they touch any output (a cache, a GT file), so that ``--executor ray`` fails
+    cleanly instead of after the cache folder was created.
+    """
+    try:
+        k = ExecutorKind(kind)
+    except ValueError:
+        raise HipadInputError(f"unknown executor {kind!r} (choose process or serial)", field="--executor") from None
+    if k is ExecutorKind.RAY:
+        # Truthful: installing ray (the [ray] extra) does not help, the backend itself does not exist yet.
+        raise HipadInputError("the ray executor is not implemented yet (planned in issue #18; installing the "
+                              "[ray] extra does not add it): use --executor process or serial", field="--executor")
+    return k
+
+
+def make_executor(kind: ExecutorKind | str, workers: int) -> Executor:
+    """``process`` (default; serial when workers == 1) or ``serial``; see :func:`check_executor`."""
+    k = check_executor(kind)
+    if k is ExecutorKind.SERIAL or workers <= 1:
         return SerialExecutor()
-    if kind == "process":
-        return ProcessExecutor(workers)
-    raise ValueError(f"unknown executor {kind!r} (choose process or serial)")
+    return ProcessExecutor(workers)

@@ -21,9 +21,10 @@ import numpy as np
 from hipad_data._arrays import strings
 from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIES
 from hipad_data.clip import Agents, CameraRig, Clip, Keyframes, MapElements, Provenance
-from hipad_data.converters.mcap.images import extract_images
+from hipad_data.converters.mcap.images import plan_image_extraction
 from hipad_data.converters.mcap.timeline import camera_rig, ego_track, poses_at, track_velocities
 from hipad_data.converters.mcap.units import files_fingerprint, log_clip_id
+from hipad_data.converters.side_files import Converted
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import matrix_from_pose, quat_normalize, yaw_from_quat
 from hipad_data.version import __version__
@@ -120,7 +121,7 @@ def _read(path: Path) -> dict[str, list[tuple[str, int, Any]]]:
     return by_kind
 
 
-def convert_log(u: McapUnit) -> Clip:
+def convert_log(u: McapUnit) -> Clip | Converted:
     path = Path(u.path)
     msgs = _read(path)
     ego_t: list[int] = []
@@ -165,7 +166,7 @@ def convert_log(u: McapUnit) -> Clip:
     rig = _cameras(msgs, calib, kf_t, path, t_ns, pos, quat)
     prov = Provenance("mcap", "nuscenes2mcap", path.stem, "", __version__, attributes={"file": str(path)})
     clip = Clip(u.clip_id, prov, keyframes, ego, agents, MapElements.empty(), rig, None)
-    return extract_images(clip, u.extract_images, "protobuf") if u.extract_images else clip
+    return plan_image_extraction(clip, u.extract_images, "protobuf") if u.extract_images else clip
 
 
 Center = tuple[float, float, float]

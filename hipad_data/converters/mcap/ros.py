@@ -29,10 +29,11 @@ import numpy as np
 from hipad_data._arrays import strings
 from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIES
 from hipad_data.clip import Agents, Clip, Keyframes, MapElements, Provenance
-from hipad_data.converters.mcap.images import extract_images
+from hipad_data.converters.mcap.images import plan_image_extraction
 from hipad_data.converters.mcap.ros_profile import RosProfile
 from hipad_data.converters.mcap.timeline import camera_rig, ego_track, poses_at, track_velocities
 from hipad_data.converters.mcap.units import files_fingerprint, log_clip_id
+from hipad_data.converters.side_files import Converted
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import matrix_from_pose, quat_multiply, quat_normalize, quat_rotate, yaw_from_quat
 from hipad_data.version import __version__
@@ -125,7 +126,7 @@ def _messages(path: Path, prof: RosProfile) -> Iterator[tuple[str, str, int, Any
                 yield conn.topic, conn.msgtype, t, reader.deserialize(raw, conn.msgtype)
 
 
-def convert_bag(u: RosUnit) -> Clip:
+def convert_bag(u: RosUnit) -> Clip | Converted:
     path, prof = Path(u.path), u.profile
     ego: list[tuple[int, tuple[float, ...]]] = []
     boxes: list[tuple[int, str, Any]] = []
@@ -189,7 +190,7 @@ def convert_bag(u: RosUnit) -> Clip:
                      t_ns, pos, quat)
     prov = Provenance("ros", prof.name, path.name, "", __version__, attributes={"file": str(path)})
     clip = Clip(u.clip_id, prov, keyframes, ego_track(t_ns, pos, quat, "ego"), agents, MapElements.empty(), rig, None)
-    return extract_images(clip, u.extract_images, "ros") if u.extract_images else clip
+    return plan_image_extraction(clip, u.extract_images, "ros") if u.extract_images else clip
 
 
 def _category(label: str, prof: RosProfile) -> str:
