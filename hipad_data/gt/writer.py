@@ -1,14 +1,15 @@
 """``hipad-data gen-gt``: ground truth for every keyframe of a cache, written to parquet atomically.
 
 ``GT.parquet``: one row per keyframe. ``GT.agents.parquet``: one row per box per keyframe (agent futures).
-The parquet metadata holds ``hipad.gt_config`` (the full configuration, JSON), ``hipad.gt_version`` and
-``hipad.gt_columns`` (frame, units and the meaning of every column).
+The parquet metadata holds ``hipad.gt_config`` (the full configuration, JSON), ``hipad.gt_version``,
+``hipad.gt_columns`` (frame, units and the meaning of every column) and ``hipad.gt_run_id`` (one id per gen-gt
+run, the same in both files: :func:`read_gt` refuses a pair whose ids differ).
 """
 
 from __future__ import annotations
 
 import json
-import os
+import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,9 +19,11 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from hipad_data._atomic import atomic_paths
 from hipad_data.cache.clip_file import read_columns
-from hipad_data.cache.store import TMP_MARKER, ClipStore
-from hipad_data.converters.executors import make_executor
+from hipad_data.cache.store import ClipStore
+from hipad_data.converters.executors import ExecutorKind, check_executor, make_executor
+from hipad_data.errors import HipadInputError
 from hipad_data.gt.clip_gt import GTBatch, GTInput, batch_ground_truth
 from hipad_data.gt.config import GTConfig
 from hipad_data.version import __version__
@@ -57,6 +60,8 @@ def agents_table(gt: GTBatch) -> pa.Table:
                      "track_id": f["track_id"], "category": f["category"], "x_m": f["current"][:, 0],
                      "y_m": f["current"][:, 1], "future": _points(f["future"]), "future_valid": _bools(f["valid"])})
 
+
+META_RUN_ID = b"hipad.gt_run_id"
 
 #: Clips per vectorised batch (bounds a worker's memory; a batch of 64 nuScenes scenes is ~90k boxes).
 BATCH_CLIPS = 64
@@ -108,16 +113,9 @@ def column_notes(cfg: GTConfig) -> dict[str, str]:
     return notes
 
 
-def _write(tables: Sequence[pa.Table], path: Path, meta: dict[bytes, bytes], empty: pa.Schema | None) -> int:
-    tmp = path.with_name(f".{path.name}{TMP_MARKER}{os.getpid()}")
-    try:
-        table = pa.concat_tables(tables) if tables else (empty or pa.schema([])).empty_table()
-        table = table.replace_schema_metadata({**(table.schema.metadata or {}), **meta})
-        pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return int(table.num_rows)
+def _table(tables: Sequence[pa.Table], meta: dict[bytes, bytes], empty: pa.Schema) -> pa.Table:
+    table = pa.concat_tables(tables) if tables else empty.empty_table()
+    return table.replace_schema_metadata({**(table.schema.metadata or {}), **meta})
 
 
 def agents_path(out: Path) -> Path:
@@ -126,17 +124,24 @@ def agents_path(out: Path) -> Path:
 
 def generate_gt(cache: str | Path, out: str | Path, cfg: GTConfig, *, workers: int = 1,
                 clip_ids: list[str] | None = None, with_agents: bool = True,
-                progress: Callable[[int], None] | None = None) -> tuple[int, int]:
+                progress: Callable[[int], None] | None = None,
+                executor: ExecutorKind | str = ExecutorKind.PROCESS) -> tuple[int, int]:
     """Write ``out`` (and ``<out stem>.agents.parquet`` unless ``with_agents`` is off); return the row counts.
 
-    ``progress`` is called with the number of clips each finished batch held.
+    ``progress`` is called with the number of clips each finished batch held. Both files carry the same
+    ``hipad.gt_run_id``; read them with :func:`read_gt`.
     """
+    executor = check_executor(executor)
+    out = Path(out)
+    for p in (out, agents_path(out)) if with_agents else (out,):
+        if not p.parent.is_dir():
+            raise HipadInputError("the output folder does not exist", file=str(p))
     store = ClipStore(cache)
     rows = store.rows()
     ids = clip_ids if clip_ids is not None else store.clip_ids()
     paths = [str(store.root / rows[c].file) for c in ids]
     jobs = [_Job(tuple(paths[i:i + BATCH_CLIPS]), cfg, with_agents) for i in range(0, len(paths), BATCH_CLIPS)]
-    ex = make_executor("process", workers)
+    ex = make_executor(executor, workers)
     results: dict[int, tuple[bytes, bytes | None]] = {}
     try:
         for i, res in ex.map_unordered(_run, jobs):
@@ -145,14 +150,57 @@ def generate_gt(cache: str | Path, out: str | Path, cfg: GTConfig, *, workers: i
                 progress(len(jobs[i].paths))
     finally:
         ex.close()
+    run_id = uuid.uuid4().hex
     meta = {b"hipad.gt_config": cfg.to_json().encode(), b"hipad.gt_version": __version__.encode(),
-            b"hipad.gt_columns": json.dumps(column_notes(cfg)).encode()}
+            b"hipad.gt_columns": json.dumps(column_notes(cfg)).encode(), META_RUN_ID: run_id.encode()}
     out = Path(out)
-    frames = [pa.ipc.open_stream(results[i][0]).read_all() for i in range(len(jobs))]
-    empty = frame_table(batch_ground_truth([], cfg), cfg).schema
-    n_frames = _write(frames, out, meta, empty)
-    n_agents = 0
-    if with_agents:
-        agents = [pa.ipc.open_stream(results[i][1]).read_all() for i in range(len(jobs))]
-        n_agents = _write(agents, agents_path(out), meta, agents_table(batch_ground_truth([], cfg)).schema)
-    return n_frames, n_agents
+    frames = _table([pa.ipc.open_stream(results[i][0]).read_all() for i in range(len(jobs))], meta,
+                    frame_table(batch_ground_truth([], cfg), cfg).schema)
+    if not with_agents:
+        with atomic_paths([out]) as (tmp,):
+            pq.write_table(frames, tmp)
+        return int(frames.num_rows), 0
+    agents = _table([pa.ipc.open_stream(results[i][1]).read_all() for i in range(len(jobs))], meta,
+                    agents_table(batch_ground_truth([], cfg)).schema)
+    # Both temp files are complete and fsynced before either final name changes; GT.parquet is renamed last
+    # (the commit point). A crash between the two renames leaves files with different run ids: read_gt refuses
+    # to pair them.
+    with atomic_paths([agents_path(out), out]) as (tmp_agents, tmp_frames):
+        pq.write_table(agents, tmp_agents)
+        pq.write_table(frames, tmp_frames)
+    return int(frames.num_rows), int(agents.num_rows)
+
+
+def _run_id(table: pa.Table, path: Path) -> str:
+    run_id = str((table.schema.metadata or {}).get(META_RUN_ID, b"").decode())
+    if not run_id:
+        raise HipadInputError("not a gen-gt output of this version (no run id): rerun gen-gt", file=str(path),
+                              field=META_RUN_ID.decode())
+    return run_id
+
+
+def read_gt(path: str | Path, *, agents: bool = True) -> tuple[pa.Table, pa.Table | None]:
+    """``GT.parquet`` and (``agents``) its ``GT.agents.parquet``, checked to come from the same gen-gt run.
+
+    Every reader of the pair goes through here: a new ``GT.parquet`` beside a stale agents file (left by a crash
+    between the two renames, or by a later ``--no-agents`` run) is an error, never a silent mix.
+    """
+    path = Path(path)
+    try:
+        frames = pq.ParquetFile(path).read()  # ParquetFile: read_table imports pyarrow.dataset
+    except (OSError, pa.ArrowInvalid) as e:
+        raise HipadInputError(f"unreadable GT file ({e})", file=str(path)) from e
+    run_id = _run_id(frames, path)
+    if not agents:
+        return frames, None
+    apath = agents_path(path)
+    try:
+        table = pq.ParquetFile(apath).read()
+    except (OSError, pa.ArrowInvalid) as e:
+        raise HipadInputError(f"unreadable agent futures ({e}); gen-gt without --no-agents writes them",
+                              file=str(apath)) from e
+    other = _run_id(table, apath)
+    if other != run_id:
+        raise HipadInputError(f"written by another gen-gt run than {path.name} (run {other} vs {run_id}): "
+                              "rerun gen-gt", file=str(apath), field=META_RUN_ID.decode())
+    return frames, table
