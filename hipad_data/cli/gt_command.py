@@ -9,6 +9,8 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from hipad_data.cli.common import err, handle_errors, out
+from hipad_data.converters.executors import ExecutorKind
+from hipad_data.gt.config import Frame, Preset, SpatialMode
 
 
 @handle_errors
@@ -16,24 +18,28 @@ def gen_gt(
     cache: Annotated[Path, typer.Option(help="Clip cache.")],
     out_path: Annotated[Path, typer.Option("--out", help="GT.parquet (agent futures go to GT.agents.parquet).")],
     config: Annotated[Path | None, typer.Option(help="TOML configuration (see the README).")] = None,
-    spatial_mode: Annotated[str | None, typer.Option(
+    spatial_mode: Annotated[SpatialMode | None, typer.Option(
         help="arc (paper: arc-length resampling of the future path) or nearest (official HiP-AD code).")] = None,
-    frame: Annotated[str | None, typer.Option(
+    frame: Annotated[Frame | None, typer.Option(
         help="ego (x forward, y left) or lidar (LIDAR_TOP origin, x right, y forward).")] = None,
     as_offsets: Annotated[bool | None, typer.Option(
         "--as-offsets/--as-positions", help="Per-step offsets (as HiP-AD / VAD store them) or positions.")] = None,
-    preset: Annotated[str | None, typer.Option(
+    preset: Annotated[Preset | None, typer.Option(
         help="sparsedrive (aliases vad, uniad): temporal_2hz = LIDAR_TOP origin of the next 6 keyframes by index, "
              "in the LIDAR_TOP frame, as the reference converters build gt_ego_fut_trajs.")] = None,
     workers: Annotated[int, typer.Option(help="Worker processes.", min=1)] = 1,
     agents: Annotated[bool, typer.Option("--agents/--no-agents", help="Also write agent futures.")] = True,
+    executor: Annotated[ExecutorKind, typer.Option(
+        help="process (a pool of --workers) or serial; ray is not implemented yet.")] = ExecutorKind.PROCESS,
 ) -> None:
     """Temporal (2 Hz, 5 Hz), spatial (2 m, 5 m) and driving-style ground truth, driving command, ego state and
     agent futures; one row per keyframe, in the keyframe's frame."""
     from hipad_data.cache.store import ClipStore
+    from hipad_data.converters.executors import check_executor
     from hipad_data.gt import generate_gt, load_config
     from hipad_data.gt.writer import agents_path
 
+    check_executor(executor)
     cfg = load_config(config, spatial_mode=spatial_mode, frame=frame, as_offsets=as_offsets, preset=preset)
     n_clips = len(ClipStore(cache).clip_ids())
     progress = Progress(TextColumn("[bold]gen-gt"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
@@ -41,7 +47,7 @@ def gen_gt(
     with progress:
         bar = progress.add_task("gen-gt", total=n_clips)
         n_frames, n_agents = generate_gt(cache, out_path, cfg, workers=workers, with_agents=agents,
-                                         progress=lambda n: progress.advance(bar, n))
+                                         progress=lambda n: progress.advance(bar, n), executor=executor)
     where = f" and {n_agents} agent futures to {agents_path(out_path)}" if agents else ""
     out.print(f"wrote {n_frames} keyframes to {out_path}{where} "
               f"({cfg.effective_frame} frame, {'offsets' if cfg.as_offsets else 'positions'}, "

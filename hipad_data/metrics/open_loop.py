@@ -111,8 +111,8 @@ def _planning_inputs(clips: list[Clip], rows: NDArray[np.int64], pred: F64, gt: 
     ab: dict[str, list[Any]] = {k: [] for k in ("sample", "step", "center", "length", "width", "yaw")}
     beyond = np.zeros((len(rows), STEPS), bool)
     boundaries: list[list[F64]] = []
-    agent_gt = batch_ground_truth([GTInput.from_clip(c) for c in clips],
-                                  GTConfig(frame=opts.pred_frame)).agents if Protocol.STP3 == opts.protocol else None
+    agent_gt = (batch_ground_truth([GTInput.from_clip(c) for c in clips], load_config(None, frame=opts.pred_frame))
+                .agents if Protocol.STP3 == opts.protocol else None)
     ag_start = np.concatenate([[0], np.cumsum([len(c.agents) for c in clips])[:-1]])
     for si, row in enumerate(rows):
         c = clips[int(clip_of[row])]
