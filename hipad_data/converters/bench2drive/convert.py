@@ -35,6 +35,7 @@ from hipad_data.converters.bench2drive.carla import (
     to_right_handed,
     ue_rotations,
 )
+from hipad_data.converters.bench2drive.fields import Fields
 from hipad_data.converters.bench2drive.hd_map import read_hd_map
 from hipad_data.converters.nuscenes.convert import centred_difference
 from hipad_data.errors import HipadInputError
@@ -57,6 +58,10 @@ class ClipUnit:
     map_margin_m: float
     clip_id: str
     fingerprint: str
+
+    @property
+    def source(self) -> str:
+        return self.clip_dir
 
 
 def list_units(root: str | Path, clips: str = "*", maps: str | Path | None = None,
@@ -109,9 +114,10 @@ def _read_frames(clip_dir: Path) -> list[tuple[int, dict[str, Any]]]:
     return out
 
 
-def _repair(values: list[Any], angle: bool = False) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """Replace NaN / None by linear interpolation between the nearest valid neighbours (nearest at the ends)."""
-    v = np.array([np.nan if x is None else float(x) for x in values])
+def _repair(values: list[float], angle: bool = False) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Replace NaN (a None read as NaN) by linear interpolation between the nearest valid neighbours (nearest at
+    the ends)."""
+    v = np.array(values, np.float64)
     bad = ~np.isfinite(v)
     if bad.all():
         return np.zeros_like(v), bad
@@ -132,56 +138,53 @@ def convert_clip(u: ClipUnit) -> Clip:
     anno = str(clip_dir / "anno")
     t_ns = np.array([i for i, _ in frames], np.int64) * FRAME_NS
     tokens = strings([f"{clip_dir.name}/{i:05d}" for i, _ in frames])
+    # Every field is read through Fields: a wrong type names the frame file, the frame and the field.
+    fs = [Fields(f, f"{anno}/{num:05d}.json.gz", str(tokens[i])) for i, (num, f) in enumerate(frames)]
 
-    def get(f: dict[str, Any], key: str, i: int) -> Any:
-        if key not in f:
-            raise HipadInputError("missing field", file=f"{anno}/{frames[i][0]:05d}.json.gz", record=tokens[i],
-                                  field=key)
-        return f[key]
-
-    theta, theta_bad = _repair([get(f, "theta", i) for i, (_, f) in enumerate(frames)], angle=True)
-    speed, speed_bad = _repair([get(f, "speed", i) for i, (_, f) in enumerate(frames)])
+    theta, theta_bad = _repair([f.number("theta", none_ok=True) for f in fs], angle=True)
+    speed, speed_bad = _repair([f.number("speed", none_ok=True) for f in fs])
     world_from_ego = np.tile(np.eye(4), (n, 1, 1))
-    for i, (_, f) in enumerate(frames):
-        boxes = get(f, "bounding_boxes", i)
-        ego = boxes[0] if boxes and boxes[0].get("class") == "ego_vehicle" else None
-        if ego is not None and "world2ego" in ego:
-            world_from_ego[i] = np.asarray(ego["world2ego"], np.float64)
+    for i, f in enumerate(fs):
+        boxes = f.objects("bounding_boxes")
+        ego = boxes[0] if boxes and boxes[0].doc.get("class") == "ego_vehicle" else None
+        if ego is not None and ego.has("world2ego"):
+            world_from_ego[i] = ego.matrix("world2ego")
         else:  # no ego box: x / y and the compass
             yaw = float(compass_to_yaw(theta[i]))
             pose = np.eye(4)
             pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-            pose[:3, 3] = point_to_right_handed(np.array([get(f, "x", i), get(f, "y", i), 0.0], np.float64))
+            pose[:3, 3] = point_to_right_handed(np.array([f.number("x"), f.number("y"), 0.0], np.float64))
             world_from_ego[i] = np.linalg.inv(to_right_handed(pose))  # stored like world2ego (left-handed)
     trans, quat = pose_from_matrix(to_right_handed(np.asarray(np.linalg.inv(world_from_ego), np.float64)))
     heading = yaw_from_quat(quat)
     vel = np.stack([speed * np.cos(heading), speed * np.sin(heading), np.zeros(n)], 1)
-    acc = np.array([point_to_right_handed(np.asarray(f.get("acceleration", [np.nan] * 3), np.float64))
-                    for _, f in frames])
-    yaw_rate = np.array([-np.deg2rad(float(f.get("angular_velocity", [0, 0, np.nan])[2])) for _, f in frames])
+    acc = np.array([point_to_right_handed(f.numbers("acceleration", 3, [np.nan] * 3)) for f in fs])
+    yaw_rate = np.array([-np.deg2rad(f.numbers("angular_velocity", 3, [0, 0, np.nan])[2]) for f in fs])
     ego_track = EgoTrack(t_ns, tokens, trans, quat, vel, acc, yaw_rate)
 
-    def target(f: dict[str, Any], key: str) -> list[float]:
-        x, y = f.get(f"x_{key}"), f.get(f"y_{key}")
-        return [np.nan, np.nan] if x is None or y is None else [float(x), -float(y)]
+    def target(f: Fields, key: str) -> list[float]:
+        x, y = f.optional_number(f"x_{key}"), f.optional_number(f"y_{key}")
+        return [np.nan, np.nan] if x is None or y is None else [x, -y]
 
     extra = {
-        "command_near": np.array([int(f.get("command_near", -1)) for _, f in frames], np.int64),
-        "command_far": np.array([int(f.get("command_far", -1)) for _, f in frames], np.int64),
-        "target_near_xy": np.array([target(f, "command_near") for _, f in frames], np.float64),
-        "target_far_xy": np.array([target(f, "command_far") for _, f in frames], np.float64),
+        "command_near": np.array([f.integer("command_near", -1) for f in fs], np.int64),
+        "command_far": np.array([f.integer("command_far", -1) for f in fs], np.int64),
+        "target_near_xy": np.array([target(f, "command_near") for f in fs], np.float64),
+        "target_far_xy": np.array([target(f, "command_far") for f in fs], np.float64),
         "speed_mps": speed, "speed_repaired": speed_bad, "theta_repaired": theta_bad,
-        "throttle": np.array([float(f.get("throttle", np.nan)) for _, f in frames]),
-        "steer": np.array([float(f.get("steer", np.nan)) for _, f in frames]),
-        "brake": np.array([float(f.get("brake", np.nan)) for _, f in frames]),
+        "throttle": np.array([f.number("throttle", np.nan, none_ok=True) for f in fs]),
+        "steer": np.array([f.number("steer", np.nan, none_ok=True) for f in fs]),
+        "brake": np.array([f.number("brake", np.nan, none_ok=True) for f in fs]),
     }
     keyframes = Keyframes(t_ns, tokens, trans, quat, extra=extra)
-    agents = _agents(frames, t_ns, tokens, anno)
-    rig = _cameras(frames, clip_dir, Path(u.root), trans, quat, anno)
+    agents = _agents(fs, t_ns, tokens)
+    sensors = fs[0].child(fs[0].get("sensors", {}), "sensors")
+    rig = _cameras(fs, sensors, clip_dir, Path(u.root), trans, quat)
     lidar = None
-    lid = frames[0][1].get("sensors", {}).get("LIDAR_TOP", {})
-    if "lidar2ego" in lid:
-        lidar = to_right_handed(np.asarray(lid["lidar2ego"], np.float64))
+    if sensors.has("LIDAR_TOP"):
+        lid = sensors.child(sensors.get("LIDAR_TOP"), "LIDAR_TOP")
+        if lid.has("lidar2ego"):
+            lidar = to_right_handed(lid.matrix("lidar2ego"))
     map_elements = _map(u, trans)
     scenario = SCENARIO_ALIASES.get(m["scenario"], m["scenario"])
     prov = Provenance("bench2drive", "b2d", clip_dir.name, f"Town{m['town']}", __version__,
@@ -190,42 +193,42 @@ def convert_clip(u: ClipUnit) -> Clip:
     return Clip(u.clip_id, prov, keyframes, ego_track, agents, map_elements, rig, lidar)
 
 
-def _agents(frames: list[tuple[int, dict[str, Any]]], t_ns: NDArray[np.int64], tokens: NDArray[np.str_],
-            anno: str) -> Agents:
+def _agents(fs: list[Fields], t_ns: NDArray[np.int64], tokens: NDArray[np.str_]) -> Agents:
     rows: dict[str, list[Any]] = {k: [] for k in ("frame", "track", "token", "cat", "src", "center", "size", "rot",
                                                   "w2v", "speed", "class", "lidar", "state", "light", "affects")}
-    for i, (num, f) in enumerate(frames):
-        file = f"{anno}/{num:05d}.json.gz"
-        for b in f.get("bounding_boxes", [])[1:]:
-            if b.get("class") == "ego_vehicle":
+    for i, f in enumerate(fs):
+        for b in f.objects("bounding_boxes", [])[1:]:
+            cls = b.string("class", "")
+            if cls == "ego_vehicle":
                 continue
             bid = str(b.get("id", ""))
-            try:
-                box_center = [float(v) for v in b["center"]]
-                box_rot = [float(v) for v in b.get("rotation", (0.0, 0.0, 0.0))]
-                static = b.get("state") == "static" and "world2vehicle" in b
-                w2v = np.asarray(b["world2vehicle"], np.float64) if static else None
-                ext = np.asarray(b.get("extent", [0, 0, 0]), np.float64) * 2.0
-                if len(box_center) != 3 or len(box_rot) != 3 or ext.shape != (3,):
-                    raise ValueError("expected 3 values")
-            except (KeyError, TypeError, ValueError) as e:
-                raise HipadInputError(f"malformed box ({e!r})", file=file, record=f"{tokens[i]}/{bid}",
-                                      field="center/rotation/extent") from e
+            box_center = b.numbers("center", 3)
+            if not np.isfinite(box_center).all():
+                raise b.error(f"non-finite value in {box_center.tolist()}", "center")
+            box_rot = b.numbers("rotation", 3, (0.0, 0.0, 0.0))
+            state = b.string("state", cls)
+            static = state == "static" and b.has("world2vehicle")
+            w2v = b.matrix("world2vehicle") if static else None
+            ext = b.numbers("extent", 3, [0, 0, 0]) * 2.0
+            affects = b.get("affects_ego", False)
+            if not isinstance(affects, bool):
+                raise b.error(f"expected true or false, got {affects!r}", "affects_ego")
+            type_id = b.string("type_id", "")
             rows["frame"].append(i)
             rows["track"].append(bid)
             rows["token"].append(f"{tokens[i]}/{bid}")
-            rows["cat"].append(bench2drive_category(str(b.get("class", "")), str(b.get("type_id", ""))))
-            rows["src"].append(str(b.get("type_id", b.get("class", ""))))
+            rows["cat"].append(bench2drive_category(cls, type_id))
+            rows["src"].append(type_id if b.has("type_id") else cls)
             rows["center"].append(box_center)
             rows["size"].append(np.abs(ext))
             rows["rot"].append(box_rot)
             rows["w2v"].append(w2v)
-            rows["speed"].append(b.get("speed"))
-            rows["class"].append(str(b.get("class", "")))
-            rows["lidar"].append(int(b.get("num_points", -1)))
-            rows["state"].append(str(b.get("state", b.get("class", ""))))
-            rows["light"].append(str(b.get("light_state", "")))
-            rows["affects"].append(bool(b.get("affects_ego", False)))
+            rows["speed"].append(b.optional_number("speed"))
+            rows["class"].append(cls)
+            rows["lidar"].append(b.integer("num_points", -1))
+            rows["state"].append(state)
+            rows["light"].append(b.string("light_state", ""))
+            rows["affects"].append(affects)
     m = len(rows["frame"])
     if m == 0:
         return Agents.empty()
@@ -240,14 +243,14 @@ def _agents(frames: list[tuple[int, dict[str, Any]]], t_ns: NDArray[np.int64], t
     mirror = np.diag([1.0, -1.0, 1.0])
     quat = quat_from_matrix(mirror @ rot @ mirror)
     yaw = yaw_from_quat(quat)
-    cls = np.array(rows["class"])
+    classes = np.array(rows["class"])
     vel = np.zeros((m, 2))
     speed = np.array([np.nan if s is None else float(s) for s in rows["speed"]])
-    moving = (cls == "vehicle") & (np.array(rows["state"]) != "static")
+    moving = (classes == "vehicle") & (np.array(rows["state"]) != "static")
     vel[moving] = (speed[moving] * np.stack([np.cos(yaw[moving]), np.sin(yaw[moving])], 1).T).T
     # Walkers report speed 0: differentiate their positions by timestamp, per track.
-    for tid in np.unique(track[cls == "walker"]):
-        idx = np.nonzero((track == tid) & (cls == "walker"))[0]
+    for tid in np.unique(track[classes == "walker"]):
+        idx = np.nonzero((track == tid) & (classes == "walker"))[0]
         if len(idx) < 2:
             vel[idx] = np.nan
             continue
@@ -262,24 +265,21 @@ def _agents(frames: list[tuple[int, dict[str, Any]]], t_ns: NDArray[np.int64], t
                "affects_ego": np.array(rows["affects"], bool)})
 
 
-def _cameras(frames: list[tuple[int, dict[str, Any]]], clip_dir: Path, root: Path, trans: NDArray[np.float64],
-             quat: NDArray[np.float64], anno: str) -> CameraRig:
-    sensors = frames[0][1].get("sensors", {})
-    names = [c for c in CAMERAS if c in sensors]
+def _cameras(fs: list[Fields], sensors: Fields, clip_dir: Path, root: Path, trans: NDArray[np.float64],
+             quat: NDArray[np.float64]) -> CameraRig:
+    """The cameras of the first frame's ``sensors`` (the calibration does not change within a clip)."""
+    frames = [(int(Path(f.file).name.split(".")[0]), f) for f in fs]
+    names = [c for c in CAMERAS if sensors.has(c)]
     n, c = len(frames), len(names)
     k = np.zeros((c, 3, 3))
     ego_from_cam = np.zeros((c, 4, 4))
     size = np.zeros((c, 2), np.int32)
     for j, name in enumerate(names):
-        s = sensors[name]
-        try:
-            k[j] = np.asarray(s["intrinsic"], np.float64)[:3, :3]
-            # cam2ego maps the Unreal camera body (x forward, y right, z up) into the left-handed ego frame.
-            ego_from_cam[j] = to_right_handed(np.asarray(s["cam2ego"], np.float64)) @ BODY_FROM_OPTICAL
-            size[j] = (int(s.get("image_size_x", 0)), int(s.get("image_size_y", 0)))
-        except (KeyError, TypeError, ValueError) as e:
-            raise HipadInputError(f"malformed camera ({e!r})", file=f"{anno}/{frames[0][0]:05d}.json.gz",
-                                  record=name, field="sensors") from e
+        s = sensors.child(sensors.get(name), name)
+        k[j] = s.matrix("intrinsic", (3, 3), corner=True)
+        # cam2ego maps the Unreal camera body (x forward, y right, z up) into the left-handed ego frame.
+        ego_from_cam[j] = to_right_handed(s.matrix("cam2ego")) @ BODY_FROM_OPTICAL
+        size[j] = (s.integer("image_size_x", 0), s.integer("image_size_y", 0))
     paths = np.full((n, c), "", dtype=object)
     valid = np.zeros((n, c), bool)
     rel = clip_dir.relative_to(root)
