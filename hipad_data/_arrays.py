@@ -52,13 +52,21 @@ def check_array(
     return True
 
 
-def check_increasing(out: list[Problem], field: str, t: NDArray[np.int64]) -> None:
+def row_name(i: int, tokens: object = None) -> str:
+    """'row 3', or 'row 3 (token abc)' when ``tokens`` is a matching array of source tokens."""
+    if isinstance(tokens, np.ndarray) and tokens.ndim == 1 and tokens.dtype.kind == "U" and i < len(tokens) and \
+            tokens[i]:
+        return f"row {i} (token {tokens[i]})"
+    return f"row {i}"
+
+
+def check_increasing(out: list[Problem], field: str, t: NDArray[np.int64], tokens: object = None) -> None:
     if t.size > 1:
         d = np.diff(t)
         if (d <= 0).any():
             i = int(np.argmax(d <= 0))
-            out.append(Problem("clip.non-monotonic-time", field,
-                               f"timestamps not strictly increasing at row {i + 1} ({t[i]} -> {t[i + 1]})"))
+            out.append(Problem("clip.non-monotonic-time", field, f"timestamps not strictly increasing at "
+                               f"{row_name(i + 1, tokens)} ({t[i]} -> {t[i + 1]})"))
 
 
 def check_unit_quaternion(out: list[Problem], field: str, q: NDArray[np.float64], atol: float = 1e-6) -> None:

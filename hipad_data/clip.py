@@ -25,6 +25,7 @@ from hipad_data._arrays import (
     check_extra,
     check_increasing,
     check_unit_quaternion,
+    row_name,
     strings,
 )
 from hipad_data.categories import UNIFIED_CATEGORIES
@@ -90,7 +91,7 @@ class Keyframes(_Part):
         if not check_array(out, "timestamp_ns", self.timestamp_ns, "i8", (None,)):
             return out
         n = len(self)
-        check_increasing(out, "timestamp_ns", self.timestamp_ns)
+        check_increasing(out, "timestamp_ns", self.timestamp_ns, self.token)
         check_array(out, "token", self.token, "U", (n,))
         check_array(out, "ego_translation_m", self.ego_translation_m, "f8", (n, 3), finite=True)
         if check_array(out, "ego_rotation_wxyz", self.ego_rotation_wxyz, "f8", (n, 4), finite=True):
@@ -124,7 +125,7 @@ class EgoTrack(_Part):
         if not check_array(out, "timestamp_ns", self.timestamp_ns, "i8", (None,)):
             return out
         n = len(self)
-        check_increasing(out, "timestamp_ns", self.timestamp_ns)
+        check_increasing(out, "timestamp_ns", self.timestamp_ns, self.token)
         check_array(out, "token", self.token, "U", (n,))
         check_array(out, "translation_m", self.translation_m, "f8", (n, 3), finite=True)
         if check_array(out, "rotation_wxyz", self.rotation_wxyz, "f8", (n, 4), finite=True):
@@ -182,7 +183,9 @@ class Agents(_Part):
             check_array(out, name, getattr(self, name), "U", (m,))
         check_array(out, "center_m", self.center_m, "f8", (m, 3), finite=True)
         if check_array(out, "size_m", self.size_m, "f8", (m, 3), finite=True) and (self.size_m < 0).any():
-            out.append(Problem("clip.range", "size_m", "box sizes must be >= 0"))
+            i = int(np.argmax((self.size_m < 0).any(axis=1)))
+            out.append(Problem("clip.range", "size_m", f"box sizes must be >= 0, got {self.size_m[i].tolist()} at "
+                                                       f"{row_name(i, self.token)}"))
         yaw_ok = check_array(out, "yaw_rad", self.yaw_rad, "f8", (m,), finite=True)
         if check_array(out, "rotation_wxyz", self.rotation_wxyz, "f8", (m, 4), finite=True):
             check_unit_quaternion(out, "rotation_wxyz", self.rotation_wxyz)

@@ -101,3 +101,104 @@ def test_resume_skips_complete_scenes(synth_nuscenes, tmp_path: Path) -> None:  
     assert _convert(root, tmp_path / "c", "--scenes", "scene-0103").exit_code == 0
     r = _convert(root, tmp_path / "c")
     assert "4 converted, 1 already complete" in r.output
+
+
+# ---- one bad record per table, written with the generator's real layout then broken -----------------------------
+def _table(root: Path, name: str) -> list[dict]:  # type: ignore[type-arg]
+    return json.loads((root / "v1.0-mini" / f"{name}.json").read_text())
+
+
+def _save(root: Path, name: str, records: list) -> None:  # type: ignore[type-arg]
+    (root / "v1.0-mini" / f"{name}.json").write_text(json.dumps(records))
+
+
+def _scene_of_sample(root: Path, sample_token: str) -> str:
+    scene_token = next(s["scene_token"] for s in _table(root, "sample") if s["token"] == sample_token)
+    return next(s["name"] for s in _table(root, "scene") if s["token"] == scene_token)
+
+
+def _scene_without_first_sample(root: Path) -> tuple[str, str, str, str, str | None]:
+    scenes = _table(root, "scene")
+    del scenes[1]["first_sample_token"]
+    _save(root, "scene", scenes)
+    return "scene", scenes[1]["token"], "first_sample_token", "missing field", None
+
+
+def _string_timestamp(root: Path) -> tuple[str, str, str, str, str | None]:
+    samples = _table(root, "sample")
+    samples[4]["timestamp"] = str(samples[4]["timestamp"])
+    _save(root, "sample", samples)
+    return "sample", samples[4]["token"], "timestamp", "expected an integer", None
+
+
+def _rotation_of_three(root: Path) -> tuple[str, str, str, str, str | None]:
+    calib = _table(root, "calibrated_sensor")
+    calib[2]["rotation"] = calib[2]["rotation"][:3]
+    _save(root, "calibrated_sensor", calib)
+    return "calibrated_sensor", calib[2]["token"], "rotation", "expected 4 numbers", None
+
+
+def _negative_box_size(root: Path) -> tuple[str, str, str, str, str | None]:
+    anns = _table(root, "sample_annotation")
+    anns[7]["size"] = [0, -2, 1]
+    _save(root, "sample_annotation", anns)
+    return "sample_annotation", anns[7]["token"], "size", "must be finite and >= 0", _scene_of_sample(
+        root, anns[7]["sample_token"])
+
+
+def _zero_ego_rotation(root: Path) -> tuple[str, str, str, str, str | None]:
+    poses = _table(root, "ego_pose")
+    poses[5]["rotation"] = [0, 0, 0, 0]
+    _save(root, "ego_pose", poses)
+    sd = next(r for r in _table(root, "sample_data") if r["ego_pose_token"] == poses[5]["token"])
+    return "ego_pose", poses[5]["token"], "rotation", "zero quaternion", _scene_of_sample(root, sd["sample_token"])
+
+
+def _string_sample_data_time(root: Path) -> tuple[str, str, str, str, str | None]:
+    # A large table, typed by Arrow: its rejection must still name the record and the field.
+    records = _table(root, "sample_data")
+    records[9]["timestamp"] = "soon"
+    _save(root, "sample_data", records)
+    return "sample_data", records[9]["token"], "timestamp", "expected an integer", None
+
+
+BAD_TABLES = {"scene-without-first-sample-token": _scene_without_first_sample,
+              "sample-timestamp-string": _string_timestamp,
+              "calibrated-rotation-of-3": _rotation_of_three,
+              "box-size-negative": _negative_box_size,
+              "ego-rotation-zero": _zero_ego_rotation,
+              "sample-data-timestamp-string": _string_sample_data_time}
+
+
+@pytest.mark.parametrize("case", list(BAD_TABLES))
+def test_bad_record_is_one_line_naming_file_record_field(broken: Path, tmp_path: Path, case: str) -> None:
+    from cli_checks import assert_one_error_line
+
+    table, record, field, words, scene = BAD_TABLES[case](broken)
+    out = tmp_path / "c"
+    r = _convert(broken, out, "--no-map", "--executor", "serial", *(["--scenes", scene] if scene else []))
+    line = assert_one_error_line(r, words, file=broken / "v1.0-mini" / f"{table}.json", record=record, field=field)
+    assert "non-finite" not in line  # a zero quaternion used to be reported as a NaN after normalising
+    if scene is None:  # a bad file fails the run before anything is written
+        assert not out.exists()
+    else:  # a bad record of one scene fails that scene's clip: nothing of it on disk
+        assert not list(out.rglob("*.arrow")) and not [p for p in out.rglob("*") if ".tmp" in p.name]
+        assert ClipStore(out).clip_ids() == []
+
+
+def test_part_validation_error_names_the_clip_and_the_source(broken: Path, tmp_path: Path) -> None:
+    """A rule of the data model (here: keyframe times strictly increasing) broken by the input is reported with
+    the clip id and the table folder it came from, not only as ``Keyframes.timestamp_ns``."""
+    from cli_checks import assert_one_error_line
+
+    samples = _table(broken, "sample")
+    first = next(s for s in samples if s["prev"] == "")
+    second = next(s for s in samples if s["token"] == first["next"])
+    second["timestamp"] = first["timestamp"]
+    _save(broken, "sample", samples)
+    scene = _scene_of_sample(broken, first["token"])
+    out = tmp_path / "c"
+    r = _convert(broken, out, "--no-map", "--executor", "serial", "--scenes", scene)
+    assert_one_error_line(r, f"not strictly increasing at row 1 (token {second['token']})",
+                          file=broken / "v1.0-mini", record=f"nuscenes-{scene}", field="Keyframes.timestamp_ns")
+    assert not list(out.rglob("*.arrow"))

@@ -8,6 +8,7 @@ atomically, and commits the index as results arrive. A unit that fails leaves no
 
 from __future__ import annotations
 
+import errno
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -21,14 +22,18 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from hipad_data.cache.store import ClipStore, IndexRow
 from hipad_data.clip import Clip
 from hipad_data.converters.executors import Executor, make_executor
-from hipad_data.errors import ConversionError, HipadInputError
+from hipad_data.errors import ClipValidationError, ConversionError, HipadInputError
 
 #: Commit the index at least this often (seconds) while a run is going, so that a crash loses little.
 INDEX_COMMIT_INTERVAL_S = 5.0
 
 
 class WorkUnit(Protocol):
-    """What a converter hands to the driver; it must be picklable and small."""
+    """What a converter hands to the driver; it must be picklable and small.
+
+    A unit may also name its input in a ``source`` (or ``path``) attribute: errors of the clip it produces
+    then name that file.
+    """
 
     @property
     def clip_id(self) -> str: ...
@@ -64,13 +69,39 @@ class _Task:
     store_root: str
 
 
+#: File-system errors of the cache (a full disk, a read-only folder): input-like failures, not bugs.
+_CACHE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EIO})
+
+
+def unit_source(unit: WorkUnit) -> str:
+    """The input a unit reads (its ``source`` or ``path`` attribute), '' if it names none."""
+    return str(getattr(unit, "source", "") or getattr(unit, "path", "") or "")
+
+
+def with_clip_context(e: ClipValidationError, unit: WorkUnit) -> ClipValidationError:
+    """A data-model violation found while building a clip names the part's field only (``Agents.size_m``):
+    add the clip id and the source file, so that the user knows which input to look at."""
+    record = unit.clip_id if not e.record or e.record == unit.clip_id else f"{unit.clip_id}/{e.record}"
+    return ClipValidationError(e.reason, file=e.file or unit_source(unit), record=record, field=e.field)
+
+
 def _run_task(task: _Task) -> IndexRow | UnitFailure:
     """Runs in a worker: convert one unit and write its clip. Errors come back as values, never half-files."""
     try:
-        clip = task.convert(task.unit)
+        try:
+            clip = task.convert(task.unit)
+        except ClipValidationError as e:
+            raise with_clip_context(e, task.unit) from e
         if clip.clip_id != task.unit.clip_id:
             raise HipadInputError(f"converter produced clip id {clip.clip_id!r}", record=task.unit.clip_id)
-        return ClipStore(task.store_root, create=True).write_clip(clip, task.unit.fingerprint)
+        store = ClipStore(task.store_root, create=True)
+        try:
+            return store.write_clip(clip, task.unit.fingerprint)
+        except OSError as e:
+            if e.errno not in _CACHE_ERRNOS:
+                raise
+            raise HipadInputError(f"cannot write the clip ({e.strerror})", file=str(store.clip_path(clip.clip_id)),
+                                  record=clip.clip_id) from e
     except HipadInputError as e:
         return UnitFailure(task.unit.clip_id, str(e), True)
     except Exception as e:  # a bug in a converter: report it with its traceback, keep the run's state sane

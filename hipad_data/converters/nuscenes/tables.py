@@ -15,6 +15,7 @@ import orjson
 import pyarrow as pa
 import pyarrow.json as pajson
 
+from hipad_data.converters.nuscenes.checks import check_records, locate_type_error
 from hipad_data.errors import HipadInputError
 
 TABLES = ("category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor", "ego_pose", "log",
@@ -33,7 +34,8 @@ def _invalid(path: Path, e: Exception) -> HipadInputError:
 
 
 def load_table(table_root: Path, name: str) -> list[dict[str, Any]]:
-    """A whole table as a list of records (for the small tables)."""
+    """A whole table as a list of records (for the small tables), each checked for the fields the converter
+    reads (:data:`~hipad_data.converters.nuscenes.checks.SMALL_FIELDS`)."""
     path = table_path(table_root, name)
     try:
         data = orjson.loads(path.read_bytes())
@@ -41,6 +43,7 @@ def load_table(table_root: Path, name: str) -> list[dict[str, Any]]:
         raise _invalid(path, e) from e
     if not isinstance(data, list):
         raise HipadInputError("expected a JSON array of records", file=str(path))
+    check_records(data, name, str(path))
     return data
 
 
@@ -93,10 +96,10 @@ def read_arrow_table(table_root: Path, name: str, chunk_bytes: int = ARROW_CHUNK
                     break
                 rest = data
                 continue
-            body, rest = data[: cut + 1], data[cut + 1:]
+            raw, rest = data[: cut + 1], data[cut + 1:]
             # Records hold no nested objects, so "}," only ever separates two records: blank the comma (same
             # length, no regex) and Arrow reads the chunk as a stream of objects.
-            body = body.replace(b"},", b"} ")
+            body = raw.replace(b"},", b"} ")
             first = body.find(b"{")
             if first >= 0:
                 if body[:first].strip(b" \t\r\n,"):
@@ -105,7 +108,9 @@ def read_arrow_table(table_root: Path, name: str, chunk_bytes: int = ARROW_CHUNK
                     reader = pa.BufferReader(pa.py_buffer(memoryview(body)[first:]))
                     tables.append(pajson.read_json(reader, read_options=read_opts, parse_options=opts))
                 except pa.ArrowInvalid as e:
-                    raise _invalid(path, e) from e
+                    # A field of the wrong type ("timestamp": "x") also stops Arrow: name its record and field.
+                    located = locate_type_error(raw, schema, str(path))
+                    raise (located or _invalid(path, e)) from e
             if not block:
                 break
     table = pa.concat_tables(tables) if tables else schema.empty_table()

@@ -18,6 +18,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from hipad_data.converters.nuscenes.checks import quaternion_problems
 from hipad_data.converters.nuscenes.map_layers import CroppedMap, crop_map, prepare_map
 from hipad_data.converters.nuscenes.splits import scene_split_name, split_scenes
 from hipad_data.converters.nuscenes.tables import TABLES, load_table, read_arrow_table, table_path
@@ -61,6 +62,11 @@ class SceneUnit:
     map: CroppedMap | None
     problems: tuple[SceneProblem, ...] = ()
     fingerprint: str = field(default="")
+
+    @property
+    def source(self) -> str:
+        """What error messages name as the clip's input: the table folder (the scene is in the clip id)."""
+        return self.table_root
 
 
 def select_scenes(version: str, table_root: Path, scenes_table: list[dict[str, Any]], split: str | None,
@@ -149,7 +155,7 @@ def plan_units(dataroot: str | Path, version: str, *, split: str | None = None, 
     sd = _sample_data(table_root, all_samples, sel_tokens, sel_scene, sel_order, cs_tokens, cs_code, cs_channel,
                       problems)
     sd = _join_ego_poses(table_root, sd, problems)
-    ann = _annotations(table_root, all_samples, sel_tokens, sel_scene, sel_order, small)
+    ann = _annotations(table_root, all_samples, sel_tokens, sel_scene, sel_order, small, problems)
 
     maps = {}
     if with_map:
@@ -194,6 +200,24 @@ def _location(logs: dict[str, dict[str, Any]], scene: dict[str, Any], table_root
         raise HipadInputError("dangling log token", file=str(table_root / "scene.json"), record=scene["token"],
                               field="log_token")
     return str(log["location"])
+
+
+def _flag_rows(problems: dict[int, list[SceneProblem]], scene: np.ndarray, bad: np.ndarray, tokens: pa.Array,
+               reason: str, file: str, field: str) -> None:
+    """The first bad row of each scene becomes that scene's problem (its clip fails, the others convert)."""
+    for i in np.unique(scene[bad]):
+        j = int(np.nonzero(bad & (scene == i))[0][0])
+        problems[int(i)].append(SceneProblem(reason, file, str(tokens[j].as_py()), field))
+
+
+def _check_poses(problems: dict[int, list[SceneProblem]], scene: np.ndarray, tokens: pa.Array, file: str,
+                 translation: np.ndarray, rotation: np.ndarray) -> None:
+    """Non-finite translations, non-finite or zero quaternions (normalising [0, 0, 0, 0] gives NaN)."""
+    _flag_rows(problems, scene, ~np.isfinite(translation).all(axis=1), tokens, "non-finite value", file,
+               "translation")
+    non_finite, zero = quaternion_problems(rotation)
+    _flag_rows(problems, scene, non_finite, tokens, "non-finite value", file, "rotation")
+    _flag_rows(problems, scene, zero, tokens, "zero quaternion: not a rotation", file, "rotation")
 
 
 def _numbers(col: pa.ChunkedArray | pa.Array, width: int) -> np.ndarray:
@@ -251,12 +275,15 @@ def _join_ego_poses(table_root: Path, sd: pa.Table, problems: dict[int, list[Sce
         zeros = pa.array([[0.0] * 3] * sd.num_rows, pa.list_(pa.float64()))
         return sd.append_column("ego_translation", zeros).append_column(
             "ego_rotation", pa.array([[1.0, 0, 0, 0]] * sd.num_rows, pa.list_(pa.float64())))
-    return sd.append_column("ego_translation", ego.column("translation").take(idx)).append_column(
-        "ego_rotation", ego.column("rotation").take(idx))
+    translation, rotation = ego.column("translation").take(idx), ego.column("rotation").take(idx)
+    _check_poses(problems, sd.column("scene").to_numpy(), sd.column("ego_pose_token").combine_chunks(), file,
+                 _numbers(translation, 3), _numbers(rotation, 4))
+    return sd.append_column("ego_translation", translation).append_column("ego_rotation", rotation)
 
 
 def _annotations(table_root: Path, all_samples: pa.Array, sel_tokens: pa.Array, sel_scene: np.ndarray,
-                 sel_order: np.ndarray, small: dict[str, list[dict[str, Any]]]) -> pa.Table:
+                 sel_order: np.ndarray, small: dict[str, list[dict[str, Any]]],
+                 problems: dict[int, list[SceneProblem]]) -> pa.Table:
     file = str(table_root / "sample_annotation.json")
     ann = read_arrow_table(table_root, "sample_annotation")
     _check_samples(ann, all_samples, file)
@@ -265,6 +292,12 @@ def _annotations(table_root: Path, all_samples: pa.Array, sel_tokens: pa.Array, 
         _lists(ann, name, width, file)
     sel = pc.index_in(ann.column("sample_token"), value_set=sel_tokens).to_numpy(zero_copy_only=False)
     sel = sel.astype(np.int64)
+    tokens = ann.column("token").combine_chunks()
+    _check_poses(problems, sel_scene[sel], tokens, file, _numbers(ann.column("translation"), 3),
+                 _numbers(ann.column("rotation"), 4))
+    size = _numbers(ann.column("size"), 3)
+    _flag_rows(problems, sel_scene[sel], ~(np.isfinite(size) & (size >= 0)).all(axis=1), tokens,
+               "box sizes (width, length, height) must be finite and >= 0", file, "size")
     categories = {c["token"]: c["name"] for c in small["category"]}
     inst_tokens = pa.array([r["token"] for r in small["instance"]], pa.string())
     inst_cat = pa.array([categories.get(r["category_token"]) for r in small["instance"]], pa.string())
