@@ -183,3 +183,96 @@ def test_bad_results_one_line_exit_2(tmp_path: Path, case: str) -> None:
     if case == "duplicate":
         r = runner.invoke(app, ["--closed-loop", str(path), "--dedupe", "last"])
         assert r.exit_code == 0 and "kept the last record" in r.output
+
+
+def _with_scores(**scores: object) -> dict[str, object]:
+    return _record(scores={"score_route": 100.0, "score_penalty": 1.0, "score_composed": 100.0, **scores})
+
+
+# (case, record, field, words): a wrong type or range must be one line, never a traceback or a silent score.
+BAD_RECORDS = {
+    "scores-not-an-object": (_record(scores=5), "scores", "expected an object"),
+    "score-is-a-bool": (_with_scores(score_route=True), "scores.score_route", "not a number"),
+    "score-is-nan": (_with_scores(score_composed=float("nan")), "scores.score_composed", "outside [0, 100]"),
+    "penalty-over-one": (_with_scores(score_penalty=1.5), "scores.score_penalty", "outside [0, 1]"),
+    "negative-score": (_with_scores(score_route=-3), "scores.score_route", "outside [0, 100]"),
+    "route-id-not-a-string": (_record(route_id=1711), "route_id", "expected a route name"),
+    "scenario-name-not-a-string": (_record(scenario_name=7), "scenario_name", "expected a string"),
+    "infraction-not-a-message": (_record(infractions={"red_light": [3]}), "infractions.red_light",
+                                 "list of messages"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_RECORDS))
+def test_bad_record_types_one_line_nothing_written(tmp_path: Path, case: str) -> None:
+    from cli_checks import assert_nothing_written, assert_one_error_line, files_under
+
+    record, field, words = BAD_RECORDS[case]
+    path = _write(tmp_path, [record])
+    out = tmp_path / "report.json"
+    before = files_under(tmp_path)
+    r = runner.invoke(app, ["--closed-loop", str(path), "--out", str(out), "--csv", str(tmp_path / "tables")])
+    rid = record["route_id"]
+    assert_one_error_line(r, words, file=path, record=str(rid), field=field)
+    assert_nothing_written(before, tmp_path)
+
+
+def test_denominator_below_the_scored_routes_is_bad_input(tmp_path: Path) -> None:
+    # Two successful routes divided by 1 would print DS 200.00 and SR 200.00.
+    from cli_checks import assert_nothing_written, assert_one_error_line, files_under
+
+    path = _write(tmp_path, [_record("RouteScenario_1_rep0"), _record("RouteScenario_2_rep0")])
+    before = files_under(tmp_path)
+    r = runner.invoke(app, ["--closed-loop", str(path), "--denominator", "1", "--out", str(tmp_path / "r.json")])
+    assert_one_error_line(r, "2 scored routes but the denominator is 1", file=path, field="--denominator")
+    assert_nothing_written(before, tmp_path)
+    r = runner.invoke(app, ["--closed-loop", str(path), "--denominator", "2", "--out", str(tmp_path / "r.json")])
+    assert r.exit_code == 0, r.output
+    cl = json.loads((tmp_path / "r.json").read_text())["closed_loop"]
+    assert (cl["driving_score"], cl["success_rate"], cl["n_expected"]) == (100.0, 100.0, 2)
+
+
+@pytest.mark.parametrize("case", ["out-missing-folder", "csv-is-a-file", "routes-missing", "metric-dir-missing",
+                                  "results-missing"])
+def test_closed_loop_paths_checked_before_scoring(tmp_path: Path, case: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    from cli_checks import assert_nothing_written, assert_one_error_line, files_under
+
+    import hipad_data.metrics.closed_loop as cl_pkg
+
+    def boom(*_: object) -> None:
+        raise AssertionError("scored although a path is bad")
+
+    monkeypatch.setattr(cl_pkg, "score_closed_loop", boom)
+    path = _write(tmp_path, [_record()])
+    bad, option = {
+        "out-missing-folder": (tmp_path / "nope" / "r.json", "--out"),
+        "csv-is-a-file": (path, "--csv"),
+        "routes-missing": (tmp_path / "routes.xml", "--routes"),
+        "metric-dir-missing": (tmp_path / "metrics", "--metric-dir"),
+        "results-missing": (tmp_path / "none.json", "--closed-loop"),
+    }[case]
+    argv = [option, str(bad)] + (["--closed-loop", str(path)] if option != "--closed-loop" else [])
+    before = files_under(tmp_path)
+    r = runner.invoke(app, argv)
+    assert_one_error_line(r, file=bad, field=option)
+    assert_nothing_written(before, tmp_path)
+
+
+@pytest.mark.parametrize(("field", "value"), [("denominator", 0), ("denominator", True), ("denominator", 2.0),
+                                              ("comfort_mode", "smooth"), ("comfort_dt_s", 0.0),
+                                              ("comfort_dt_s", float("inf")), ("comfort_dt_s", "0.05"),
+                                              ("metric_dir", 3)])
+def test_config_checks_every_field(field: str, value: object) -> None:
+    from hipad_data.errors import HipadInputError
+
+    with pytest.raises(HipadInputError, match=f"field ClosedLoopConfig.{field}: expected"):
+        ClosedLoopConfig(**{field: value})  # type: ignore[arg-type]
+
+
+def test_modes_are_enums_and_accept_their_values() -> None:
+    from hipad_data.metrics.closed_loop.modes import ComfortMode, Dedupe
+
+    cfg = ClosedLoopConfig(comfort_mode="corrected", metric_dir=Path("m"))  # type: ignore[arg-type]
+    assert cfg.comfort_mode is ComfortMode.CORRECTED and cfg.metric_dir == "m"
+    assert [m.value for m in ComfortMode] == ["official", "corrected"] and ComfortMode.OFFICIAL == "official"
+    assert [d.value for d in Dedupe] == ["error", "last"]

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from hipad_data.cli.common import handle_errors, out
+from hipad_data.cli.common import check_output_file, check_parquet, handle_errors, out, writing
 
 
 @handle_errors
@@ -21,5 +21,8 @@ def baseline(
     """Plans (temporal and spatial granularities, ego frame) and, for gt-noise, boxes."""
     from hipad_data.baselines import make_baseline
 
-    n = make_baseline(kind, cache, out_path, str(gt) if gt else None, seed)
+    check_parquet(gt, "--gt")
+    check_output_file(out_path, "--out", (gt,))
+    with writing(out_path, "--out"):
+        n = make_baseline(kind, cache, out_path, str(gt) if gt else None, seed)
     out.print(f"wrote {kind} predictions for {n} keyframes to {out_path}", markup=False)

@@ -13,7 +13,7 @@ from rich.table import Table
 from hipad_data.cache.export import TABLES, export_table
 from hipad_data.cache.store import ClipStore
 from hipad_data.cache.validate import validate_cache
-from hipad_data.cli.common import EXIT_CHECK_FAILED, err, handle_errors, out
+from hipad_data.cli.common import EXIT_CHECK_FAILED, check_output_file, err, handle_errors, out, writing
 
 CacheArg = Annotated[Path, typer.Argument(help="Cache directory (holds index.parquet).", show_default=False)]
 
@@ -87,5 +87,8 @@ def export(
     """Export one flat parquet table (world frame, metres, radians, nanoseconds); see the README for columns."""
     if table not in TABLES:
         raise typer.BadParameter(f"choose one of {', '.join(TABLES)}", param_hint="--table")
-    n = export_table(ClipStore(cache), table, out_path)
+    store = ClipStore(cache)
+    check_output_file(out_path, "--out")
+    with writing(out_path, "--out"):
+        n = export_table(store, table, out_path)
     out.print(f"wrote {n} rows to {out_path}", markup=False)

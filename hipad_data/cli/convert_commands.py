@@ -8,7 +8,7 @@ from typing import Annotated, Any
 
 import typer
 
-from hipad_data.cli.common import err, handle_errors, out
+from hipad_data.cli.common import check_output_dir, err, handle_errors, out, writing
 from hipad_data.converters.driver import ConversionReport, run_conversion
 
 app = typer.Typer(no_args_is_help=True, help="Convert a dataset into a clip cache (resumable, parallel).")
@@ -23,8 +23,9 @@ ExecutorOpt = Annotated[str, typer.Option(help="process or serial.")]
 
 def run_and_report(convert: Callable[[Any], Any], units: Sequence[Any], out_dir: Path, workers: int,
                    overwrite: bool, keep_going: bool, executor: str) -> ConversionReport:
-    report = run_conversion(convert, units, out_dir, workers=workers, overwrite=overwrite, keep_going=keep_going,
-                            executor=executor, console=err)
+    with writing(out_dir, "--out"):
+        report = run_conversion(convert, units, out_dir, workers=workers, overwrite=overwrite,
+                                keep_going=keep_going, executor=executor, console=err)
     out.print(f"{out_dir}: {len(report.converted)} converted, {len(report.skipped)} already complete, "
               f"{len(report.failed)} failed ({report.seconds:.1f} s)", markup=False)
     for f in report.failed:
@@ -55,6 +56,7 @@ def nuscenes(
     """nuScenes JSON tables -> one clip per scene (keyframes, 20 Hz ego track, boxes, cameras, lidar, map, CAN)."""
     from hipad_data.converters.nuscenes import convert_scene, plan_units
 
+    check_output_dir(out_dir, "--out")  # before reading the tables, which takes minutes on v1.0-trainval
     names = [s.strip() for s in scenes.split(",") if s.strip()] if scenes else None
     with err.status(f"reading {dataroot / version} ..."):
         units = plan_units(dataroot, version, split=split, scenes=names, map_margin_m=map_margin, with_map=with_map)
@@ -80,6 +82,7 @@ def bench2drive(
     """Bench2Drive clips -> one clip each, a keyframe per 10 Hz frame, in the right-handed world."""
     from hipad_data.converters.bench2drive.convert import convert_clip, list_units
 
+    check_output_dir(out_dir, "--out")
     units = list_units(root, clips, maps, map_margin)
     if not units:
         err.print("no clip folder (with anno/) matches", markup=False)
@@ -105,6 +108,8 @@ def mcap(
     executor: ExecutorOpt = "process",
 ) -> None:
     """MCAP / ROS logs -> one clip per log (topic mapping by profile; see the README for the TOML keys)."""
+    check_output_dir(out_dir, "--out")
+    check_output_dir(extract_images, "--extract-images")
     images = str(extract_images.resolve()) if extract_images else ""
     if profile == "nuscenes2mcap":
         from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units

@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import typer
 from rich.table import Table
 
-from hipad_data.cli.common import handle_errors, out
+from hipad_data.cli.common import check_output_dir, handle_errors, out, writing
 
 
 @handle_errors
@@ -23,6 +23,16 @@ def demo(
 ) -> None:
     """Synthesise nuScenes-format data, convert it into a cache, validate it, generate the planning ground truth,
     draw one BEV PNG per scene, export tables, score the baselines and print the summary."""
+    check_output_dir(out_dir, "--out")
+    try:
+        import cv2  # noqa: F401
+    except ImportError:
+        with_images = False
+    with writing(out_dir, "--out"):
+        _run_demo(out_dir, scenes, samples_per_scene, with_images, workers)
+
+
+def _run_demo(out_dir: Path, scenes: int, samples_per_scene: int, with_images: bool, workers: int) -> None:
     from hipad_data.cache.export import export_table
     from hipad_data.cache.store import ClipStore
     from hipad_data.cache.validate import validate_cache
@@ -35,10 +45,6 @@ def demo(
     from hipad_data.testing.bench2drive import generate as generate_b2d
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
-    try:
-        import cv2  # noqa: F401
-    except ImportError:
-        with_images = False
     t0 = time.perf_counter()
     data, cache = out_dir / "nuscenes", out_dir / "cache"
     specs = generate(data, SynthConfig(n_scenes=scenes, samples_per_scene=samples_per_scene, seed=0,

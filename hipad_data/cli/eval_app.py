@@ -10,7 +10,18 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from hipad_data.cli.common import handle_errors, out, print_error
+from hipad_data.cli.common import (
+    check_input_dir,
+    check_input_file,
+    check_output_dir,
+    check_output_file,
+    check_parquet,
+    handle_errors,
+    out,
+    print_error,
+    writing,
+)
+from hipad_data.metrics.closed_loop.modes import ComfortMode, Dedupe
 
 app = typer.Typer(name="hipad-eval", pretty_exceptions_enable=False, add_completion=False)
 
@@ -29,7 +40,8 @@ def write_report(report: dict[str, Any], path: Path) -> None:
     """JSON (NaN -> null), written atomically."""
     from hipad_data.cache.store import atomic_write_bytes
 
-    atomic_write_bytes(path, json.dumps(_clean(report), indent=2, sort_keys=False).encode())
+    with writing(path, "--out"):
+        atomic_write_bytes(path, json.dumps(_clean(report), indent=2, sort_keys=False).encode())
 
 
 def _open_loop_tables(report: dict[str, Any]) -> list[Table]:
@@ -83,17 +95,26 @@ def evaluate(
         help="Routes XML (closed loop): its route count is the DS / SR denominator (220 without it).")] = None,
     metric_dir: Annotated[Path | None, typer.Option(
         help="Folder of <save_name>/metric_info.json for comfortness (closed loop).")] = None,
-    comfort: Annotated[str, typer.Option(help="official (the script's quirks) or corrected.")] = "official",
-    denominator: Annotated[int | None, typer.Option(help="Override the DS / SR denominator.", min=1)] = None,
-    dedupe: Annotated[str, typer.Option(help="error (default) or last: what a duplicated route_id does.")] = "error",
+    comfort: Annotated[ComfortMode, typer.Option(
+        help="official (the script's quirks) or corrected.")] = ComfortMode.OFFICIAL,
+    denominator: Annotated[int | None, typer.Option(
+        help="Override the DS / SR denominator (at least the number of scored routes).", min=1)] = None,
+    dedupe: Annotated[Dedupe, typer.Option(help="What a duplicated route_id does: error, or keep the last record.")]
+    = Dedupe.ERROR,
     out_path: Annotated[Path | None, typer.Option("--out", help="Write the report JSON here.")] = None,
 ) -> None:
+    # Outputs are checked before anything is computed: a bad --out must not cost a whole evaluation.
+    check_output_file(out_path, "--out", (pred, gt, config, closed_loop, routes))
+    check_output_dir(csv, "--csv")
     if closed_loop is not None:
         _closed_loop(closed_loop, routes, metric_dir, comfort, denominator, dedupe, csv, out_path)
         return
     if pred is None or cache is None:
         print_error("give --pred and --cache (open loop), or --closed-loop (Bench2Drive results); see --help")
         raise typer.Exit(2)
+    check_input_file(pred, "--pred")
+    check_parquet(gt, "--gt")
+    check_input_file(config, "--config")
     from hipad_data.metrics.detection.config import load_detection_config
     from hipad_data.metrics.open_loop import OpenLoopOptions, evaluate_open_loop
     from hipad_data.metrics.planning import Protocol
@@ -117,7 +138,6 @@ def evaluate(
     if csv is not None and tables:
         import pandas as pd
 
-        csv.mkdir(parents=True, exist_ok=True)
         for name, columns in tables.items():
             _write_table(pd.DataFrame(columns), csv / name)
         out.print(f"per-sample tables ({', '.join(tables)}) written to {csv}", markup=False)
@@ -131,18 +151,18 @@ def _write_table(df: Any, stem: Path) -> None:
 
     buf = io.BytesIO()
     df.to_parquet(buf, index=False)
-    atomic_write_bytes(stem.with_suffix(".parquet"), buf.getvalue())
-    atomic_write_bytes(stem.with_suffix(".csv"), df.to_csv(index=False).encode())
+    with writing(stem.parent, "--csv"):
+        stem.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(stem.with_suffix(".parquet"), buf.getvalue())
+        atomic_write_bytes(stem.with_suffix(".csv"), df.to_csv(index=False).encode())
 
 
-def _closed_loop(results: Path, routes: Path | None, metric_dir: Path | None, comfort: str, denominator: int | None,
-                 dedupe: str, csv: Path | None, out_path: Path | None) -> None:
+def _closed_loop(results: Path, routes: Path | None, metric_dir: Path | None, comfort: ComfortMode,
+                 denominator: int | None, dedupe: Dedupe, csv: Path | None, out_path: Path | None) -> None:
     from hipad_data.metrics.closed_loop import ClosedLoopConfig, load_records, load_routes, score_closed_loop
 
-    if comfort not in ("official", "corrected"):
-        raise typer.BadParameter("choose official or corrected", param_hint="--comfort")
-    if dedupe not in ("error", "last"):
-        raise typer.BadParameter("choose error or last", param_hint="--dedupe")
+    check_input_file(routes, "--routes")
+    check_input_dir(metric_dir, "--metric-dir")
     records, notes = load_records(results, dedupe)
     route_info = load_routes(routes) if routes else None
     cfg = ClosedLoopConfig(denominator=denominator, comfort_mode=comfort,
@@ -172,7 +192,6 @@ def _closed_loop(results: Path, routes: Path | None, metric_dir: Path | None, co
     if csv is not None:
         import pandas as pd
 
-        csv.mkdir(parents=True, exist_ok=True)
         _write_table(pd.DataFrame(per_route), csv / "closed_loop_per_route")
 
 

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from hipad_data.cli.common import err, handle_errors, out
+from hipad_data.cli.common import check_input_file, check_output_file, err, handle_errors, out, writing
 
 
 @handle_errors
@@ -34,11 +34,13 @@ def gen_gt(
     from hipad_data.gt import generate_gt, load_config
     from hipad_data.gt.writer import agents_path
 
+    check_input_file(config, "--config")
+    check_output_file(out_path, "--out", (config,))
     cfg = load_config(config, spatial_mode=spatial_mode, frame=frame, as_offsets=as_offsets, preset=preset)
     n_clips = len(ClipStore(cache).clip_ids())
     progress = Progress(TextColumn("[bold]gen-gt"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                         console=err, disable=not err.is_terminal)
-    with progress:
+    with progress, writing(out_path, "--out"):
         bar = progress.add_task("gen-gt", total=n_clips)
         n_frames, n_agents = generate_gt(cache, out_path, cfg, workers=workers, with_agents=agents,
                                          progress=lambda n: progress.advance(bar, n))

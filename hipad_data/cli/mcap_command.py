@@ -9,7 +9,15 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from hipad_data.cli.common import handle_errors, out
+from hipad_data.cli.common import (
+    check_input_dir,
+    check_input_file,
+    check_output_dir,
+    check_parquet,
+    handle_errors,
+    out,
+    writing,
+)
 
 
 @handle_errors
@@ -25,6 +33,10 @@ def export_mcap(
     """One MCAP per clip in the nuscenes2mcap layout (foxglove schemas): /tf, /markers/annotations, cameras."""
     from hipad_data.converters.mcap.export import export_mcap as run
 
+    check_output_dir(out_dir, "--out")
+    check_parquet(gt, "--gt")
+    check_input_file(pred, "--pred")
+    check_input_dir(source_root, "--source-root")
     plans: dict[str, dict[str, np.ndarray]] = {}
     if gt is not None:
         import pyarrow.parquet as pq
@@ -34,7 +46,7 @@ def export_mcap(
         try:
             table = pq.read_table(gt)
         except (OSError, ValueError) as e:
-            raise HipadInputError(f"unreadable GT file ({e})", file=str(gt)) from e
+            raise HipadInputError(f"unreadable GT file ({e})", file=str(gt), field="--gt") from e
         cfg = json.loads((table.schema.metadata or {}).get(b"hipad.gt_config", b"{}").decode())
         if cfg.get("as_offsets") or cfg.get("preset") or cfg.get("frame", "ego") != "ego":
             raise HipadInputError("export-mcap draws ego-frame positions: write the GT with gen-gt's defaults "
@@ -50,5 +62,6 @@ def export_mcap(
         for token, by_name in load_predictions(pred).plans.items():  # validated: one line, exit 2 on bad input
             for name, pts in by_name.items():
                 plans.setdefault(f"pred/{name}", {})[token] = np.asarray(pts, np.float64)
-    files = run(cache, out_dir, source_root, plans)
+    with writing(out_dir, "--out"):
+        files = run(cache, out_dir, source_root, plans)
     out.print(f"wrote {len(files)} MCAP files to {out_dir}", markup=False)

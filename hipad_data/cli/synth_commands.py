@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from hipad_data.cli.common import handle_errors, out
+from hipad_data.cli.common import check_output_dir, handle_errors, out, writing
 
 app = typer.Typer(no_args_is_help=True, help="Write synthetic data in a source's real format (for tests and demos).")
 
@@ -29,6 +29,7 @@ def nuscenes(
     """Synthetic nuScenes: all 13 tables, splits.json, map masks, map expansion and CAN bus, in the real layout."""
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
+    check_output_dir(out_dir, "--out")
     try:
         specs = generate(out_dir, SynthConfig(version=version, n_scenes=scenes, samples_per_scene=samples_per_scene,
                                               seed=seed, tracks_per_scene=tracks_per_scene, with_images=with_images,
@@ -53,6 +54,8 @@ def bench2drive(
     """Synthetic Bench2Drive clips in the real layout: anno/*.json.gz, camera JPEGs, HD-map .npz."""
     from hipad_data.testing.bench2drive import generate
 
+    check_output_dir(out_dir, "--out")
+    check_output_dir(maps, "--maps")
     specs = generate(out_dir, maps or out_dir / "maps", n_frames=frames, seed=seed, images=images, n_clips=clips)
     out.print(f"wrote {len(specs)} clips ({', '.join(s.folder for s in specs)}) to {out_dir}", markup=False)
 
@@ -96,7 +99,8 @@ def mcap(
     for name, (value, allowed) in choices.items():
         if value not in allowed:
             raise typer.BadParameter(f"expected one of {', '.join(allowed)}", param_hint=f"--{name}")
-    with tempfile.TemporaryDirectory() as tmp:
+    check_output_dir(out_dir, "--out")
+    with tempfile.TemporaryDirectory() as tmp, writing(out_dir, "--out"):
         data, cache = Path(tmp) / "data", Path(tmp) / "cache"
         generate(data, SynthConfig(n_scenes=scenes, samples_per_scene=samples_per_scene, seed=seed,
                                    with_images=images))

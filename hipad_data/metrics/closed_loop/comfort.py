@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import savgol_filter
 
 from hipad_data.errors import HipadInputError
 
@@ -45,11 +44,21 @@ def load_trace(path: Path) -> Trace:
     except json.JSONDecodeError as e:
         raise HipadInputError(f"invalid JSON ({e.msg}); the file may be truncated", file=str(path)) from e
     steps = list(data.values()) if isinstance(data, dict) else data
-    try:
-        cols = {k: np.array([s[k] for s in steps], np.float64).reshape(len(steps), 3) for k in
-                ("acceleration", "angular_velocity", "forward_vector", "right_vector")}
-    except (KeyError, TypeError, ValueError) as e:
-        raise HipadInputError(f"malformed step ({e!r})", file=str(path)) from e
+    if not isinstance(steps, list) or len(steps) < 3:
+        n = len(steps) if isinstance(steps, list) else 0
+        raise HipadInputError(f"expected an object or a list of at least 3 steps, got {n}", file=str(path))
+    cols = {}
+    for k in ("acceleration", "angular_velocity", "forward_vector", "right_vector"):
+        for i, s in enumerate(steps):
+            v = s.get(k) if isinstance(s, dict) else None
+            if (not isinstance(v, list) or len(v) != 3 or
+                    not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)):
+                raise HipadInputError(f"expected 3 numbers, got {v!r}", file=str(path), record=f"step {i}",
+                                      field=k)
+        cols[k] = np.array([s[k] for s in steps], np.float64)
+        bad = ~np.isfinite(cols[k]).all(axis=1)
+        if bad.any():
+            raise HipadInputError("non-finite value", file=str(path), record=f"step {int(np.argmax(bad))}", field=k)
     return Trace(**cols)
 
 
@@ -78,6 +87,8 @@ def chunk_ok(t: Trace, official: bool, dt_s: float) -> bool:
     rate = t.angular_velocity[:, 2] if official else np.deg2rad(t.angular_velocity[:, 2])
     rate = _unwrap(rate)
     dt = OFFICIAL_DT_S if official else dt_s
+
+    from scipy.signal import savgol_filter  # here, so that importing the package (the CLI) stays light
 
     def sg(x: F64, deriv: int = 0) -> F64:
         return np.asarray(savgol_filter(x, window_length=window, polyorder=2, deriv=deriv, delta=dt, axis=-1))

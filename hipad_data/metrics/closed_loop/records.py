@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -10,12 +11,15 @@ from pathlib import Path
 from typing import Any
 
 from hipad_data.errors import HipadInputError
+from hipad_data.metrics.closed_loop.modes import Dedupe
 
 INFRACTION_KEYS = ("collisions_layout", "collisions_pedestrian", "collisions_vehicle", "red_light", "stop_infraction",
                    "outside_route_lanes", "min_speed_infractions", "yield_emergency_vehicle_infractions",
                    "scenario_timeouts", "route_dev", "vehicle_blocked", "route_timeout")
 RECORD_KEYS = ("route_id", "status", "infractions", "scores")
 STATUSES = ("Perfect", "Completed", "Failed")
+#: The leaderboard's score ranges: route completion and the composed score in percent, the penalty a factor.
+SCORE_RANGES = {"score_route": 100.0, "score_penalty": 1.0, "score_composed": 100.0}
 _ROUTE_NUMBER = re.compile(r"RouteScenario_(\d+)")
 #: Data-folder scenario names that differ from the route XML's (reference/bench2drive.md).
 SCENARIO_ALIASES = {"TJunction": "T_Junction", "LaneChange": "SequentialLaneChange"}
@@ -65,34 +69,56 @@ def _records_of(path: Path) -> list[dict[str, Any]]:
         rid = r.get("route_id", f"#{i}") if isinstance(r, dict) else f"#{i}"
         if not isinstance(r, dict):
             raise HipadInputError("expected an object", file=str(path), record=str(rid), field="record")
-        for key in RECORD_KEYS:
-            if key not in r:
-                raise HipadInputError("missing key", file=str(path), record=str(rid), field=key)
-        if not str(r["status"]).startswith(STATUSES):
-            raise HipadInputError(f"unknown status {r['status']!r} (expected Perfect, Completed or Failed - ...)",
-                                  file=str(path), record=str(rid), field="status")
-        inf = r["infractions"]
-        if not isinstance(inf, dict):
-            raise HipadInputError("expected an object of lists", file=str(path), record=str(rid),
-                                  field="infractions")
-        for key, value in inf.items():
-            if not isinstance(value, list):
-                raise HipadInputError("expected a list of messages", file=str(path), record=str(rid),
-                                      field=f"infractions.{key}")
-        for key in ("score_route", "score_penalty", "score_composed"):
-            if not isinstance(r["scores"].get(key), int | float):
-                raise HipadInputError("missing or not a number", file=str(path), record=str(rid),
-                                      field=f"scores.{key}")
+        _check_record(r, str(rid), str(path))
         r["_file"] = str(path)
     return records
 
 
-def load_records(results: str | Path, dedupe: str = "error") -> tuple[list[dict[str, Any]], list[str]]:
+def _check_record(r: dict[str, Any], rid: str, file: str) -> None:
+    """Every key the scores read, with its type and range (a wrong type must not turn into a wrong score)."""
+    for key in RECORD_KEYS:
+        if key not in r:
+            raise HipadInputError("missing key", file=file, record=rid, field=key)
+    if not isinstance(r["route_id"], str) or not r["route_id"]:
+        raise HipadInputError(f"expected a route name such as 'RouteScenario_1711_rep0', got {r['route_id']!r}",
+                              file=file, record=rid, field="route_id")
+    for key in ("scenario_name", "save_name"):
+        if r.get(key) is not None and not isinstance(r[key], str):
+            raise HipadInputError(f"expected a string, got {r[key]!r}", file=file, record=rid, field=key)
+    if not isinstance(r["status"], str) or not r["status"].startswith(STATUSES):
+        raise HipadInputError(f"unknown status {r['status']!r} (expected Perfect, Completed or Failed - ...)",
+                              file=file, record=rid, field="status")
+    inf = r["infractions"]
+    if not isinstance(inf, dict):
+        raise HipadInputError("expected an object of lists", file=file, record=rid, field="infractions")
+    for key, value in inf.items():
+        if not isinstance(value, list) or not all(isinstance(m, str) for m in value):
+            raise HipadInputError("expected a list of messages (strings)", file=file, record=rid,
+                                  field=f"infractions.{key}")
+    scores = r["scores"]
+    if not isinstance(scores, dict):
+        raise HipadInputError(f"expected an object with score_route, score_penalty and score_composed, got "
+                              f"{scores!r}", file=file, record=rid, field="scores")
+    for key, hi in SCORE_RANGES.items():
+        v = scores.get(key)
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise HipadInputError(f"missing or not a number ({v!r})", file=file, record=rid, field=f"scores.{key}")
+        if not math.isfinite(v) or not 0.0 <= v <= hi:
+            raise HipadInputError(f"{v!r} is outside [0, {hi:g}]", file=file, record=rid, field=f"scores.{key}")
+
+
+def load_records(results: str | Path, dedupe: Dedupe | str = Dedupe.ERROR) -> tuple[list[dict[str, Any]], list[str]]:
     """Records of a merged results JSON, or of every JSON in a directory (merged like the official merge tool:
     the records of all files, in file-name order). Duplicated route ids are an error unless ``dedupe`` is
     ``last`` (the last record wins). Returns the records and notes."""
+    try:
+        dedupe = Dedupe(dedupe)
+    except ValueError:
+        raise HipadInputError(f"unknown dedupe mode {dedupe!r} (choose error or last)", field="dedupe") from None
     path = Path(results)
     notes: list[str] = []
+    if not path.exists():
+        raise HipadInputError("no such file or folder", file=str(path), field="--closed-loop")
     if path.is_dir():
         files = sorted(p for p in path.glob("*.json"))
         if not files:
@@ -106,7 +132,7 @@ def load_records(results: str | Path, dedupe: str = "error") -> tuple[list[dict[
     for r in records:
         rid = str(r["route_id"])
         if rid in seen:
-            if dedupe != "last":
+            if dedupe is Dedupe.ERROR:
                 raise HipadInputError("duplicated route_id (use --dedupe last to keep the last record)",
                                       file=r["_file"], record=rid, field="route_id")
             out[seen[rid]] = r

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import re
 from collections import Counter
 from dataclasses import dataclass
@@ -11,6 +12,7 @@ from typing import Any
 
 from hipad_data.errors import HipadInputError
 from hipad_data.metrics.closed_loop.comfort import LOGGED_DT_S, load_trace, route_comfort
+from hipad_data.metrics.closed_loop.modes import ComfortMode
 from hipad_data.metrics.closed_loop.records import INFRACTION_KEYS, RouteInfo, route_number, scenario_type_from_name
 
 #: Bench2Drive's fixed number of routes: a missing route counts 0 in DS and SR.
@@ -46,10 +48,41 @@ ABILITIES: dict[str, tuple[str, ...]] = {
 
 @dataclass(frozen=True)
 class ClosedLoopConfig:
-    denominator: int | None = None  # default: the routes file's count, else 220
-    comfort_mode: str = "official"  # official | corrected
+    """How the closed-loop scores are computed; every field is checked on construction.
+
+    denominator: DS / SR denominator (default: the routes file's route count, else 220); at least the number of
+    scored routes. comfort_mode: a :class:`ComfortMode` (or its value). comfort_dt_s: the logged step of
+    ``metric_info.json`` for the corrected comfortness (> 0). metric_dir: folder of ``<save_name>/metric_info.json``.
+    """
+
+    denominator: int | None = None
+    comfort_mode: ComfortMode = ComfortMode.OFFICIAL
     comfort_dt_s: float = LOGGED_DT_S
     metric_dir: str | None = None
+
+    def __post_init__(self) -> None:
+        def bad(name: str, want: str) -> HipadInputError:
+            return HipadInputError(f"expected {want}, got {getattr(self, name)!r}", field=f"ClosedLoopConfig.{name}")
+
+        d = self.denominator
+        if d is not None and (isinstance(d, bool) or not isinstance(d, int) or d < 1):
+            raise bad("denominator", "None or an integer >= 1")
+        try:
+            object.__setattr__(self, "comfort_mode", ComfortMode(self.comfort_mode))
+        except ValueError:
+            raise bad("comfort_mode", "official or corrected") from None
+        dt = self.comfort_dt_s
+        if isinstance(dt, bool) or not isinstance(dt, int | float) or not math.isfinite(dt) or dt <= 0:
+            raise bad("comfort_dt_s", "a finite number of seconds > 0")
+        if self.metric_dir is not None:
+            if not isinstance(self.metric_dir, str | os.PathLike):
+                raise bad("metric_dir", "None or a folder path")
+            object.__setattr__(self, "metric_dir", os.fspath(self.metric_dir))
+
+
+def _files(records: list[dict[str, Any]]) -> str:
+    files = sorted({str(r.get("_file", "")) for r in records} - {""})
+    return files[0] if len(files) == 1 else f"{len(files)} result files" if files else ""
 
 
 def is_success(r: dict[str, Any]) -> bool:
@@ -88,6 +121,13 @@ def score_closed_loop(records: list[dict[str, Any]], routes: dict[str, RouteInfo
                       cfg: ClosedLoopConfig) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     notes: list[str] = []
     n_expected = cfg.denominator or (len(routes) if routes else OFFICIAL_ROUTE_COUNT)
+    if len(records) > n_expected:
+        # A denominator below the number of scored routes gives a DS over 100 and an SR over 100 %.
+        source = ("--denominator" if cfg.denominator else "the routes file" if routes else
+                  f"Bench2Drive's {OFFICIAL_ROUTE_COUNT} routes")
+        raise HipadInputError(f"{len(records)} scored routes but the denominator is {n_expected} (from {source}): "
+                              "it must be at least the number of routes", file=_files(records),
+                              field="--denominator" if cfg.denominator else "records")
     if cfg.denominator:
         notes.append(f"driving score and success rate divided by {cfg.denominator} (--denominator)")
     rows = []
@@ -132,12 +172,17 @@ def score_closed_loop(records: list[dict[str, Any]], routes: dict[str, RouteInfo
                      f"script divides by zero there)")
     comfort = None
     if cfg.metric_dir:
-        official = cfg.comfort_mode == "official"
+        official = cfg.comfort_mode is ComfortMode.OFFICIAL
         vals = []
+        if not Path(cfg.metric_dir).is_dir():
+            raise HipadInputError("no such folder", file=cfg.metric_dir, field="--metric-dir")
         for x in rows:
             save = x["record"].get("save_name")
+            if not save:
+                raise HipadInputError("no save_name: comfortness needs <metric-dir>/<save_name>/metric_info.json",
+                                      file=x["record"]["_file"], record=x["route_id"], field="save_name")
             path = Path(cfg.metric_dir) / str(save) / "metric_info.json"
-            if not save or not path.is_file():
+            if not path.is_file():
                 raise HipadInputError("no metric_info.json for this route", file=str(path), record=x["route_id"],
                                       field="save_name")
             x["comfort"] = route_comfort(load_trace(path), official, cfg.comfort_dt_s)
@@ -174,7 +219,7 @@ def score_closed_loop(records: list[dict[str, Any]], routes: dict[str, RouteInfo
     report = {"closed_loop": {
         "driving_score": ds, "success_rate": sr, "efficiency": sum(effs) / len(effs) if effs else None,
         "comfortness": comfort, "abilities": abilities, "n_routes": len(rows), "n_expected": n_expected,
-        "infractions": dict(infractions), "comfort_mode": cfg.comfort_mode, "traffic_signs": credit,
+        "infractions": dict(infractions), "comfort_mode": cfg.comfort_mode.value, "traffic_signs": credit,
         "notes": notes}}
     per_route = [{k: v for k, v in x.items() if k not in ("info", "record")} for x in rows]
     return report, per_route
