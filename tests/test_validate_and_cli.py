@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -90,10 +92,29 @@ def test_empty_clip_is_reported(small_cache: ClipStore) -> None:
     assert ("empty", "clip.empty") in {(f.record, f.rule) for f in validate_cache(str(small_cache.root))[0]}
 
 
+def _table_rows(output: str) -> dict[str, list[str]]:
+    """Body rows of the rich tables in ``output``: first cell -> the other cells."""
+    rows = {}
+    for line in output.splitlines():
+        if line.startswith("│"):
+            cells = [c.strip() for c in line.strip("│").split("│")]
+            rows[cells[0]] = cells[1:]
+    return rows
+
+
 def test_info_prints_tables(small_cache: ClipStore) -> None:
+    # Expected values from the clips the fixture wrote (make_clip(0..2)), not from the index info reads.
+    clips = [make_clip(s) for s in range(3)]
     r = runner.invoke(app, ["info", str(small_cache.root)])
     assert r.exit_code == 0, r.output
-    assert "synthetic" in r.output and "agents per class" in r.output and "24" in r.output
+    rows = _table_rows(r.output)
+    minutes = sum(int(c.keyframes.timestamp_ns[-1] - c.keyframes.timestamp_ns[0]) for c in clips) * 1e-9 / 60
+    assert rows["synthetic"] == ["3", str(sum(c.n_frames for c in clips)), str(sum(len(c.ego) for c in clips)),
+                                 str(sum(len(c.agents) for c in clips)), str(sum(len(c.map) for c in clips)),
+                                 f"{minutes:.1f} min"]
+    per_class = Counter(str(x) for c in clips for x in c.agents.category)
+    assert {k: v for k, v in rows.items() if k in per_class} == {k: [str(n)] for k, n in per_class.items()}
+    assert "all" not in rows  # one source: no total row
 
 
 def test_info_on_missing_cache_is_one_line_exit_2(tmp_path: Path) -> None:
@@ -146,8 +167,19 @@ def test_export_rejects_unknown_table(small_cache: ClipStore, tmp_path: Path) ->
     assert r.exit_code == 2 and not (tmp_path / "x").exists()
 
 
+def _documented_commands() -> set[str]:
+    """The ``hipad-data`` commands that the README's CLI reference documents (``### `hipad-data CMD ...`)."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    return {m.group(1) for m in re.finditer(r"^### `hipad-data ([a-z-]+)", readme, re.M)}
+
+
 @pytest.mark.parametrize("script", ["hipad-data", "hipad-eval"])
 def test_console_scripts_help(script: str) -> None:
     exe = Path(sys.executable).parent / script
     r = subprocess.run([str(exe), "--help"], capture_output=True, text=True)
-    assert r.returncode == 0 and "Usage" in r.stdout
+    assert r.returncode == 0 and r.stdout.lstrip().startswith(f"Usage: {script} "), r.stdout
+    if script == "hipad-data":  # every command the README documents is installed, and nothing undocumented
+        listed = {m.group(1) for m in re.finditer(r"^│ ([a-z][a-z-]+) ", r.stdout, re.M)}
+        assert listed == _documented_commands(), (listed, _documented_commands())
+    else:  # one command: its options are listed directly
+        assert "--closed-loop" in r.stdout and "--pred" in r.stdout
