@@ -70,3 +70,21 @@ def test_bench2drive_bad_field(b2d_data: Path, tmp_path: Path, case: str) -> Non
                                  "--out", str(out), "--executor", "serial"])
     assert_one_error_line(r, words, file=frame_file, record=f"{clip.name}/00004", field=field)
     assert not list(out.rglob("*.arrow")) and not [p for p in out.rglob("*") if ".tmp" in p.name]
+
+
+@pytest.mark.parametrize("case", ["maps-folder-missing", "town-map-missing", "no-clip-matches"])
+def test_bench2drive_selection_and_maps(b2d_data: Path, tmp_path: Path, case: str) -> None:
+    """A wrong --maps used to convert silently without any map; a --clips glob matching nothing printed a line
+    without the error: prefix."""
+    clip = next(p for p in b2d_data.iterdir() if "_Town" in p.name)
+    town = clip.name.split("_Town")[1].split("_")[0]
+    args, file, field, words = {
+        "maps-folder-missing": (["--maps", str(tmp_path / "maps")], tmp_path / "maps", "--maps", "no such folder"),
+        "town-map-missing": (["--maps", str(tmp_path)], tmp_path / f"Town{town}_HD_map.npz", "--maps",
+                             "leave out --maps"),
+        "no-clip-matches": (["--clips", "Nothing*"], b2d_data, "--clips", "no clip folder"),
+    }[case]
+    out = tmp_path / "cache"
+    r = runner.invoke(app, ["convert", "bench2drive", "--root", str(b2d_data), "--out", str(out), *args])
+    assert_one_error_line(r, words, file=file, field=field)
+    assert not out.exists()

@@ -103,7 +103,10 @@ def test_resume_skips_complete_scenes(synth_nuscenes, tmp_path: Path) -> None:  
     assert "4 converted, 1 already complete" in r.output
 
 
-# ---- one bad record per table, written with the generator's real layout then broken -----------------------------
+# ---- one bad record per file, written with the generator's real layout then broken --------------------------------
+Case = tuple[Path, str, str, str, str | None]  # file, record, field, words, scene (None: a file error)
+
+
 def _table(root: Path, name: str) -> list[dict]:  # type: ignore[type-arg]
     return json.loads((root / "v1.0-mini" / f"{name}.json").read_text())
 
@@ -112,78 +115,132 @@ def _save(root: Path, name: str, records: list) -> None:  # type: ignore[type-ar
     (root / "v1.0-mini" / f"{name}.json").write_text(json.dumps(records))
 
 
+def _tp(root: Path, name: str) -> Path:
+    return root / "v1.0-mini" / f"{name}.json"
+
+
 def _scene_of_sample(root: Path, sample_token: str) -> str:
     scene_token = next(s["scene_token"] for s in _table(root, "sample") if s["token"] == sample_token)
     return next(s["name"] for s in _table(root, "scene") if s["token"] == scene_token)
 
 
-def _scene_without_first_sample(root: Path) -> tuple[str, str, str, str, str | None]:
+def _scene_without_first_sample(root: Path) -> Case:
     scenes = _table(root, "scene")
     del scenes[1]["first_sample_token"]
     _save(root, "scene", scenes)
-    return "scene", scenes[1]["token"], "first_sample_token", "missing field", None
+    return _tp(root, "scene"), scenes[1]["token"], "first_sample_token", "missing field", None
 
 
-def _string_timestamp(root: Path) -> tuple[str, str, str, str, str | None]:
+def _scene_name_twice(root: Path) -> Case:
+    scenes = _table(root, "scene")
+    scenes[2]["name"] = scenes[0]["name"]  # both would write one clip: one scene would be lost
+    _save(root, "scene", scenes)
+    return _tp(root, "scene"), scenes[2]["token"], "name", "is used twice", None
+
+
+def _string_timestamp(root: Path) -> Case:
     samples = _table(root, "sample")
     samples[4]["timestamp"] = str(samples[4]["timestamp"])
     _save(root, "sample", samples)
-    return "sample", samples[4]["token"], "timestamp", "expected an integer", None
+    return _tp(root, "sample"), samples[4]["token"], "timestamp", "expected an integer", None
 
 
-def _rotation_of_three(root: Path) -> tuple[str, str, str, str, str | None]:
+def _rotation_of_three(root: Path) -> Case:
     calib = _table(root, "calibrated_sensor")
     calib[2]["rotation"] = calib[2]["rotation"][:3]
     _save(root, "calibrated_sensor", calib)
-    return "calibrated_sensor", calib[2]["token"], "rotation", "expected 4 numbers", None
+    return _tp(root, "calibrated_sensor"), calib[2]["token"], "rotation", "expected 4 numbers", None
 
 
-def _negative_box_size(root: Path) -> tuple[str, str, str, str, str | None]:
+def _string_intrinsic(root: Path) -> Case:
+    calib = _table(root, "calibrated_sensor")
+    cam = next(c for c in calib if c["camera_intrinsic"])
+    cam["camera_intrinsic"] = "identity"
+    _save(root, "calibrated_sensor", calib)
+    sd = next(r for r in _table(root, "sample_data") if r["calibrated_sensor_token"] == cam["token"])
+    return (_tp(root, "calibrated_sensor"), cam["token"], "camera_intrinsic", "3x3 matrix",
+            _scene_of_sample(root, sd["sample_token"]))
+
+
+def _negative_box_size(root: Path) -> Case:
     anns = _table(root, "sample_annotation")
     anns[7]["size"] = [0, -2, 1]
     _save(root, "sample_annotation", anns)
-    return "sample_annotation", anns[7]["token"], "size", "must be finite and >= 0", _scene_of_sample(
+    return _tp(root, "sample_annotation"), anns[7]["token"], "size", "must be finite and >= 0", _scene_of_sample(
         root, anns[7]["sample_token"])
 
 
-def _zero_ego_rotation(root: Path) -> tuple[str, str, str, str, str | None]:
+def _zero_ego_rotation(root: Path) -> Case:
     poses = _table(root, "ego_pose")
     poses[5]["rotation"] = [0, 0, 0, 0]
     _save(root, "ego_pose", poses)
     sd = next(r for r in _table(root, "sample_data") if r["ego_pose_token"] == poses[5]["token"])
-    return "ego_pose", poses[5]["token"], "rotation", "zero quaternion", _scene_of_sample(root, sd["sample_token"])
+    return _tp(root, "ego_pose"), poses[5]["token"], "rotation", "zero quaternion", _scene_of_sample(
+        root, sd["sample_token"])
 
 
-def _string_sample_data_time(root: Path) -> tuple[str, str, str, str, str | None]:
+def _string_sample_data_time(root: Path) -> Case:
     # A large table, typed by Arrow: its rejection must still name the record and the field.
     records = _table(root, "sample_data")
     records[9]["timestamp"] = "soon"
     _save(root, "sample_data", records)
-    return "sample_data", records[9]["token"], "timestamp", "expected an integer", None
+    return _tp(root, "sample_data"), records[9]["token"], "timestamp", "expected an integer", None
 
 
-BAD_TABLES = {"scene-without-first-sample-token": _scene_without_first_sample,
+def _can_bus_string_time(root: Path) -> Case:
+    path = next(iter(sorted((root / "can_bus").glob("*_pose.json"))))
+    msgs = json.loads(path.read_text())
+    msgs[3]["utime"] = str(msgs[3]["utime"])  # numpy would parse "1532..." as a number
+    path.write_text(json.dumps(msgs))
+    return path, "message 3", "utime", "expected an integer", path.name.removesuffix("_pose.json")
+
+
+def _map_node_string(root: Path) -> Case:
+    path = next(iter(sorted((root / "maps" / "expansion").glob("*.json"))))
+    doc = json.loads(path.read_text())
+    doc["node"][0]["x"] = "east"
+    path.write_text(json.dumps(doc))
+    return path, doc["node"][0]["token"], "node", "malformed record", None
+
+
+BAD_INPUTS = {"scene-without-first-sample-token": _scene_without_first_sample,
+              "scene-name-twice": _scene_name_twice,
               "sample-timestamp-string": _string_timestamp,
               "calibrated-rotation-of-3": _rotation_of_three,
+              "camera-intrinsic-string": _string_intrinsic,
               "box-size-negative": _negative_box_size,
               "ego-rotation-zero": _zero_ego_rotation,
-              "sample-data-timestamp-string": _string_sample_data_time}
+              "sample-data-timestamp-string": _string_sample_data_time,
+              "can-bus-time-string": _can_bus_string_time,
+              "map-node-string": _map_node_string}
 
 
-@pytest.mark.parametrize("case", list(BAD_TABLES))
-def test_bad_record_is_one_line_naming_file_record_field(broken: Path, tmp_path: Path, case: str) -> None:
+@pytest.mark.parametrize("case", list(BAD_INPUTS))
+def test_bad_record_is_one_line_naming_file_record_field(synth_nuscenes, tmp_path: Path, case: str) -> None:  # type: ignore[no-untyped-def]
     from cli_checks import assert_one_error_line
 
-    table, record, field, words, scene = BAD_TABLES[case](broken)
+    root = tmp_path / "data"
+    shutil.copytree(synth_nuscenes[0], root)
+    file, record, field, words, scene = BAD_INPUTS[case](root)
     out = tmp_path / "c"
-    r = _convert(broken, out, "--no-map", "--executor", "serial", *(["--scenes", scene] if scene else []))
-    line = assert_one_error_line(r, words, file=broken / "v1.0-mini" / f"{table}.json", record=record, field=field)
+    r = _convert(root, out, "--executor", "serial", *(["--scenes", scene] if scene else []))
+    line = assert_one_error_line(r, words, file=file, record=record, field=field)
     assert "non-finite" not in line  # a zero quaternion used to be reported as a NaN after normalising
     if scene is None:  # a bad file fails the run before anything is written
         assert not out.exists()
     else:  # a bad record of one scene fails that scene's clip: nothing of it on disk
         assert not list(out.rglob("*.arrow")) and not [p for p in out.rglob("*") if ".tmp" in p.name]
         assert ClipStore(out).clip_ids() == []
+
+
+def test_empty_selection_is_one_line(broken: Path, tmp_path: Path) -> None:
+    from cli_checks import assert_one_error_line
+
+    splits = broken / "v1.0-mini" / "splits.json"
+    splits.write_text(json.dumps({**json.loads(splits.read_text()), "nothing": []}))
+    r = _convert(broken, tmp_path / "c", "--split", "nothing")
+    assert_one_error_line(r, "no scene matches", file=broken / "v1.0-mini" / "scene.json", field="--split/--scenes")
+    assert not (tmp_path / "c").exists()
 
 
 def test_part_validation_error_names_the_clip_and_the_source(broken: Path, tmp_path: Path) -> None:

@@ -8,8 +8,9 @@ from typing import Annotated, Any
 
 import typer
 
-from hipad_data.cli.common import check_output_dir, err, handle_errors, out, writing
+from hipad_data.cli.common import check_input_dir, check_output_dir, err, handle_errors, out, writing
 from hipad_data.converters.driver import ConversionReport, run_conversion
+from hipad_data.errors import HipadInputError
 
 app = typer.Typer(no_args_is_help=True, help="Convert a dataset into a clip cache (resumable, parallel).")
 
@@ -61,8 +62,8 @@ def nuscenes(
     with err.status(f"reading {dataroot / version} ..."):
         units = plan_units(dataroot, version, split=split, scenes=names, map_margin_m=map_margin, with_map=with_map)
     if not units:
-        err.print("no scene matches the selection", markup=False)
-        raise typer.Exit(2)
+        raise HipadInputError("no scene matches the selection", file=str(dataroot / version / "scene.json"),
+                              field="--split/--scenes")
     run_and_report(convert_scene, units, out_dir, workers, overwrite, keep_going, executor)
 
 
@@ -83,10 +84,10 @@ def bench2drive(
     from hipad_data.converters.bench2drive.convert import convert_clip, list_units
 
     check_output_dir(out_dir, "--out")
+    check_input_dir(maps, "--maps")
     units = list_units(root, clips, maps, map_margin)
     if not units:
-        err.print("no clip folder (with anno/) matches", markup=False)
-        raise typer.Exit(2)
+        raise HipadInputError(f"no clip folder (with anno/) matches {clips!r}", file=str(root), field="--clips")
     run_and_report(convert_clip, units, out_dir, workers, overwrite, keep_going, executor)
 
 

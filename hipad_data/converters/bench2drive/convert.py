@@ -77,6 +77,9 @@ def list_units(root: str | Path, clips: str = "*", maps: str | Path | None = Non
             raise HipadInputError("folder name is not <Scenario>_Town<NN>_Route<id>_Weather<id>", file=str(d))
         town = f"Town{m['town']}"
         map_path = Path(maps) / f"{town}_HD_map.npz" if maps else None
+        if map_path is not None and not map_path.is_file():  # a wrong --maps must not silently drop every map
+            raise HipadInputError(f"no {map_path.name} for {d.name} (leave out --maps to convert without maps)",
+                                  file=str(map_path), field="--maps")
         h = hashlib.blake2b(digest_size=16)
         h.update(f"{__version__};{map_margin_m}".encode())
         for f in sorted((d / "anno").glob("*.json.gz")):

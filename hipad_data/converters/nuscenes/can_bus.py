@@ -7,6 +7,7 @@ has no CAN data (some nuScenes scenes have none): never zeros.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import orjson
@@ -38,6 +39,24 @@ def _load(path: Path) -> list[dict[str, object]]:
     return data
 
 
+def _column(msgs: list[Any], key: str, width: int, file: Path) -> NDArray[Any]:
+    """(n, width) values of ``key`` in every message (``width`` 0: one integer, the ``utime``), checked one by one
+    so that a wrong message is named (a string utime would otherwise be parsed as a number by numpy)."""
+    for i, m in enumerate(msgs):
+        v = m.get(key) if isinstance(m, dict) else None
+        if width == 0:
+            ok = isinstance(v, int) and not isinstance(v, bool)
+        elif width == 1:
+            ok = isinstance(v, int | float) and not isinstance(v, bool)
+        else:
+            ok = isinstance(v, list) and len(v) == width and all(
+                isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+        if not ok:
+            what = "an integer" if width == 0 else "a number" if width == 1 else f"{width} numbers"
+            raise HipadInputError(f"expected {what}, got {v!r}", file=str(file), record=f"message {i}", field=key)
+    return np.array([m[key] for m in msgs], dtype=np.int64 if width == 0 else np.float64).reshape(len(msgs), -1)
+
+
 def can_bus_columns(dataroot: Path, scene_name: str, t_us: NDArray[np.int64]) -> tuple[dict[str, NDArray[np.float64]],
                                                                                        str]:
     """Per-keyframe CAN columns and a status: ``present``, ``missing`` (folder without this scene) or ``absent``."""
@@ -51,23 +70,15 @@ def can_bus_columns(dataroot: Path, scene_name: str, t_us: NDArray[np.int64]) ->
     if not pose_path.is_file():
         return cols, "missing"
     msgs = _load(pose_path)
-    try:
-        utime = np.array([m["utime"] for m in msgs], dtype=np.int64)
-        vel = np.array([m["vel"] for m in msgs], dtype=np.float64).reshape(-1, 3)
-        acc = np.array([m["accel"] for m in msgs], dtype=np.float64).reshape(-1, 3)
-        rate = np.array([m["rotation_rate"] for m in msgs], dtype=np.float64).reshape(-1, 3)
-    except (KeyError, TypeError, ValueError) as e:
-        raise HipadInputError(f"malformed CAN message ({e})", file=str(pose_path)) from e
+    utime = _column(msgs, "utime", 0, pose_path)[:, 0].astype(np.int64)
+    vel, acc, rate = (_column(msgs, k, 3, pose_path).astype(np.float64) for k in ("vel", "accel", "rotation_rate"))
     cols["can_speed_mps"] = _interp(t_us, utime, vel[:, :1])[:, 0]
     cols["can_accel_mps2"] = _interp(t_us, utime, acc)
     cols["can_yaw_rate_radps"] = _interp(t_us, utime, rate[:, 2:3])[:, 0]
     steer_path = folder / f"{scene_name}_steeranglefeedback.json"
     if steer_path.is_file():
         steer = _load(steer_path)
-        try:
-            su = np.array([m["utime"] for m in steer], dtype=np.int64)
-            sv = np.array([m["value"] for m in steer], dtype=np.float64).reshape(-1, 1)
-        except (KeyError, TypeError, ValueError) as e:
-            raise HipadInputError(f"malformed CAN message ({e})", file=str(steer_path)) from e
+        su = _column(steer, "utime", 0, steer_path)[:, 0].astype(np.int64)
+        sv = _column(steer, "value", 1, steer_path).astype(np.float64)
         cols["can_steering_rad"] = _interp(t_us, su, sv)[:, 0]
     return cols, "present"

@@ -89,20 +89,37 @@ def prepare_map(path: Path, location: str) -> PreparedMap:
         doc = orjson.loads(path.read_bytes())
     except orjson.JSONDecodeError as e:
         raise HipadInputError(f"invalid JSON ({e})", file=str(path)) from e
+    if not isinstance(doc, dict):
+        raise HipadInputError("expected a JSON object of map layers", file=str(path))
     version = str(doc.get("version", "1.0"))
     if version < "1.3":
         raise HipadInputError(f"map expansion version {version} is too old (need >= 1.3)", file=str(path),
                               field="version")
+    at = {"layer": "", "record": ""}  # where the parse is, for the error message
+
+    def records(layer: str) -> list[Any]:
+        at["layer"], at["record"] = layer, ""
+        if layer not in doc:
+            raise HipadInputError("missing layer", file=str(path), field=layer)
+        rows = doc[layer]
+        if not isinstance(rows, list):
+            raise TypeError(f"expected a list of records, got {type(rows).__name__}")
+        return rows
+
+    def token(r: Any) -> Any:
+        at["record"] = str(r.get("token", "")) if isinstance(r, dict) else ""
+        return r
+
     try:
-        nodes = {n["token"]: (n["x"], n["y"]) for n in doc["node"]}
-        lines = {ln["token"]: ln["node_tokens"] for ln in doc["line"]}
-        polys = {p["token"]: p for p in doc["polygon"]}
+        nodes = {n["token"]: (float(n["x"]), float(n["y"])) for n in map(token, records("node"))}
+        lines = {ln["token"]: ln["node_tokens"] for ln in map(token, records("line"))}
+        polys = {p["token"]: p for p in map(token, records("polygon"))}
 
-        def line_xy(token: str) -> NDArray[np.float64]:
-            return np.array([nodes[n] for n in lines[token]], dtype=np.float64)
+        def line_xy(tok: str) -> NDArray[np.float64]:
+            return np.array([nodes[n] for n in lines[tok]], dtype=np.float64)
 
-        def polygon(token: str) -> Polygon:
-            p = polys[token]
+        def polygon(tok: str) -> Polygon:
+            p = polys[tok]
             holes = [[nodes[n] for n in h["node_tokens"]] for h in p.get("holes", [])]
             return Polygon([nodes[n] for n in p["exterior_node_tokens"]], holes)
 
@@ -110,30 +127,40 @@ def prepare_map(path: Path, location: str) -> PreparedMap:
         kinds: list[str] = []
         geoms: list[Any] = []
         for layer in ("lane_divider", "road_divider"):
-            for r in doc[layer]:
+            for r in map(token, records(layer)):
                 xy = line_xy(r["line_token"])
                 if len(xy) >= 2:
                     ids.append(r["token"])
                     kinds.append(layer)
                     geoms.append(LineString(xy))
-        for r in doc["ped_crossing"]:
+        for r in map(token, records("ped_crossing")):
             ids.append(r["token"])
             kinds.append("ped_crossing")
             geoms.append(polygon(r["polygon_token"]).buffer(0))
-        road = [polygon(r["polygon_token"]).buffer(0) for r in (*doc["road_segment"], *doc["lane"])]
+        road = [polygon(r["polygon_token"]).buffer(0)
+                for layer in ("road_segment", "lane") for r in map(token, records(layer))]
         union = shapely.unary_union(road) if road else shapely.GeometryCollection()
         for k, ring in enumerate(_boundary_lines(union)):
             ids.append(f"road_boundary-{k}")
             kinds.append("road_boundary")
             geoms.append(ring)
+        at["layer"], at["record"] = "arcline_path_3", ""
         for lane_token, arclines in doc.get("arcline_path_3", {}).items():
+            at["record"] = str(lane_token)
             xy = lane_centerline(arclines)
             if len(xy) >= 2:
                 ids.append(lane_token)
                 kinds.append("lane_centerline")
                 geoms.append(LineString(xy))
+    except HipadInputError:
+        raise
     except KeyError as e:
-        raise HipadInputError(f"dangling or missing token {e.args[0]!r}", file=str(path)) from e
+        raise HipadInputError(f"dangling or missing token {e.args[0]!r}", file=str(path), record=at["record"],
+                              field=at["layer"]) from e
+    except (TypeError, ValueError, AttributeError, IndexError) as e:
+        # A wrong type somewhere in a record ("x": "a", a layer that is not a list, a malformed arcline path).
+        raise HipadInputError(f"malformed record ({e})", file=str(path), record=at["record"],
+                              field=at["layer"]) from e
     garr = np.empty(len(geoms), dtype=object)
     garr[:] = geoms
     return PreparedMap(location, np.array(ids, dtype=str), np.array(kinds, dtype=str), garr, STRtree(garr))

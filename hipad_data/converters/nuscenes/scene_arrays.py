@@ -100,9 +100,13 @@ def assemble(u: SceneUnit) -> SceneArrays:
                                   field="calibrated_sensor_token")
         c = u.calibration[cs_tok[mine[0]]]
         cam_t[ci], cam_q[ci] = c["translation"], c["rotation"]
-        k = np.asarray(c.get("camera_intrinsic") or [], dtype=np.float64)
-        if k.shape != (3, 3):
-            raise HipadInputError("camera_intrinsic must be 3x3", file=f"{u.table_root}/calibrated_sensor.json",
+        try:
+            k = np.asarray(c.get("camera_intrinsic") or [], dtype=np.float64)
+        except (TypeError, ValueError):  # "k", [[1, "a"], ...], ragged rows
+            k = np.zeros(0)
+        if k.shape != (3, 3) or not np.isfinite(k).all():
+            raise HipadInputError(f"camera_intrinsic must be a 3x3 matrix of finite numbers, got "
+                                  f"{c.get('camera_intrinsic')!r}", file=f"{u.table_root}/calibrated_sensor.json",
                                   record=c["token"], field="camera_intrinsic")
         cam_k[ci] = k
         cam_size[ci] = (width[mine[0]], height[mine[0]])

@@ -71,7 +71,12 @@ class SceneUnit:
 
 def select_scenes(version: str, table_root: Path, scenes_table: list[dict[str, Any]], split: str | None,
                   names: list[str] | None) -> list[dict[str, Any]]:
-    by_name = {s["name"]: s for s in scenes_table}
+    by_name: dict[str, dict[str, Any]] = {}
+    for s in scenes_table:
+        if s["name"] in by_name:  # two scenes would write the same clip: one would be lost silently
+            raise HipadInputError(f"scene name {s['name']!r} is used twice", file=str(table_root / "scene.json"),
+                                  record=s["token"], field="name")
+        by_name[s["name"]] = s
     wanted = list(by_name)
     if split:
         allowed = set(split_scenes(version, table_root, split))
