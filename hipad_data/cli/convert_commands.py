@@ -8,9 +8,10 @@ from typing import Annotated, Any
 
 import typer
 
-from hipad_data.cli.common import err, handle_errors, out
+from hipad_data.cli.common import check_input_dir, check_output_dir, err, handle_errors, out, writing
 from hipad_data.converters.driver import ConversionReport, run_conversion
 from hipad_data.converters.executors import ExecutorKind, check_executor
+from hipad_data.errors import HipadInputError
 
 app = typer.Typer(no_args_is_help=True, help="Convert a dataset into a clip cache (resumable, parallel).")
 
@@ -25,8 +26,9 @@ ExecutorOpt = Annotated[ExecutorKind, typer.Option(
 
 def run_and_report(convert: Callable[[Any], Any], units: Sequence[Any], out_dir: Path, workers: int,
                    overwrite: bool, keep_going: bool, executor: ExecutorKind) -> ConversionReport:
-    report = run_conversion(convert, units, out_dir, workers=workers, overwrite=overwrite, keep_going=keep_going,
-                            executor=executor, console=err)
+    with writing(out_dir, "--out"):
+        report = run_conversion(convert, units, out_dir, workers=workers, overwrite=overwrite,
+                                keep_going=keep_going, executor=executor, console=err)
     out.print(f"{out_dir}: {len(report.converted)} converted, {len(report.skipped)} already complete, "
               f"{len(report.failed)} failed ({report.seconds:.1f} s)", markup=False)
     for f in report.failed:
@@ -58,12 +60,13 @@ def nuscenes(
     check_executor(executor)  # before reading the inputs or touching the cache
     from hipad_data.converters.nuscenes import convert_scene, plan_units
 
+    check_output_dir(out_dir, "--out")  # before reading the tables, which takes minutes on v1.0-trainval
     names = [s.strip() for s in scenes.split(",") if s.strip()] if scenes else None
     with err.status(f"reading {dataroot / version} ..."):
         units = plan_units(dataroot, version, split=split, scenes=names, map_margin_m=map_margin, with_map=with_map)
     if not units:
-        err.print("no scene matches the selection", markup=False)
-        raise typer.Exit(2)
+        raise HipadInputError("no scene matches the selection", file=str(dataroot / version / "scene.json"),
+                              field="--split/--scenes")
     run_and_report(convert_scene, units, out_dir, workers, overwrite, keep_going, executor)
 
 
@@ -84,10 +87,11 @@ def bench2drive(
     check_executor(executor)  # before reading the inputs or touching the cache
     from hipad_data.converters.bench2drive.convert import convert_clip, list_units
 
+    check_output_dir(out_dir, "--out")
+    check_input_dir(maps, "--maps")
     units = list_units(root, clips, maps, map_margin)
     if not units:
-        err.print("no clip folder (with anno/) matches", markup=False)
-        raise typer.Exit(2)
+        raise HipadInputError(f"no clip folder (with anno/) matches {clips!r}", file=str(root), field="--clips")
     run_and_report(convert_clip, units, out_dir, workers, overwrite, keep_going, executor)
 
 
@@ -110,6 +114,8 @@ def mcap(
 ) -> None:
     """MCAP / ROS logs -> one clip per log (topic mapping by profile; see the README for the TOML keys)."""
     check_executor(executor)  # before reading the inputs or touching the cache
+    check_output_dir(out_dir, "--out")
+    check_output_dir(extract_images, "--extract-images")
     images = str(extract_images.resolve()) if extract_images else ""
     if profile == "nuscenes2mcap":
         from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units

@@ -10,6 +10,7 @@ nothing on disk.
 
 from __future__ import annotations
 
+import errno
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -24,14 +25,18 @@ from hipad_data.cache.store import ClipStore, IndexRow
 from hipad_data.clip import Clip
 from hipad_data.converters.executors import Executor, ExecutorKind, check_executor, make_executor
 from hipad_data.converters.side_files import Converted, remove_created, write_side_files
-from hipad_data.errors import ConversionError, HipadInputError
+from hipad_data.errors import ClipValidationError, ConversionError, HipadInputError
 
 #: Commit the index at least this often (seconds) while a run is going, so that a crash loses little.
 INDEX_COMMIT_INTERVAL_S = 5.0
 
 
 class WorkUnit(Protocol):
-    """What a converter hands to the driver; it must be picklable and small."""
+    """What a converter hands to the driver; it must be picklable and small.
+
+    A unit may also name its input in a ``source`` (or ``path``) attribute: errors of the clip it produces
+    then name that file.
+    """
 
     @property
     def clip_id(self) -> str: ...
@@ -67,18 +72,44 @@ class _Task:
     store_root: str
 
 
+#: File-system errors of the cache (a full disk, a read-only folder): input-like failures, not bugs.
+_CACHE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EIO})
+
+
+def unit_source(unit: WorkUnit) -> str:
+    """The input a unit reads (its ``source`` or ``path`` attribute), '' if it names none."""
+    return str(getattr(unit, "source", "") or getattr(unit, "path", "") or "")
+
+
+def with_clip_context(e: ClipValidationError, unit: WorkUnit) -> ClipValidationError:
+    """A data-model violation found while building a clip names the part's field only (``Agents.size_m``):
+    add the clip id and the source file, so that the user knows which input to look at."""
+    record = unit.clip_id if not e.record or e.record == unit.clip_id else f"{unit.clip_id}/{e.record}"
+    return ClipValidationError(e.reason, file=e.file or unit_source(unit), record=record, field=e.field)
+
+
 def _convert_and_write(task: _Task) -> IndexRow:
     """Convert one unit; then write its side files (extracted images), then its clip file, each atomically.
 
     The side files are written only once the conversion succeeded, and removed again if the clip file cannot
     be written, so a failed unit leaves nothing on disk."""
-    result = task.convert(task.unit)
+    try:
+        result = task.convert(task.unit)
+    except ClipValidationError as e:
+        raise with_clip_context(e, task.unit) from e
     clip = result.clip if isinstance(result, Converted) else result
     if clip.clip_id != task.unit.clip_id:
         raise HipadInputError(f"converter produced clip id {clip.clip_id!r}", record=task.unit.clip_id)
     created = write_side_files(result.side_files) if isinstance(result, Converted) else []
+    store = ClipStore(task.store_root, create=True)
     try:
-        return ClipStore(task.store_root, create=True).write_clip(clip, task.unit.fingerprint)
+        return store.write_clip(clip, task.unit.fingerprint)
+    except OSError as e:
+        remove_created(created)
+        if e.errno not in _CACHE_ERRNOS:
+            raise
+        raise HipadInputError(f"cannot write the clip ({e.strerror})", file=str(store.clip_path(clip.clip_id)),
+                              record=clip.clip_id) from e
     except BaseException:
         remove_created(created)
         raise
