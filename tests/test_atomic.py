@@ -205,5 +205,5 @@ def test_gen_gt_cli_rename_failure_is_one_line(small_cache, tmp_path: Path,  # t
     r = runner.invoke(app, ["gen-gt", "--cache", str(small_cache.root), "--out", str(out)])
     assert r.exit_code == 2, r.output
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
-    assert lines == [f"error: {out}: cannot write the output (No space left on device)"], r.output
+    assert lines == [f"error: {out}: field --out: cannot write the output (No space left on device)"], r.output
     assert list(out.parent.iterdir()) == []  # the agents file renamed first was rolled back: nothing written
