@@ -11,7 +11,8 @@ Every step checks its assumption and returns None when one fails: a backslash an
 string behind an escaped quote), a brace inside a string (the box text then holds an odd number of quotes and
 Arrow rejects it), a box count that differs between the skeleton and Arrow, a box under the wrong token, a
 missing field, a wrong length, a non-finite number, an unknown class or attribute. The caller then reads the
-file record by record, which names the problem or returns the same numbers.
+file record by record, which names the problem or returns the same numbers. (A missing or null ``velocity`` is
+not a problem: it is no velocity, NaN, in both readers.)
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import pyarrow.compute as pc
 import pyarrow.json as pajson
 from numpy.typing import NDArray
 
-from hipad_data._arrow_numpy import as_numpy, buffer_values
+from hipad_data._arrow_numpy import as_numpy, buffer_values, valid_mask
 from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX
 
 BOX_SCHEMA = pa.schema([("sample_token", pa.string()), ("translation", pa.list_(pa.float64())),
@@ -169,6 +170,10 @@ def _vectors(table: pa.Table, name: str, width: int, nan_ok: bool) -> NDArray[np
     col = table.column(name).combine_chunks()
     if col.null_count or not (np.diff(buffer_values(col.offsets)) == width).all():
         return None
+    return _values(col, width, nan_ok)
+
+
+def _values(col: pa.ListArray, width: int, nan_ok: bool) -> NDArray[np.float64] | None:
     values = col.flatten()
     if values.null_count and not nan_ok:
         return None
@@ -176,6 +181,23 @@ def _vectors(table: pa.Table, name: str, width: int, nan_ok: bool) -> NDArray[np
     if nan_ok:
         return None if np.isinf(arr).any() else arr
     return arr if np.isfinite(arr).all() else None
+
+
+def _velocities(table: pa.Table) -> tuple[NDArray[np.float64], NDArray[np.bool_]] | None:
+    """(N, 2) velocities and which boxes have none: a null row (the key absent or ``null``, which Arrow does not
+    tell apart and the slow reader treats alike) is NaN, as :mod:`hipad_data.metrics.predictions` reads it."""
+    col = table.column("velocity").combine_chunks()
+    missing = ~valid_mask(col) if col.null_count else np.zeros(len(col), bool)
+    lengths = np.diff(buffer_values(col.offsets))
+    if not (lengths[~missing] == 2).all() or (lengths[missing] != 0).any():
+        return None
+    given = col.filter(pa.array(~missing)) if missing.any() else col
+    values = _values(given, 2, True)
+    if values is None:
+        return None
+    out = np.full((len(col), 2), np.nan)
+    out[~missing] = values
+    return out, missing
 
 
 def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, Any] | None:
@@ -217,16 +239,18 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     if said is None or not np.array_equal(said, box_sample):
         return None
     tr, sz = _vectors(table, "translation", 3, False), _vectors(table, "size", 3, False)
-    rot, vel = _vectors(table, "rotation", 4, False), _vectors(table, "velocity", 2, True)
+    rot, velocities = _vectors(table, "rotation", 4, False), _velocities(table)
     score = as_numpy(table.column("detection_score")).astype(np.float64, copy=False)
-    if tr is None or sz is None or rot is None or vel is None or not np.isfinite(score).all() or \
+    if tr is None or sz is None or rot is None or velocities is None or not np.isfinite(score).all() or \
             not (sz > 0).all() or not ((rot * rot).sum(axis=1) > 0).all():
         return None
+    vel, no_vel = velocities
     cls = _codes(table.column("detection_name"), CLASS_INDEX)
     # A null attribute is missing ('') or null (an error): the two look alike here, so the slow reader decides.
     attr = _codes(table.column("attribute_name"), {"": -1, **ATTRIBUTE_INDEX})
     if cls is None or attr is None:
         return None
     return {"tokens": tokens, "box_sample": box_sample, "translation": tr, "size_wlh": sz, "rotation": rot,
-            "velocity": vel, "cls": cls, "score": score, "attribute": attr, "plans": plans, "meta": meta,
+            "velocity": vel, "velocity_missing": no_vel, "cls": cls, "score": score, "attribute": attr,
+            "plans": plans, "meta": meta,
             "has_boxes": n > 0}

@@ -6,7 +6,11 @@ Format (JSON Schema: ``hipad_data/schemas/predictions.schema.json``)::
 
 A box has the nuScenes submission fields: translation (3, global), size (w, l, h), rotation (w, x, y, z,
 global), velocity (2, global vx, vy; NaN allowed as the devkit allows it), detection_name (one of the 10
-classes), detection_score, attribute_name ('' or a nuScenes attribute). A plain nuScenes detection submission
+classes), detection_score, attribute_name ('' or a nuScenes attribute). A box without ``velocity`` (the key
+absent, or ``null``) has *no velocity*: NaN, the devkit's value for a GT box without neighbours, which leaves
+the box out of AVE. It is never read as [0, 0] (that scores a made-up standstill: mAVE 0.50 -> 1.03 on held-out
+data); ``Predictions.velocity_missing`` marks these boxes and the report counts them. (The devkit itself
+rejects such a file with a KeyError.) A plain nuScenes detection submission
 (``results[token]`` is a list of boxes) is accepted as is. Every problem names the token and the field.
 
 Files with boxes go through the fast columnar reader (:mod:`hipad_data.metrics.prediction_scan`); it declines
@@ -44,6 +48,7 @@ class Predictions:
     size_wlh: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
     rotation: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4)))
     velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+    velocity_missing: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, bool))  # no velocity given
     cls: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     score: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     attribute: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
@@ -106,6 +111,7 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
     """Record by record, so that the first problem is named precisely."""
     preds = Predictions(tokens=list(doc["results"]), meta=dict(doc.get("meta") or {}))
     tr, sz, rot, vel, cls, score, attr, btok = [], [], [], [], [], [], [], []
+    no_vel: list[bool] = []
     for token, entry in doc["results"].items():
         if isinstance(entry, list):
             boxes, plan = entry, None
@@ -140,7 +146,9 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
             if sum(v * v for v in q) == 0:
                 raise _err(p, token, f"{f}.rotation", "zero quaternion")
             rot.append(q)
-            vel.append(_vector(p, token, f"{f}.velocity", b.get("velocity", [0.0, 0.0]), 2, allow_nan=True))
+            v = b.get("velocity")  # absent or null: no velocity (NaN), never [0, 0]
+            no_vel.append(v is None)
+            vel.append([math.nan, math.nan] if v is None else _vector(p, token, f"{f}.velocity", v, 2, allow_nan=True))
             name = b["detection_name"]
             if name not in CLASS_INDEX:
                 raise _err(p, token, f"{f}.detection_name", f"unknown class {name!r} (expected one of "
@@ -171,6 +179,7 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
         preds.rotation, preds.velocity = np.asarray(rot), np.asarray(vel)
         preds.cls, preds.score = np.asarray(cls, np.int64), np.asarray(score)
         preds.attribute = np.asarray(attr, np.int64)
+        preds.velocity_missing = np.asarray(no_vel, bool)
     return preds
 
 
