@@ -5,13 +5,23 @@ from __future__ import annotations
 import json
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from hipad_data.metrics.detection.config import DetectionConfig
-from hipad_data.metrics.detection.evaluate import DetBoxes, accumulate, calc_ap, cummean, evaluate_detection
+from hipad_data.geometry import quat_from_yaw, quat_to_matrix
+from hipad_data.metrics.detection.boxes import EvalScene, filter_mask, point_counts
+from hipad_data.metrics.detection.config import CLASS_INDEX, DetectionConfig
+from hipad_data.metrics.detection.evaluate import (
+    DetBoxes,
+    accumulate,
+    calc_ap,
+    cummean,
+    evaluate_detection,
+    match_class,
+)
 from hipad_data.metrics.prediction_scan import scan_boxes
 
 GOLDEN = Path(__file__).parent / "golden" / "detection_devkit.json"
@@ -49,11 +59,32 @@ def test_greedy_matching_order_and_ties() -> None:
 
 
 def test_matching_stays_within_samples() -> None:
+    """Two GT boxes at (0, 0), one in sample 0 and one in sample 1; two predictions, both in sample 0, equal
+    scores. The later one (0.2 m off) is visited first and takes sample 0's GT; the other cannot take sample 1's
+    GT: TP, FP. Precision [1, 0.5] at recall [0.5, 0.5]; np.interp on the 101 recall bins gives 1 below 0.5,
+    fp[-1] = 0.5 at exactly 0.5 (x == xp[-1]) and 0 above (right=0). calc_ap over bins 11 .. 100 (0.11 .. 1.00):
+    39 bins at 1 - 0.1 = 0.9, one at 0.5 - 0.1 = 0.4, 50 at 0: (39 * 0.9 + 0.4) / 90 / 0.9 = 35.5 / 81.
+    (Were the matching across samples, both would be TPs and AP 1.)"""
     gt = boxes([[0, 0], [0, 0]], sample=[0, 1])
     pred = boxes([[0, 0], [0.2, 0]], sample=[0, 0])
     md = accumulate(gt, pred, 2, 0, "car", 2.0)
-    assert md.precision[1] == pytest.approx(1.0) and md.recall[-1] == 1.0
-    assert calc_ap(md, 0.1, 0.1) < 0.6  # the second prediction cannot take sample 1's GT
+    np.testing.assert_array_equal(md.precision[48:53], [1.0, 1.0, 0.5, 0.0, 0.0])
+    assert calc_ap(md, 0.1, 0.1) == pytest.approx(35.5 / 81, abs=1e-15)
+    assert md.errors["trans_err"][0] == pytest.approx(0.2, abs=1e-15)  # the first match is the 0.2 m one
+
+
+@pytest.mark.parametrize(("offset_m", "tp"), [(0.5, {0.5: False, 1.0: True}), (0.25, {0.5: True, 1.0: True}),
+                                              (1.0, {0.5: False, 1.0: False})])
+def test_match_threshold_is_strict(offset_m: float, tp: dict[float, bool]) -> None:
+    """The devkit matches when ``min_dist < dist_th`` (algo.py ``is_match = min_dist < dist_th``): a prediction
+    exactly 0.5 m from its GT (sqrt(0.25) is exactly 0.5) is a false positive at 0.5 m and a TP at 1 m. One GT,
+    one prediction: a TP gives AP 1 (precision 1 on every recall bin), a miss AP 0."""
+    gt = boxes([[3.0, 4.0]])
+    pred = boxes([[3.0 + offset_m, 4.0]])
+    for th, want in tp.items():
+        _, matched = match_class(gt, pred, 1, th)
+        assert (matched[0] >= 0) == want, th
+        assert calc_ap(accumulate(gt, pred, 1, 0, "car", th), 0.1, 0.1) == pytest.approx(float(want), abs=1e-15)
 
 
 def test_cummean_nan_rules() -> None:
@@ -89,8 +120,79 @@ def test_devkit_golden_numbers(golden_run) -> None:  # type: ignore[no-untyped-d
         want = golden["sets"][p.stem]
         bad = ref.compare(want, ref.ours_flat(ref.ours(cache, p)))
         assert bad == [], (p.stem, bad[:5])
-    # The devkit quirk: copying every GT box, zero-point ones included, scores below 1.
-    assert golden["sets"]["perfect"]["mAP"] < 0.95
+
+
+def _scene(ego_xy: list[list[float]], racks: Sequence[tuple[int, list[float], list[float], float]] = ()) -> EvalScene:
+    """An EvalScene: per sample the ego xy; racks as (sample, centre, (w, l, h), yaw)."""
+    return EvalScene([f"s{i}" for i in range(len(ego_xy))], np.asarray(ego_xy, float),
+                     np.array([r[0] for r in racks], np.int64), np.array([r[1] for r in racks], float).reshape(-1, 3),
+                     np.array([r[2] for r in racks], float).reshape(-1, 3),
+                     quat_to_matrix(quat_from_yaw(np.array([r[3] for r in racks], float))).reshape(-1, 3, 3))
+
+
+def _classed(xy: list[list[float]], names: list[str], num_pts: list[int] | None = None) -> DetBoxes:
+    b = boxes(xy)
+    return DetBoxes(b.sample, np.array([CLASS_INDEX[n] for n in names], np.int64), b.translation, b.size_wlh, b.yaw,
+                    b.velocity, b.attribute, b.score,
+                    np.asarray(num_pts if num_pts is not None else [1] * len(xy), np.int64))
+
+
+def test_range_filter_is_strict_and_by_name() -> None:
+    """The devkit keeps ``box.ego_dist < max_dist[name]`` (loaders.py filter_eval_boxes). Ego at (100, 200):
+    offsets (30, 40) and (24, 32) are exactly 50 m and 40 m away (3-4-5 triangles, exact in floating point).
+    The config lists its classes in reverse order and gives pedestrians 45 m: ranges are looked up by name, so a
+    pedestrian 44.9 m away is kept and a car at exactly 50 m is dropped whatever the key order."""
+    ranges = {**DetectionConfig().class_range, "pedestrian": 45.0}
+    cfg = DetectionConfig(class_range=dict(reversed(list(ranges.items()))))
+    xy = [[130, 240], [130, 239.99], [124, 232], [100 + 44.9, 200], [100 + 45, 200], [127, 236], [118, 224]]
+    names = ["car", "car", "pedestrian", "pedestrian", "pedestrian", "barrier", "barrier"]
+    # distances: 50, 49.99.., 40, 44.9, 45, 45, 30
+    keep = filter_mask(_classed(xy, names), _scene([[100, 200]]), cfg)
+    assert keep.tolist() == [False, True, True, True, False, False, False]
+
+
+def test_bike_rack_filter() -> None:
+    """Bicycles and motorcycles whose centre lies in a bike rack of their sample are dropped (devkit
+    ``points_in_box``, bounds inclusive); other classes and other samples are not. Rack in sample 0 at (10, 0, 0.5),
+    w 2, l 4, h 1, turned 90 degrees: it spans x 9 .. 11, y -2 .. 2, z 0 .. 1."""
+    scene = _scene([[0, 0], [0, 0]], [(0, [10.0, 0.0, 0.5], [2.0, 4.0, 1.0], np.pi / 2)])
+    xy = [[10.0, 1.5], [10.5, -1.9], [11.0, 2.0], [11.5, 0.0], [10.0, 0.0], [10.0, 1.5]]
+    b = _classed(xy, ["bicycle", "motorcycle", "bicycle", "bicycle", "car", "bicycle"])
+    b = DetBoxes(np.array([0, 0, 0, 0, 0, 1]), b.cls, b.translation + np.array([0, 0, 0.5]), b.size_wlh, b.yaw,
+                 b.velocity, b.attribute, b.score, b.num_pts)
+    # inside, inside, on the corner (inclusive), outside in x, a car inside, the same point in sample 1; the first
+    # five give the same answers through nuscenes-devkit 1.2.0 points_in_box (Box([10, 0, 0.5], [2, 4, 1],
+    # Quaternion(axis=[0, 0, 1], angle=pi / 2))): True, True, True, False, True.
+    assert filter_mask(b, scene, DetectionConfig()).tolist() == [False, False, False, True, True, True]
+
+
+def test_point_counts_unknown_is_kept() -> None:
+    """GT ``num_pts`` from lidar and radar counts, -1 meaning unknown (boxes.point_counts): both unknown ->
+    unknown (-1, kept: the devkit drops only ``num_pts == 0``); one known -> the known one (Bench2Drive: CARLA's
+    lidar count, no radar), so a known 0 beside an unknown is dropped; both known -> the sum (nuScenes)."""
+    lidar = np.array([5, 0, -1, -1, 0, -1, 0])
+    radar = np.array([2, 0, -1, 3, -1, 0, 4])
+    counts = point_counts(lidar, radar)
+    assert counts.tolist() == [7, 0, -1, 3, 0, 0, 4]
+    keep = filter_mask(_classed([[1.0, 0.0]] * 7, ["car"] * 7, counts.tolist()), _scene([[0, 0]]), DetectionConfig())
+    assert keep.tolist() == [True, False, True, True, False, False, True]
+
+
+def test_zero_point_gt_makes_a_perfect_copy_score_below_one() -> None:
+    """The devkit quirk behind the golden 'perfect' set (mAP below 1): GT boxes known to hold no point are dropped,
+    but a prediction is never dropped for points, so copying such a GT box gives a false positive. GT: a car with
+    points at (0, 0) and one with none at (10, 0); the copies in file order (0, 0) then (10, 0), equal scores: the
+    later copy is visited first (FP), then the other (TP). tp [0, 1], fp [1, 1]: precision [0, 0.5] at recall
+    [0, 1]; on the recall bins r, precision 0.5 r. calc_ap over r = 0.11 .. 1.00 of max(0.5 r - 0.1, 0): zero up
+    to r = 0.20, then 0.5 * (0.21 + ... + 1.00) - 0.1 * 80 = 0.5 * 48.4 - 8 = 16.2; 16.2 / 90 / 0.9 = 0.2."""
+    gt = _classed([[0.0, 0.0], [10.0, 0.0]], ["car", "car"], [12, 0])
+    scene = _scene([[0, 0]])
+    gt_f = gt.take(filter_mask(gt, scene, DetectionConfig()))
+    pred = _classed([[0.0, 0.0], [10.0, 0.0]], ["car", "car"], [-1, -1])
+    pred = pred.take(filter_mask(pred, scene, DetectionConfig()))
+    assert len(gt_f) == 1 and len(pred) == 2
+    md = accumulate(gt_f, pred, 1, CLASS_INDEX["car"], "car", 2.0)
+    assert calc_ap(md, 0.1, 0.1) == pytest.approx(0.2, abs=1e-15)
 
 
 def test_detection_tables_hand_computed() -> None:

@@ -16,12 +16,10 @@ from hipad_data.clip import Clip
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import invert_rigid, matrix_from_pose
 from hipad_data.gt import GTConfig, GTInput, batch_ground_truth, load_config
-from hipad_data.metrics.detection.boxes import filter_boxes, filter_mask, gt_from_clips, yaw_of
 from hipad_data.metrics.detection.config import DetectionConfig
-from hipad_data.metrics.detection.evaluate import DetBoxes, Matches, evaluate_detection
-from hipad_data.metrics.detection.tables import detection_tables
+from hipad_data.metrics.detection.report import detection_report
 from hipad_data.metrics.planning import VEHICLE_CLASSES, PlanningInputs, Protocol, StepBoxes, planning_metrics
-from hipad_data.metrics.predictions import Predictions, check_tokens, load_predictions
+from hipad_data.metrics.predictions import check_tokens, load_predictions
 
 F64 = NDArray[np.float64]
 STEPS = 6
@@ -39,14 +37,6 @@ class OpenLoopOptions:
     boundary: bool = True
     source: str | None = None  # score only the clips of this source (e.g. nuscenes); None: every clip
     tables: bool = False  # also build the per-box / per-sample detection tables (--csv)
-
-
-def _pred_boxes(preds: Predictions, index: dict[str, int]) -> DetBoxes:
-    n = len(preds.box_sample)
-    to_cache = np.array([index[t] for t in preds.tokens], np.int64)
-    sample = to_cache[preds.box_sample] if n else np.zeros(0, np.int64)
-    return DetBoxes(sample, preds.cls, preds.translation, preds.size_wlh, yaw_of(preds.rotation), preds.velocity,
-                    preds.attribute, preds.score, np.full(n, -1, np.int64))
 
 
 def _forward_left(xy: F64, frame: str) -> F64:
@@ -194,17 +184,8 @@ def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopO
                                          "detection": opts.detection.to_dict()}}
     tables: dict[str, Any] = {}
     if "detection" in opts.metrics:
-        gt, scene = gt_from_clips(clips, opts.detection)
-        gt_f = filter_boxes(gt, scene, opts.detection)
-        pred_all = _pred_boxes(preds, index)
-        kept = filter_mask(pred_all, scene, opts.detection)
-        matches: Matches | None = {} if opts.tables else None
-        report["detection"] = evaluate_detection(gt_f, pred_all.take(kept), len(tokens), opts.detection,
-                                                 matches).to_report()
-        if matches is not None:
-            b = preds.box_sample
-            in_sample = np.arange(len(b)) - np.searchsorted(b, b)  # boxes are grouped by sample, in file order
-            tables.update(detection_tables(gt_f, pred_all, kept, matches, opts.detection, tokens, in_sample))
+        report["detection"], det_tables = detection_report(clips, preds, tokens, opts.detection, opts.tables)
+        tables.update(det_tables)
     if "planning" in opts.metrics:
         rows = np.array([index[t] for t in tokens if t in preds.plans and opts.plan_key in preds.plans[t]],
                         np.int64)

@@ -1,4 +1,8 @@
-"""Detection boxes from a cache (GT) and from predictions, and the devkit's filters (range, points, bike racks)."""
+"""Detection boxes from a cache (GT) and from predictions, and the devkit's filters (range, points, bike racks).
+
+Classes are indexed by name through ``CLASS_INDEX`` (never by the position of a key in the config), and class
+ranges are looked up by name.
+"""
 
 from __future__ import annotations
 
@@ -8,13 +12,33 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.clip import Clip
 from hipad_data.geometry import quat_normalize, quat_to_matrix, yaw_from_quat
-from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, DetectionConfig
+from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX, DetectionConfig
 from hipad_data.metrics.detection.evaluate import DetBoxes
 
 F64 = NDArray[np.float64]
 BIKE_RACK = "static_object.bicycle_rack"
+UNKNOWN_POINTS = -1  # DetBoxes.num_pts of a box whose point count is unknown (and of every prediction)
+CYCLES = (CLASS_INDEX["bicycle"], CLASS_INDEX["motorcycle"])
+
+
+def point_counts(num_lidar_pts: NDArray[np.integer], num_radar_pts: NDArray[np.integer]) -> NDArray[np.int64]:
+    """The devkit's ``num_pts`` (lidar + radar points) of GT boxes whose counts may be unknown (negative; the
+    clip model writes -1): ``UNKNOWN_POINTS`` when both counts are unknown, else the sum of the known ones.
+
+    Why: the devkit drops a GT box only when it *has* zero points (``num_pts == 0``); a count that a source does
+    not carry (MCAP and ROS logs carry none, Bench2Drive none for lights and signs) is no evidence of that, and
+    reading it as 0 drops every GT box of such a clip (mAP 0). When one count is known, the source measured that
+    sensor and not the other: Bench2Drive gives CARLA's lidar count and has no radar, so its lidar count alone
+    decides, as lidar + radar decides on nuScenes (a Bench2Drive box with 0 lidar points is dropped, as a nuScenes
+    box with no lidar and no radar point is). Reading a known 0 plus an unknown as unknown instead would keep
+    every unseen Bench2Drive box."""
+    lidar = np.asarray(num_lidar_pts, np.int64)
+    radar = np.asarray(num_radar_pts, np.int64)
+    total = np.maximum(lidar, 0) + np.maximum(radar, 0)
+    return np.where((lidar >= 0) | (radar >= 0), total, UNKNOWN_POINTS)
 
 
 @dataclass(frozen=True)
@@ -31,7 +55,7 @@ class EvalScene:
 
 def gt_from_clips(clips: Sequence[Clip], cfg: DetectionConfig) -> tuple[DetBoxes, EvalScene]:
     """GT boxes of every keyframe of the clips, in clip then sample then annotation order."""
-    names = {n: i for i, n in enumerate(cfg.class_names)}
+    names = CLASS_INDEX  # predictions use the same index: by name, never by the config's key order
     attrs = ATTRIBUTE_INDEX
     parts: list[DetBoxes] = []
     tokens: list[str] = []
@@ -44,8 +68,7 @@ def gt_from_clips(clips: Sequence[Clip], cfg: DetectionConfig) -> tuple[DetBoxes
         attr = np.array([attrs.get(s, -1) if s else -1 for s in a.attribute[keep]], np.int64)
         parts.append(DetBoxes(a.frame_index[keep].astype(np.int64) + offset, cls, a.center_m[keep],
                               a.size_m[keep][:, [1, 0, 2]], a.yaw_rad[keep], a.velocity_mps[keep], attr,
-                              np.zeros(int(keep.sum())), (np.maximum(a.num_lidar_pts[keep], 0)
-                                                          + np.maximum(a.num_radar_pts[keep], 0)).astype(np.int64)))
+                              np.zeros(int(keep.sum())), point_counts(a.num_lidar_pts[keep], a.num_radar_pts[keep])))
         rack = a.source_category == BIKE_RACK
         racks.append((a.frame_index[rack].astype(np.int64) + offset, a.center_m[rack], a.size_m[rack][:, [1, 0, 2]],
                       quat_to_matrix(a.rotation_wxyz[rack]) if rack.any() else np.zeros((0, 3, 3))))
@@ -108,11 +131,12 @@ def filter_boxes(boxes: DetBoxes, scene: EvalScene, cfg: DetectionConfig) -> Det
 
 def filter_mask(boxes: DetBoxes, scene: EvalScene, cfg: DetectionConfig) -> NDArray[np.bool_]:
     """True for the boxes the devkit's ``filter_eval_boxes`` keeps: within the class range of the LIDAR_TOP ego
-    pose (xy), with points (predictions carry -1), no bicycle or motorcycle inside a bike rack."""
+    pose (xy, strict ``<``), not known to have zero points (predictions and boxes of unknown count carry -1, which
+    the devkit's ``num_pts == 0`` test keeps), no bicycle or motorcycle inside a bike rack."""
     d = boxes.translation[:, :2] - scene.ego_xy[boxes.sample]
     ego_dist = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
-    limit = np.array([cfg.class_range[n] for n in cfg.class_names], np.float64)[boxes.cls]
+    limit = np.array([cfg.class_range[n] for n in DETECTION_CLASSES], np.float64)[boxes.cls]  # by name
     keep = (ego_dist < limit) & (boxes.num_pts != 0)
-    cycles = np.isin(boxes.cls, [cfg.class_names.index(c) for c in ("bicycle", "motorcycle")])
+    cycles = np.isin(boxes.cls, CYCLES)
     keep &= ~(cycles & _in_racks(boxes, scene))
     return np.asarray(keep, bool)

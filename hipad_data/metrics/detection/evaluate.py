@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from hipad_data.metrics.detection.config import TP_METRICS, UNDEFINED_TP, DetectionConfig
+from hipad_data.metrics.detection.config import CLASS_INDEX, TP_METRICS, UNDEFINED_TP, DetectionConfig
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -24,10 +24,11 @@ NELEM = 101
 
 @dataclass(frozen=True)
 class DetBoxes:
-    """N boxes in the global frame. sample: (N,) index of the box's sample; cls: (N,) index into the config's
-    class names; translation: (N, 3); size_wlh: (N, 3) nuScenes (w, l, h); yaw: (N,) radians (devkit
+    """N boxes in the global frame. sample: (N,) index of the box's sample; cls: (N,) the class's
+    ``CLASS_INDEX``; translation: (N, 3); size_wlh: (N, 3) nuScenes (w, l, h); yaw: (N,) radians (devkit
     ``quaternion_yaw``); velocity: (N, 2), NaN allowed; attribute: (N,) index into ATTRIBUTE_NAMES, -1 for '';
-    score: (N,) (GT: 0); num_pts: (N,) lidar + radar points (predictions: -1). Order = the devkit's order."""
+    score: (N,) (GT: 0); num_pts: (N,) lidar + radar points (-1: unknown, and every prediction). Order = the
+    devkit's order."""
 
     sample: I64
     cls: I64
@@ -225,7 +226,8 @@ def evaluate_detection(gt: DetBoxes, pred: DetBoxes, n_samples: int, cfg: Detect
     class's and threshold's matching, for the per-box tables."""
     label_aps: dict[str, dict[float, float]] = {}
     label_tp: dict[str, dict[str, float]] = {}
-    for ci, name in enumerate(cfg.class_names):
+    for name in cfg.class_names:
+        ci = CLASS_INDEX[name]
         label_aps[name] = {}
         tp_md = None
         g_c, p_c = gt.take(gt.cls == ci), pred.take(pred.cls == ci)

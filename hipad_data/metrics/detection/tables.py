@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.metrics.detection.config import TP_METRICS, DetectionConfig
 from hipad_data.metrics.detection.evaluate import DetBoxes, Matches, match_errors
 
@@ -42,14 +43,14 @@ def detection_tables(gt: DetBoxes, pred: DetBoxes, kept: NDArray[np.bool_], matc
         tp[th][rows] = hit
         if th == cfg.dist_th_tp and hit.any():
             g_c, p_c = gt.take(gt.cls == ci), pred_f.take(sel)
-            for m, v in match_errors(g_c, p_c, matched[hit], order[hit], cfg.class_names[ci]).items():
+            for m, v in match_errors(g_c, p_c, matched[hit], order[hit], DETECTION_CLASSES[ci]).items():
                 errors[m][rows[hit]] = v
-    names = np.asarray(cfg.class_names, dtype=object)
+    names = np.asarray(DETECTION_CLASSES, dtype=object)  # box.cls is the CLASS_INDEX
     token_arr = np.asarray(tokens, dtype=object)
     boxes: dict[str, Any] = {"token": token_arr[pred.sample], "box": box_in_sample, "class": names[pred.cls],
                              "score": pred.score, "kept": kept, **{_th(th): tp[th] for th in cfg.dist_ths},
                              **errors}
-    n_cls = len(cfg.class_names)
+    n_cls = len(DETECTION_CLASSES)
     size = len(tokens) * n_cls
     key_p = pred_f.sample * n_cls + pred_f.cls
     counts = {"gt": np.bincount(gt.sample * n_cls + gt.cls, minlength=size),
