@@ -24,7 +24,8 @@ from hipad_data.metrics.predictions import Predictions, _validate_slowly, load_p
 
 CLASSES = ["car", "pedestrian", "barrier", "bicycle"]
 ATTRS = ["", "vehicle.moving", "pedestrian.standing", "cycle.without_rider"]
-FIELDS = ("box_sample", "translation", "size_wlh", "rotation", "velocity", "cls", "score", "attribute")
+FIELDS = ("box_sample", "translation", "size_wlh", "rotation", "velocity", "velocity_missing", "cls", "score",
+          "attribute")
 
 
 def _box(rng: np.random.Generator, token: str) -> dict[str, Any]:
@@ -40,6 +41,9 @@ def _results(seed: int, n_tokens: int, wrapped: bool, max_boxes: int = 6) -> dic
     for i in range(n_tokens):
         token = f"{seed:08x}{i:024x}"
         boxes = [_box(rng, token) for _ in range(int(rng.integers(0, max_boxes)))]
+        for b in boxes:
+            if rng.random() < 0.1:  # a box without velocity: NaN in both readers
+                del b["velocity"]
         out[token] = {"boxes": boxes, "plan": {"temporal_2hz": rng.normal(0, 5, (6, 2)).tolist()}} if wrapped \
             else boxes
     return out
@@ -108,6 +112,7 @@ ODD = {  # files the fast reader must read the same as the slow one, or decline
     "NaN velocity": lambda d: _first(d).update(velocity=[math.nan, 1.0]),
     "null velocity": lambda d: _first(d).update(velocity=[None, None]),
     "missing velocity": lambda d: _first(d).pop("velocity"),
+    "velocity null": lambda d: _first(d).update(velocity=None),
     "missing sample_token": lambda d: _first(d).pop("sample_token"),
     "empty result lists": lambda d: d["results"].update({"e" * 32: [], "f" * 32: []}),
     "unicode token": lambda d: d["results"].update({"tökén": []}),
@@ -150,6 +155,39 @@ def test_bad_files_are_declined_and_named(tmp_path: Path, name: str) -> None:
     with pytest.raises(HipadInputError) as err:
         load_predictions(path)
     assert err.value.field == field
+
+
+def _no_velocity_doc() -> dict[str, Any]:
+    rng = np.random.default_rng(4)
+    token = "a" * 32
+    boxes = [_box(rng, token) for _ in range(4)]
+    boxes[0]["velocity"] = [1.5, -2.0]
+    del boxes[1]["velocity"]
+    boxes[2]["velocity"] = None
+    boxes[3]["velocity"] = [math.nan, 0.5]  # NaN given: the devkit's own spelling; not counted as missing
+    return {"meta": {}, "results": {token: boxes}}
+
+
+@pytest.mark.parametrize("reader", ["fast", "slow", "load", "load-declined"])
+def test_missing_velocity_is_nan(tmp_path: Path, reader: str) -> None:
+    """A box without velocity (key absent, or null) reads as NaN, never [0, 0], and is marked; an explicit NaN is
+    read as given and not marked. Through the fast reader, the record-by-record one, and load_predictions on a
+    file each of them takes (a backslash in the meta makes the fast reader decline)."""
+    doc = _no_velocity_doc()
+    if reader == "load-declined":
+        doc["meta"]["note"] = "a \\ b"
+    path = _write(tmp_path / "p.json", doc, "default")
+    if reader == "fast":
+        got: Any = scan_boxes(path, 500)
+        assert got is not None
+        vel, missing = got["velocity"], got["velocity_missing"]
+    else:
+        if reader == "load-declined":
+            assert scan_boxes(path, 500) is None
+        p = _reference(path) if reader == "slow" else load_predictions(path)
+        vel, missing = p.velocity, p.velocity_missing
+    np.testing.assert_array_equal(vel, [[1.5, -2.0], [math.nan, math.nan], [math.nan, math.nan], [math.nan, 0.5]])
+    assert missing.tolist() == [False, True, True, False]
 
 
 def test_too_many_boxes_declined(tmp_path: Path) -> None:
