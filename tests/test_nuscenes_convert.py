@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from hipad_data.cache import ClipStore
 from hipad_data.categories import DETECTION_CLASSES, IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIES
 from hipad_data.converters.nuscenes import box_velocity
 from hipad_data.converters.nuscenes.convert import centred_difference
-from hipad_data.geometry import matrix_from_pose, quat_from_yaw, yaw_from_quat
+from hipad_data.geometry import matrix_from_pose, yaw_from_quat
 from hipad_data.testing.nuscenes.constants import CAMERA_MOUNTS, CATEGORIES
 from hipad_data.testing.nuscenes.generator import LIDAR_ROTATION, camera_intrinsic
 
@@ -192,6 +193,35 @@ def test_provenance(nuscenes_cache: ClipStore, synth_nuscenes) -> None:  # type:
     assert p.split == "mini_val" and "scene_token" in p.attributes
 
 
-def test_unit_quaternions_match_devkit_yaw() -> None:
-    q = quat_from_yaw(np.array([0.3]))
-    assert yaw_from_quat(q)[0] == pytest.approx(0.3)
+def test_box_yaw_equals_devkit_quaternion_yaw(tmp_path: Path) -> None:
+    """Box yaw against golden values of nuscenes-devkit 1.2.0's own ``quaternion_yaw`` (pyquaternion 0.9.9), on
+    unit and non-unit quaternions, with pitch and roll (tests/golden/make_quaternion_yaw.py, run in the devkit's
+    venv, wrote tests/golden/quaternion_yaw_devkit.json). Checked through the converter (the golden quaternions
+    written into a synthetic scene's sample_annotation.json: the clip's ``yaw_rad``) and through the detection
+    metric's ``yaw_of`` (prediction boxes). Angles compare modulo 2 pi: yaw pi and -pi are the same heading."""
+    from hipad_data.converters.driver import run_conversion
+    from hipad_data.converters.nuscenes import convert_scene, plan_units
+    from hipad_data.metrics.detection.boxes import yaw_of
+    from hipad_data.testing.nuscenes.generator import SynthConfig, generate
+
+    golden = json.loads((Path(__file__).parent / "golden" / "quaternion_yaw_devkit.json").read_text())
+    assert golden["versions"]["nuscenes-devkit"] == "1.2.0"
+    q = np.array([c["wxyz"] for c in golden["cases"]])
+    want = np.array([c["yaw_rad"] for c in golden["cases"]])
+
+    def same_heading(got: np.ndarray) -> None:
+        np.testing.assert_allclose((got - want + np.pi) % (2 * np.pi) - np.pi, 0.0, atol=1e-12)
+
+    same_heading(yaw_of(q))
+    generate(tmp_path / "data", SynthConfig(n_scenes=1, samples_per_scene=4, seed=5, tracks_per_scene=len(q)))
+    ann_path = tmp_path / "data" / "v1.0-mini" / "sample_annotation.json"
+    anns = json.loads(ann_path.read_text())
+    assert len(anns) >= len(q)
+    for a, rot in zip(anns, q, strict=False):
+        a["rotation"] = rot.tolist()
+    ann_path.write_text(json.dumps(anns))
+    run_conversion(convert_scene, plan_units(tmp_path / "data", "v1.0-mini"), tmp_path / "cache", executor="serial")
+    store = ClipStore(tmp_path / "cache")
+    (clip,) = [store.read(c) for c in store.clip_ids()]
+    row = {str(t): i for i, t in enumerate(clip.agents.token)}
+    same_heading(clip.agents.yaw_rad[[row[a["token"]] for a in anns[:len(q)]]])
