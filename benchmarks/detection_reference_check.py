@@ -2,11 +2,15 @@
 
     python benchmarks/detection_reference_check.py [--venv .venv-devkit] [--write-golden]
 
-Synthesises a v1.0-mini dataset (seed 11, 6 scenes x 30 samples), converts its mini_val scenes, builds four
+Synthesises a v1.0-mini dataset (seed 11, 6 scenes x 30 samples), converts its mini_val scenes, builds five
 prediction sets (``prediction_sets``: a perfect copy of every GT box including the zero-point ones, with equal
-scores; GT with noise, misses and false positives; the same with whole classes absent; false positives only),
-runs the devkit's ``DetectionEval`` on each in its own virtual environment and ``hipad-eval`` here, and compares
-every reported number (mAP, NDS, the five mTP errors, per-class AP at each threshold, per-class TP errors).
+scores; GT with noise, misses and false positives; the same with whole classes absent; false positives only; the
+noisy set with every third box's velocity left out), runs the devkit's ``DetectionEval`` on each in its own
+virtual environment and ``hipad-eval`` here, and compares every reported number (mAP, NDS, the five mTP errors,
+per-class AP at each threshold, per-class TP errors). The devkit rejects a box without velocity (KeyError), so it
+reads a copy where those velocities are NaN (``devkit_inputs``), which is what hipad-eval reads them as. Every
+set is scored here twice more, with the devkit config's ``class_range`` keys sorted and reversed: the numbers
+must not move.
 ``--write-golden`` stores the devkit's numbers in tests/golden/detection_devkit.json, which the test suite
 checks without the devkit.
 """
@@ -85,13 +89,51 @@ def prediction_sets(cache: Path, out_dir: Path) -> list[Path]:
     fps.write_text(json.dumps({"meta": meta, "results": {
         t: [b for b in v if b["detection_score"] < 0.5] for t, v in nuscenes_doc["results"].items()}}))
     paths.append(fps)
+    no_vel = out_dir / "no_velocity.json"
+    results = {t: [dict(b) for b in v] for t, v in nuscenes_doc["results"].items()}
+    for i, b in enumerate(b for v in results.values() for b in v):
+        if i % 3 == 0:
+            del b["velocity"]
+    no_vel.write_text(json.dumps({"meta": meta, "results": results}))
+    paths.append(no_vel)
     return paths
 
 
-def ours(cache: Path, pred: Path) -> dict[str, Any]:
+def devkit_inputs(preds: list[Path], out_dir: Path) -> list[Path]:
+    """The files as the devkit must read them (same names, in ``out_dir``): a box without velocity gets NaN."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for p in preds:
+        doc = json.loads(p.read_text())
+        for boxes in doc["results"].values():
+            for b in boxes:
+                b.setdefault("velocity", [math.nan, math.nan])
+        q = out_dir / p.name
+        q.write_text(json.dumps(doc))
+        paths.append(q)
+    return paths
+
+
+def permuted_configs(out_dir: Path) -> list[Path]:
+    """The devkit's detection_cvpr_2019 config with its class_range keys sorted, and reversed."""
+    from hipad_data.metrics.detection.config import DetectionConfig
+
+    base = DetectionConfig().to_dict()
+    paths = []
+    for name, key in (("sorted", sorted), ("reversed", lambda ks: list(reversed(list(ks))))):
+        cfg = {**base, "class_range": {k: base["class_range"][k] for k in key(base["class_range"])}}
+        p = out_dir / f"config_{name}.json"
+        p.write_text(json.dumps(cfg))
+        paths.append(p)
+    return paths
+
+
+def ours(cache: Path, pred: Path, config: Path | None = None) -> dict[str, Any]:
+    from hipad_data.metrics.detection.config import load_detection_config
     from hipad_data.metrics.open_loop import OpenLoopOptions, evaluate_open_loop
 
-    report, _ = evaluate_open_loop(cache, pred, OpenLoopOptions(metrics=("detection",)))
+    opts = OpenLoopOptions(metrics=("detection",), detection=load_detection_config(config))
+    report, _ = evaluate_open_loop(cache, pred, opts)
     return dict(report["detection"])
 
 
@@ -149,7 +191,8 @@ def main() -> int:
         script = tmp / "devkit_side.py"
         script.write_text(DEVKIT_SIDE)
         (tmp / "devkit").mkdir()
-        proc = subprocess.run([str(python), str(script), str(data), str(tmp / "devkit"), *map(str, preds)],
+        dev_preds = devkit_inputs(preds, tmp / "preds_devkit")
+        proc = subprocess.run([str(python), str(script), str(data), str(tmp / "devkit"), *map(str, dev_preds)],
                               capture_output=True, text=True)
         if proc.returncode:
             print(proc.stdout, proc.stderr)
@@ -168,6 +211,10 @@ def main() -> int:
                   f"{got['mAP']:.6f} NDS {got['NDS']:.6f} | {len(want)} numbers, {len(bad)} differ")
             for b in bad[:10]:
                 print("   ", b)
+            for cfg in permuted_configs(tmp):
+                bad_p = compare(want, ours_flat(ours(cache, p, cfg)))
+                failures += bool(bad_p)
+                print(f"{'':16s} {cfg.stem}: {len(bad_p)} differ")
             golden["sets"][p.stem] = want
     if args.write_golden and not failures:
         GOLDEN.parent.mkdir(parents=True, exist_ok=True)
