@@ -324,3 +324,30 @@ def test_permuted_config_gives_identical_report(nuscenes_cache: ClipStore, tmp_p
     assert list(d["config"]["detection"]["class_range"]) == list(DETECTION_CLASSES)
     assert list(d["detection"]["per_class"]) == list(DETECTION_CLASSES)
     assert d["detection"]["mAP"] > 0.5  # the noisy copy is a good detector (the sorted config used to give 0.16)
+
+
+@pytest.mark.parametrize(("change", "field"), [
+    ({"class_range": {k: v for k, v in DEVKIT_CVPR_2019["class_range"].items() if k != "barrier"}}, "class_range"),
+    ({"class_range": {**DEVKIT_CVPR_2019["class_range"], "ufo": 10}}, "class_range"),
+    ({"class_range": {**DEVKIT_CVPR_2019["class_range"], "car": "far"}}, "class_range.car"),
+    ({"class_range": {**DEVKIT_CVPR_2019["class_range"], "car": 0}}, "class_range"),
+    ({"dist_fcn": "iou"}, "dist_fcn"),
+    ({"dist_ths": []}, "dist_ths"),
+    ({"dist_th_tp": 3.0}, "dist_th_tp"),
+    ({"min_recall": 1.5}, "min_recall"),
+    ({"mean_ap_weight": 2.5}, "mean_ap_weight"),
+    ({"max_boxes_per_sample": 0}, "max_boxes_per_sample"),
+], ids=["class missing", "unknown class", "range not a number", "range zero", "dist_fcn", "no thresholds",
+        "tp threshold", "min_recall", "weight", "max boxes"])
+def test_bad_config_is_one_line(change: dict[str, Any], field: str, nuscenes_cache: ClipStore,
+                                tmp_path: Path) -> None:
+    """A devkit config with a bad field: exit 2, one line naming the config file and the field, no report."""
+    path = tmp_path / "cfg.json"
+    path.write_text(json.dumps({**DEVKIT_CVPR_2019, **change}))
+    out = tmp_path / "r.json"
+    r = runner.invoke(eval_app, ["--pred", str(tmp_path / "never-read.json"), "--cache", str(nuscenes_cache.root),
+                                 "--metrics", "detection", "--config", str(path), "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and str(path) in lines[0] and f"field {field}:" in lines[0], r.output
+    assert not out.exists()
