@@ -291,17 +291,19 @@ def test_same_scene_through_nuscenes_and_mcap(nuscenes_and_mcap: Path, tmp_path:
 
 
 # ------------------------------------------------------------------------------------------- config order
-def _eval_cli(cache: Path, preds: Path, config: Path, out: Path) -> tuple[bytes, dict[str, bytes]]:
+def _eval_cli(cache: Path, preds: Path, config: Path | None, out: Path) -> tuple[bytes, dict[str, bytes]]:
     r = runner.invoke(eval_app, ["--pred", str(preds), "--cache", str(cache), "--metrics", "detection",
-                                 "--config", str(config), "--csv", str(out / "csv"), "--out", str(out / "r.json")])
+                                 *(["--config", str(config)] if config else []), "--csv", str(out / "csv"),
+                                 "--out", str(out / "r.json")])
     assert r.exit_code == 0, r.output
     return (out / "r.json").read_bytes(), {p.name: p.read_bytes() for p in sorted((out / "csv").iterdir())}
 
 
 def test_permuted_config_gives_identical_report(nuscenes_cache: ClipStore, tmp_path: Path) -> None:
-    """The devkit's detection_cvpr_2019 config as shipped, with its keys sorted and reversed: byte-identical
-    report.json (config echo included) and --csv tables through hipad-eval. (Before the fix, class indices came
-    from the key order: the sorted config turned mAP 0.75 into 0.16.)"""
+    """The devkit's detection_cvpr_2019 config as shipped, with its keys sorted and reversed, and no --config at
+    all (the built-in defaults are the same values): byte-identical report.json (config echo included) and --csv
+    tables through hipad-eval. (Before the fix, class indices came from the key order: the sorted config turned
+    mAP 0.75 into 0.16.)"""
     cache = Path(nuscenes_cache.root)
     preds = tmp_path / "p.json"
     make_baseline("gt-noise", cache, preds, seed=2)
@@ -315,6 +317,8 @@ def test_permuted_config_gives_identical_report(nuscenes_cache: ClipStore, tmp_p
         path.write_text(json.dumps(cfg, indent=2))
         (tmp_path / name).mkdir()
         outs.append(_eval_cli(cache, preds, path, tmp_path / name))
+    (tmp_path / "default").mkdir()
+    outs.append(_eval_cli(cache, preds, None, tmp_path / "default"))
     report, tables = outs[0]
     assert set(tables) == {f"detection_{t}.{e}" for t in ("boxes", "per_sample") for e in ("csv", "parquet")}
     for other in outs[1:]:
@@ -323,7 +327,8 @@ def test_permuted_config_gives_identical_report(nuscenes_cache: ClipStore, tmp_p
     d = json.loads(report)
     assert list(d["config"]["detection"]["class_range"]) == list(DETECTION_CLASSES)
     assert list(d["detection"]["per_class"]) == list(DETECTION_CLASSES)
-    assert d["detection"]["mAP"] > 0.5  # the noisy copy is a good detector (the sorted config used to give 0.16)
+    # Not a vacuous comparison: the noisy copy of the GT scores well (the sorted config used to give 0.16).
+    assert d["detection"]["mAP"] > 0.5
 
 
 @pytest.mark.parametrize(("change", "field"), [
