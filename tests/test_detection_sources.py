@@ -136,11 +136,13 @@ def _kept(clip: Clip) -> list[int]:
 
 
 def _perfect(clips: list[Clip], path: Path) -> dict[str, Any]:
-    """A copy (score 1) of every GT box of a detection class that is not known to hold no point, in file order
-    by keyframe. The velocity is left out where the GT has none and on every other car (no velocity: NaN).
-    Returns the expected counts and, per class, which facts decide the TP errors."""
+    """A copy of every GT box of a detection class that is not known to hold no point, in file order by
+    keyframe, with distinct scores (descending in file order): with equal scores the devkit's interpolation of the
+    running mean at the confidences keeps only the first visited match's error, and a wrong error elsewhere would
+    go unseen. The velocity is left out where the GT has none and on every other car (no velocity: NaN). Returns
+    the expected counts and, per class, which facts decide the TP errors."""
     results: dict[str, list[dict[str, Any]]] = {}
-    cars = no_velocity = 0
+    cars = no_velocity = n_boxes = 0
     kept_rows = {id(c): set(_kept(c)) for c in clips}
     facts = {c: {"gt": 0, "velocity": False, "attribute": False} for c in DETECTION_CLASSES}
     counts = {"gt_boxes": 0, "gt_boxes_unknown_points": 0, "gt_boxes_without_attribute": 0}
@@ -154,7 +156,9 @@ def _perfect(clips: list[Clip], path: Path) -> dict[str, Any]:
                     continue
                 box = {"sample_token": token, "translation": a.center_m[r].tolist(),
                        "size": a.size_m[r][[1, 0, 2]].tolist(), "rotation": a.rotation_wxyz[r].tolist(),
-                       "detection_name": name, "detection_score": 1.0, "attribute_name": str(a.attribute[r])}
+                       "detection_name": name, "detection_score": 1.0 - 1e-5 * n_boxes,
+                       "attribute_name": str(a.attribute[r])}
+                n_boxes += 1
                 has_v = bool(np.isfinite(a.velocity_mps[r]).all())
                 if name == "car":
                     cars += 1
