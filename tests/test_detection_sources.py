@@ -354,7 +354,9 @@ def test_bad_config_is_one_line(change: dict[str, Any], field: str, nuscenes_cac
     path = tmp_path / "cfg.json"
     path.write_text(json.dumps({**DEVKIT_CVPR_2019, **change}))
     out = tmp_path / "r.json"
-    r = runner.invoke(eval_app, ["--pred", str(tmp_path / "never-read.json"), "--cache", str(nuscenes_cache.root),
+    pred = tmp_path / "preds.json"  # must exist: the CLI checks every input path before reading the config
+    pred.write_text('{"results": {}}')
+    r = runner.invoke(eval_app, ["--pred", str(pred), "--cache", str(nuscenes_cache.root),
                                  "--metrics", "detection", "--config", str(path), "--out", str(out)])
     assert r.exit_code == 2, r.output
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
