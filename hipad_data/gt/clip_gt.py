@@ -24,8 +24,10 @@ from hipad_data.errors import HipadInputError
 from hipad_data.geometry import invert_rigid, matrix_from_pose, quat_to_matrix, yaw_from_quat
 from hipad_data.gt.config import GTConfig
 from hipad_data.gt.waypoints import (
+    KEYFRAME_TOLERANCE_S,
     driving_command,
     interpolate,
+    keyframe_at,
     official_nearest_offsets,
     spatial_waypoints_arc,
     spatial_waypoints_nearest,
@@ -38,6 +40,9 @@ F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 #: Each clip gets its own slot on the shared time axis; a clip may span at most 2^41 ns (about 36 minutes).
 CLIP_STRIDE_NS = 1 << 44
+#: The reference converters' ego future (``--preset``): 6 points 0.5 s apart (their "next 6 keyframes" at 2 Hz).
+PRESET_STEP_S = 0.5
+PRESET_STEPS = 6
 
 
 @dataclass(frozen=True)
@@ -201,8 +206,11 @@ def batch_ground_truth(inputs: Sequence[GTInput], cfg: GTConfig, *, with_agents:
         xy[~ok] = 0.0
         points[spec.name], valid[spec.name] = xy, ok
     if cfg.preset:
+        offsets = PRESET_STEP_S * np.arange(1, PRESET_STEPS + 1, dtype=np.float64)
+        between, between_ok = temporal_waypoints(t, ref, origins, offsets, cfg.max_gap_s)
         points["temporal_2hz"], valid["temporal_2hz"] = _reference_converter_future(
-            world_from_frame, frame_from_world, clip_of_kf, n_kf, 6)
+            world_from_frame, frame_from_world, origins, clip_of_kf, n_kf, _to_frame(frame_from_world, between),
+            between_ok & own[:, None])
 
     nearest_raw: dict[str, tuple[F64, NDArray[np.bool_]]] = {}
     for sspec in cfg.spatial:
@@ -279,16 +287,35 @@ def _nearest(t: I64, ref: F64, origins: I64, frame_from_world: F64, clip_of_kf: 
     return pts, ok
 
 
-def _reference_converter_future(world_from_frame: F64, frame_from_world: F64, clip_of_kf: I64, n_kf: I64,
-                                n: int) -> tuple[F64, NDArray[np.bool_]]:
-    """SparseDrive / VAD / UniAD ``gt_ego_fut_trajs``: the LIDAR_TOP origin of the next n keyframes, taken by index,
-    in the current LIDAR_TOP frame; past the scene's end the last point repeats with mask 0."""
-    k_count = len(world_from_frame)
+def _reference_converter_future(world_from_frame: F64, frame_from_world: F64, origins: I64, clip_of_kf: I64,
+                                n_kf: I64, between: F64,
+                                between_ok: NDArray[np.bool_]) -> tuple[F64, NDArray[np.bool_]]:
+    """SparseDrive / VAD / UniAD ``gt_ego_fut_trajs`` as positions in the current LIDAR_TOP frame, chosen by time.
+
+    The converters take the LIDAR_TOP origin of the next 6 samples by index, which is 0.5 s apart only at nuScenes'
+    2 Hz (on a 10 Hz clip index k + 6 is 0.6 s ahead, not 3 s). Here step j is the keyframe within
+    ``KEYFRAME_TOLERANCE_S`` of t_k + 0.5 (j + 1) s: the next keyframe on nuScenes (the same points as the
+    converters), every 5th frame at 10 Hz (as HiP-AD's own Bench2Drive GT). Without such a keyframe the point is the
+    LIDAR_TOP origin interpolated along the ego track (``between``, ``between_ok``). Past the clip's last keyframe,
+    or from the first step that has neither, the last valid point repeats (the current origin when none is valid)
+    with mask 0, as the converters do past the scene's end.
+    """
+    k_count = len(origins)
+    step_ns = np.round(PRESET_STEP_S * 1e9 * np.arange(1, PRESET_STEPS + 1)).astype(np.int64)
+    q = origins[:, None] + step_ns[None, :]
+    tol = round(KEYFRAME_TOLERANCE_S * 1e9)
+    kf = keyframe_at(origins, q, tol)
+    # Clips sit hours apart on the shared axis, so a keyframe this close is always of the same clip.
+    found = (kf >= 0) & (clip_of_kf[np.maximum(kf, 0)] == clip_of_kf[:, None])
     last = (np.cumsum(n_kf) - 1)[clip_of_kf]
-    idx = np.arange(k_count)[:, None] + np.arange(1, n + 1)[None, :]
-    ok = idx <= last[:, None]
-    pts = world_from_frame[np.minimum(idx, last[:, None]), :3, 3]
-    return _to_frame(frame_from_world, pts), ok
+    inside = q <= (origins[last] + tol)[:, None]
+    ok = np.logical_and.accumulate(inside & (found | between_ok), axis=1)
+    at_kf = _to_frame(frame_from_world, world_from_frame[np.where(found, kf, 0), :3, 3])
+    pts = np.where(found[..., None], at_kf, between)
+    current = _to_frame(frame_from_world, world_from_frame[:, None, :3, 3])[:, 0]
+    n_ok = ok.sum(axis=1)
+    held = np.where((n_ok > 0)[:, None], pts[np.arange(k_count), np.maximum(n_ok - 1, 0)], current)
+    return np.where(ok[..., None], pts, held[:, None]), ok
 
 
 def _agent_futures(inputs: Sequence[GTInput], frame_from_world: F64, n_kf: I64, base: I64, slot: I64,

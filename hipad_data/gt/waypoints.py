@@ -16,11 +16,29 @@ F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 B = NDArray[np.bool_]
 
+#: A keyframe is "at" a query time when its timestamp lies within this many seconds of it. Half a 10 Hz frame:
+#: at 10 Hz or faster (Bench2Drive, most ROS logs) every 0.5 s step has a keyframe this close, and nuScenes'
+#: 2 Hz keyframes stay within milliseconds of the 0.5 s grid, so there the step is the next keyframe by index,
+#: as in the reference converters. A step with no keyframe this close (a dropped keyframe, a 5 Hz or 3 Hz log)
+#: is interpolated instead of taking a keyframe up to 0.1 s or more away.
+KEYFRAME_TOLERANCE_S = 0.05
+
 
 def _segment_of(t: I64, x: I64, side: str) -> I64:
     """Index j of the track segment [t[j], t[j+1]] holding x (clipped to [0, T - 2])."""
     j = np.searchsorted(t, x, side=side) - 1  # type: ignore[call-overload]
     return np.asarray(np.clip(j, 0, max(len(t) - 2, 0)), dtype=np.int64)
+
+
+def keyframe_at(kf_t: I64, q: I64, tolerance_ns: int) -> I64:
+    """Index of the keyframe (sorted times ``kf_t``) nearest to each query time ``q`` (any shape), or -1 where
+    none lies within ``tolerance_ns`` (inclusive); ties go to the earlier keyframe."""
+    if len(kf_t) == 0:
+        return np.full(np.shape(q), -1, np.int64)
+    hi = np.clip(np.searchsorted(kf_t, q, side="left"), 0, len(kf_t) - 1)
+    lo = np.maximum(hi - 1, 0)
+    near = np.where(np.abs(q - kf_t[lo]) <= np.abs(kf_t[hi] - q), lo, hi)
+    return np.asarray(np.where(np.abs(kf_t[near] - q) <= tolerance_ns, near, -1), dtype=np.int64)
 
 
 def gaps_between(t: I64, start: I64, stop: I64, max_gap_ns: int) -> B:
