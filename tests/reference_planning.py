@@ -16,19 +16,30 @@ def rect(cx: float, cy: float, length: float, width: float, yaw: float) -> Polyg
     return Polygon(pts)
 
 
-def sparsedrive_yaws(traj: list[tuple[float, float]]) -> list[float]:
-    """Heading of (p[k+1] - p[k-1]) with p[-1] = origin; the last from the last two; 0 if moving < 0.5 m."""
-    n = len(traj)
-    if math.dist(traj[-1], traj[0]) < 0.5:
+def sparsedrive_yaws(traj: list[tuple[float, float]], corrected: bool = False) -> list[float]:
+    """SparseDrive's ``get_yaw`` (planning_eval.py, read at swc-17/SparseDrive ec0225d), step by step in its lidar
+    frame (x right, y forward), returned in the forward-left frame (yaw_fl = yaw_lidar - pi/2).
+
+    Under 0.5 m between the first and last point: pi/2 everywhere (forward). Else, with traj_cat = [0, p_0 ...
+    p_{T-1}]: yaw[i] = atan2 of traj_cat[i+1] - traj_cat[i-1] for i = 1 .. T-1, yaw[T] = atan2 of traj_cat[T] -
+    traj_cat[T-1], and the result is yaw[1:]. atan2(0, 0) = 0 there: the lidar x axis, the ego's right.
+    ``corrected``: a zero difference keeps the previous step's heading (forward at the first step). The frame
+    change writes 0.0 - y so that no -0.0 appears (torch's atan2(0, -0.0) = pi is not what is tested).
+    """
+    lid = [(0.0 - y, x) for x, y in traj]
+    n = len(lid)
+    if math.dist(lid[-1], lid[0]) < 0.5:
         return [0.0] * n
-    yaws = []
-    for k in range(n):
-        a = traj[k - 1] if k > 0 else (0.0, 0.0)
-        b = traj[k + 1] if k + 1 < n else traj[k]
-        if k == n - 1:
-            a = traj[k - 1]
-        yaws.append(math.atan2(b[1] - a[1], b[0] - a[0]))
-    return yaws
+    cat = [(0.0, 0.0), *lid]
+    diffs = [(cat[i + 1][0] - cat[i - 1][0], cat[i + 1][1] - cat[i - 1][1]) for i in range(1, n)]
+    diffs.append((cat[n][0] - cat[n - 1][0], cat[n][1] - cat[n - 1][1]))
+    out: list[float] = []
+    for dx, dy in diffs:
+        if corrected and dx == 0 and dy == 0:
+            out.append(out[-1] if out else 0.0)
+        else:
+            out.append(math.atan2(dy, dx) - math.pi / 2)
+    return out
 
 
 def sparsedrive_collisions(traj: list[tuple[float, float]],

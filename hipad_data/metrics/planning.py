@@ -6,10 +6,11 @@ obstacle boxes per step as :class:`StepBoxes`.
 
 Protocols (reference/planning-metrics.md):
 - ``sparsedrive``: oriented ego box (L 4.084 x W 1.85, centre 0.5 m ahead of the waypoint, heading from the
-  trajectory) against the future GT boxes of each step (all classes, lidar points > 0), touching counts;
-  reported collision = pred & ~gt; samples with 6 valid GT steps; value@h = mean of steps 1..2h.
+  trajectory, :func:`trajectory_yaw`) against the future GT boxes of each step (all classes, lidar points
+  > 0 or unknown), touching counts; reported collision = pred & ~gt; samples with 6 valid GT steps; value@h =
+  mean of steps 1..2h.
 - ``stp3`` (VAD): 0.5 m raster, unrotated ego box; occupancy of the current agents within 15 m laterally and
-  30 m longitudinally moved along their GT futures; samples with 6 valid steps; mean of steps 1..2h.
+  30 m longitudinally (strictly) moved along their GT futures; samples with 6 valid steps; mean of steps 1..2h.
 - ``uniad``: 0.5 m raster, unrotated ego box, future GT boxes of vehicles; steps past the scene's end fully
   occupied; all samples; the value at step 2h.
 - ``bevplanner``: 0.1 m raster, ego box 0.5 + 0.985793 m ahead rotated by the step displacement's heading
@@ -19,10 +20,14 @@ Protocols (reference/planning-metrics.md):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
 
 import numpy as np
 from numpy.typing import NDArray
+
+# The modes live in metrics.modes (no numpy there, for the CLI); re-exported here.
+from hipad_data.metrics.modes import Heading as Heading
+from hipad_data.metrics.modes import PredFrame as PredFrame
+from hipad_data.metrics.modes import Protocol as Protocol
 
 F64 = NDArray[np.float64]
 B = NDArray[np.bool_]
@@ -35,11 +40,11 @@ VEHICLE_CLASSES = ("car", "truck", "construction_vehicle", "bus", "trailer", "mo
 HORIZONS_S = (1, 2, 3)
 
 
-class Protocol(str, Enum):
-    SPARSEDRIVE = "sparsedrive"
-    STP3 = "stp3"
-    UNIAD = "uniad"
-    BEVPLANNER = "bevplanner"
+#: SparseDrive's heading where a difference is exactly zero: ``atan2(0, 0) = 0`` in its lidar frame (x right,
+#: y forward) is the lidar +x axis, the ego's right: -pi/2 in the forward-left frame.
+SPARSEDRIVE_ZERO_DIFFERENCE_YAW_RAD = -np.pi / 2
+#: SparseDrive's ``get_yaw``: a plan whose last point lies under this from its first is all "forward".
+SPARSEDRIVE_STILL_M = 0.5
 
 
 @dataclass(frozen=True)
@@ -86,14 +91,34 @@ def l2_per_step(pred: F64, gt: F64) -> F64:
     return np.asarray(np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2))
 
 
-def trajectory_yaw(traj: F64) -> F64:
-    """SparseDrive's ego heading along (S, T, 2) waypoints: central differences with the origin before the first
-    point, the last step from the last two points; all 'forward' (0) when the plan moves under 0.5 m."""
+def trajectory_yaw(traj: F64, heading: Heading = Heading.OFFICIAL) -> F64:
+    """The ego heading along (S, T, 2) forward-left waypoints, as SparseDrive's ``get_yaw`` computes it.
+
+    SparseDrive (``planning_eval.py: get_yaw``, on plans in its lidar frame, x right, y forward): when the last
+    point lies under 0.5 m from the first, every step is "forward" (pi/2 there, 0 here); otherwise step k takes
+    the heading of p[k+1] - p[k-1] with p[-1] = the origin, and the last step that of p[T-1] - p[T-2].
+
+    **Quirk** (``heading="official"``, the default): where that difference is exactly zero (the ego stands still
+    for two steps of a plan that moves >= 0.5 m overall, or over its last step), ``atan2(0, 0) = 0`` in the
+    lidar frame points the box along the lidar x axis, the ego's **right** (-pi/2 here), whatever frame the plan
+    came in. ``heading="corrected"`` keeps the heading of the step before instead (forward at the first step).
+    Signed zeros are not distinguished: torch gives +-pi for atan2(+-0, -0), which only exact -0.0 coordinates
+    could produce.
+    """
     prev = np.concatenate([np.zeros_like(traj[:, :1]), traj[:, :-1]], axis=1)
-    nxt = np.concatenate([traj[:, 1:], traj[:, -1:]], axis=1)
+    nxt = np.concatenate([traj[:, 1:], traj[:, -1:]], axis=1)  # the last step: p[T-1] - p[T-2]
     d = nxt - prev
     yaw = np.arctan2(d[..., 1], d[..., 0])
-    still = np.linalg.norm(traj[:, -1] - traj[:, 0], axis=-1) < 0.5
+    zero = (d[..., 0] == 0) & (d[..., 1] == 0)
+    if heading is Heading.OFFICIAL:
+        yaw = np.where(zero, SPARSEDRIVE_ZERO_DIFFERENCE_YAW_RAD, yaw)
+    else:
+        # the heading of the latest step before with a non-zero difference; forward (0) when there is none
+        steps = np.arange(traj.shape[1])
+        last_moving = np.maximum.accumulate(np.where(zero, -1, steps), axis=1)
+        held = np.take_along_axis(yaw, np.maximum(last_moving, 0), axis=1)
+        yaw = np.where(last_moving >= 0, held, 0.0)
+    still = np.linalg.norm(traj[:, -1] - traj[:, 0], axis=-1) < SPARSEDRIVE_STILL_M
     return np.asarray(np.where(still[:, None], 0.0, yaw))
 
 
@@ -119,10 +144,10 @@ def boxes_intersect(a: F64, b: F64) -> B:
     return hit
 
 
-def sparsedrive_collisions(traj: F64, boxes: StepBoxes) -> B:
+def sparsedrive_collisions(traj: F64, boxes: StepBoxes, heading: Heading = Heading.OFFICIAL) -> B:
     """(S, T) ego-box collisions against each step's obstacles."""
     s_count, t_count = traj.shape[:2]
-    yaw = trajectory_yaw(traj)
+    yaw = trajectory_yaw(traj, heading)
     centre = traj + EGO_FORWARD_SHIFT_M * np.stack([np.cos(yaw), np.sin(yaw)], -1)
     out = np.zeros((s_count, t_count), bool)
     if len(boxes.sample) == 0:
@@ -257,21 +282,23 @@ class PlanningInputs:
     pred: F64  # (S, 6, 2)
     gt: F64  # (S, 6, 2)
     gt_valid: B  # (S, 6)
-    future_boxes: StepBoxes  # future GT boxes at keyframe k + 1 + step (all classes, with points > 0 flag applied)
+    future_boxes: StepBoxes  # future GT boxes at each step's time t_k + 0.5 (step + 1) s (filters applied)
     future_vehicle: B  # (N,) which future boxes are vehicles
     agent_boxes: StepBoxes  # current agents moved along their GT futures (VAD occupancy)
     beyond_end: B  # (S, 6) steps past the scene's end
     boundaries: list[list[F64]] | None = None  # per sample: road-boundary polylines (forward-left)
 
 
-def planning_metrics(x: PlanningInputs, protocol: Protocol) -> tuple[dict[str, object], dict[str, F64]]:
-    """The report of one protocol, and per-sample per-step values (L2, collision, GT collision, counted)."""
+def planning_metrics(x: PlanningInputs, protocol: Protocol,
+                     heading: Heading = Heading.OFFICIAL) -> tuple[dict[str, object], dict[str, F64]]:
+    """The report of one protocol, and per-sample per-step values (L2, collision, GT collision, counted).
+    ``heading`` is the sparsedrive ego heading (:func:`trajectory_yaw`); the other protocols do not use it."""
     l2 = l2_per_step(x.pred, x.gt)
     all_valid: B = np.asarray(x.gt_valid.all(axis=1))
     counted = np.broadcast_to(all_valid[:, None], x.gt_valid.shape)
     if protocol is Protocol.SPARSEDRIVE:
-        col_pred = sparsedrive_collisions(x.pred, x.future_boxes)
-        col_gt = sparsedrive_collisions(x.gt, x.future_boxes)
+        col_pred = sparsedrive_collisions(x.pred, x.future_boxes, heading)
+        col_gt = sparsedrive_collisions(x.gt, x.future_boxes, heading)
         reported = col_pred & ~col_gt
         mask = counted
     elif protocol is Protocol.STP3:

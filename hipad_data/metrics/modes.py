@@ -1,0 +1,36 @@
+"""The open-loop evaluation modes, as str-Enums (Typer options take them directly; no numpy here, so that
+``hipad-eval --help`` stays quick)."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+
+class Protocol(str, Enum):
+    SPARSEDRIVE = "sparsedrive"
+    STP3 = "stp3"
+    UNIAD = "uniad"
+    BEVPLANNER = "bevplanner"
+
+
+class PredFrame(str, Enum):
+    """The frame of the predicted plans: the ego frame (x forward, y left) or nuScenes' LIDAR_TOP frame (x right,
+    y forward), as UniAD / VAD / SparseDrive emit them."""
+
+    EGO = "ego"
+    LIDAR = "lidar"
+
+
+class Heading(str, Enum):
+    """The ego box's heading along a plan under the sparsedrive protocol (see :func:`trajectory_yaw`).
+
+    ``official``: SparseDrive's ``get_yaw``, its atan2(0, 0) quirk included. ``corrected``: a zero difference
+    keeps the heading of the step before (forward at the first step)."""
+
+    OFFICIAL = "official"
+    CORRECTED = "corrected"
+
+
+class OpenLoopMetric(str, Enum):
+    PLANNING = "planning"
+    DETECTION = "detection"
