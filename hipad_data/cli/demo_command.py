@@ -99,6 +99,7 @@ def demo(
 def _score_baselines(cache: Path, gt_path: Path, out_dir: Path) -> Table:
     from hipad_data.baselines import make_baseline
     from hipad_data.cli.eval_app import write_report
+    from hipad_data.metrics.modes import OpenLoopMetric
     from hipad_data.metrics.open_loop import OpenLoopOptions, evaluate_open_loop
 
     eval_dir = out_dir / "eval"
@@ -109,7 +110,8 @@ def _score_baselines(cache: Path, gt_path: Path, out_dir: Path) -> Table:
     for kind in ("stationary", "constant-velocity", "gt-noise"):
         preds = eval_dir / f"{kind}.json"
         make_baseline(kind, cache, preds, str(gt_path), source="nuscenes")
-        metrics = ("planning", "detection") if kind == "gt-noise" else ("planning",)
+        metrics = (OpenLoopMetric.PLANNING, OpenLoopMetric.DETECTION) if kind == "gt-noise" else (
+            OpenLoopMetric.PLANNING,)
         report, _ = evaluate_open_loop(cache, preds, OpenLoopOptions(metrics=metrics, gt_path=str(gt_path),
                                                                      source="nuscenes"))
         write_report(report, eval_dir / f"{kind}.report.json")

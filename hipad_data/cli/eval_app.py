@@ -11,6 +11,7 @@ import typer
 from rich.table import Table
 
 from hipad_data.cli.common import handle_errors, out, print_error
+from hipad_data.metrics.modes import Heading, OpenLoopMetric, PredFrame, Protocol
 
 app = typer.Typer(name="hipad-eval", pretty_exceptions_enable=False, add_completion=False)
 
@@ -67,12 +68,18 @@ def evaluate(
     gt: Annotated[Path | None, typer.Option(help="GT.parquet from gen-gt (positions); computed when absent.")] = None,
     metrics: Annotated[str, typer.Option(
         help="planning, detection, or both (comma-separated).")] = "planning,detection",
-    protocol: Annotated[str, typer.Option(help="sparsedrive, stp3 (VAD), uniad or bevplanner.")] = "sparsedrive",
+    protocol: Annotated[Protocol, typer.Option(help="sparsedrive, stp3 (VAD), uniad or bevplanner.")] = (
+        Protocol.SPARSEDRIVE),
     plan_key: Annotated[str, typer.Option(help="Granularity of the plan to score.")] = "temporal_2hz",
-    pred_frame: Annotated[str, typer.Option(
+    pred_frame: Annotated[PredFrame, typer.Option(
         help="ego (x forward, y left) or lidar (nuScenes LIDAR_TOP, x right, y forward; scored against the "
-             "sparsedrive preset's GT).")] = "ego",
-    allow_missing: Annotated[bool, typer.Option(help="Score a missing token as 'no boxes, no plan'.")] = False,
+             "sparsedrive preset's GT).")] = PredFrame.EGO,
+    heading: Annotated[Heading, typer.Option(
+        help="sparsedrive ego heading: official (SparseDrive's get_yaw: a zero difference points the box to the "
+             "ego's right) or corrected (it keeps the previous heading).")] = Heading.OFFICIAL,
+    allow_missing: Annotated[bool, typer.Option(
+        help="Score a missing token as 'no boxes, no plan'; a sample without the plan is left out of planning.")
+    ] = False,
     config: Annotated[Path | None, typer.Option(help="A nuscenes-devkit detection config JSON.")] = None,
     csv: Annotated[Path | None, typer.Option(help="Write per-sample values here (parquet and CSV).")] = None,
     source: Annotated[str | None, typer.Option(
@@ -96,18 +103,14 @@ def evaluate(
         raise typer.Exit(2)
     from hipad_data.metrics.detection.config import load_detection_config
     from hipad_data.metrics.open_loop import OpenLoopOptions, evaluate_open_loop
-    from hipad_data.metrics.planning import Protocol
 
     chosen = tuple(m.strip() for m in metrics.split(",") if m.strip())
-    if not chosen or set(chosen) - {"planning", "detection"}:
+    if not chosen or set(chosen) - {m.value for m in OpenLoopMetric}:
         raise typer.BadParameter("choose planning, detection or both", param_hint="--metrics")
-    if protocol not in {p.value for p in Protocol}:
-        raise typer.BadParameter(f"choose one of {', '.join(p.value for p in Protocol)}", param_hint="--protocol")
-    if pred_frame not in ("ego", "lidar"):
-        raise typer.BadParameter("choose ego or lidar", param_hint="--pred-frame")
-    opts = OpenLoopOptions(metrics=chosen, protocol=Protocol(protocol), plan_key=plan_key, pred_frame=pred_frame,
-                           allow_missing=allow_missing, gt_path=str(gt) if gt else None,
-                           detection=load_detection_config(config), source=source, tables=csv is not None)
+    opts = OpenLoopOptions(metrics=tuple(OpenLoopMetric(m) for m in chosen), protocol=protocol, plan_key=plan_key,
+                           pred_frame=pred_frame, heading=heading, allow_missing=allow_missing,
+                           gt_path=str(gt) if gt else None, detection=load_detection_config(config), source=source,
+                           tables=csv is not None)
     report, tables = evaluate_open_loop(cache, pred, opts)
     for t in _open_loop_tables(report):
         out.print(t)

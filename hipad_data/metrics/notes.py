@@ -1,0 +1,48 @@
+"""Notes for an open-loop report: one line for every NaN it holds, saying which value and why.
+
+A NaN in a report is either defined that way (the devkit leaves some TP errors undefined for some classes) or
+the sign that a value had no data; either way the reader should not have to guess.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from hipad_data.metrics.detection.config import UNDEFINED_TP
+
+_TP_SHORT = {"trans_err": "ATE", "scale_err": "ASE", "orient_err": "AOE", "vel_err": "AVE", "attr_err": "AAE"}
+_UNDEFINED = {(cls, _TP_SHORT[m]) for cls, ms in UNDEFINED_TP.items() for m in ms}
+_HORIZON_STEPS = {"1s": 2, "2s": 4, "3s": 6}
+
+
+def _nan_paths(x: Any, path: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
+    if isinstance(x, float) and math.isnan(x):
+        return [path]
+    if isinstance(x, dict):
+        return [p for k, v in x.items() for p in _nan_paths(v, (*path, str(k)))]
+    return []
+
+
+def _reason(path: tuple[str, ...], report: dict[str, Any]) -> str:
+    if path[0] == "planning":
+        protocol = report["planning"].get("protocol", "")
+        key = path[-1]
+        if key == "avg":
+            return "the mean of its horizons, one of which is NaN"
+        steps = _HORIZON_STEPS.get(key, 0)
+        if path[1] == "L2" and protocol == "uniad":
+            return f"no scored sample has a valid GT point at step {steps} ({steps / 2:.1f} s)"
+        return f"no scored sample has {6} valid GT steps, which this value needs (steps 1..{steps})"
+    if path[0] == "detection" and len(path) == 4 and path[1] == "per_class":
+        if (path[2], path[3]) in _UNDEFINED:
+            return f"the devkit leaves {path[3]} undefined for {path[2]}"
+        return f"no {path[2]} prediction matched a GT box within 2 m (or the class has no GT box)"
+    if path[0] == "detection":
+        return "no class defines it"
+    return "no data for this value"
+
+
+def nan_notes(report: dict[str, Any]) -> list[str]:
+    """One note per NaN value of ``report`` (written as null in report.json), in report order."""
+    return [f"{'.'.join(p)} is NaN: {_reason(p, report)}" for p in _nan_paths(report) if p]
