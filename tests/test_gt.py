@@ -124,7 +124,7 @@ def test_style_speed_official_epsilon_quirk() -> None:
     # At exactly 0.4 m/s the official epsilon makes the speed 0.39997 m/s: parking, not low speed.
     pts = np.array([[[0.08 * (k + 1), 0.0] for k in range(6)]])
     speed = style_speed(pts, np.ones((1, 6), bool), 0.2, 1e-4)
-    assert speed[0] < 0.4
+    assert speed[0] == pytest.approx(0.48 / 1.2001, abs=1e-15)  # 6 x 0.08 m / (6 x 0.2 s + 1e-4 s) = 0.39997
     assert style_speed(pts, np.ones((1, 6), bool), 0.2, 0.0)[0] == pytest.approx(0.4)
     assert style_speed(pts, np.zeros((1, 6), bool), 0.2, 1e-4)[0] == 0.0  # the official fallback
 
@@ -235,14 +235,82 @@ def test_sparsedrive_preset_equals_the_converter_reference(nuscenes_cache) -> No
             assert gt.command[k] == want
 
 
-def test_lidar_frame_tracks_the_lidar_origin(nuscenes_cache) -> None:  # type: ignore[no-untyped-def]
-    clip = nuscenes_cache.read("nuscenes-scene-0061")  # a left turn
+def test_lidar_frame_tracks_the_lidar_origin() -> None:
+    """A 15 m radius left turn at 7 m/s, poses at 20 Hz, keyframes every 0.5 s (on poses, so no interpolation
+    error). The LIDAR_TOP origin sits 0.94 m ahead of the ego origin (nuScenes' mounting, axes x right, y
+    forward), so it runs on a circle of radius hypot(15, 0.94) and its displacements differ from the ego's.
+    Analytic: heading phi(t) = 7 t / 15; ego p(t) = (15 sin phi, 15 (1 - cos phi)); lidar l(t) = p(t) + 0.94
+    (cos phi, sin phi). In the frame of the keyframe at t0: e = R(-phi0) (x(t) - p(t0)) (forward, left); the ego
+    GT is e of p(t), the lidar GT (-e_left, e_forward - 0.94) of l(t)."""
+    t, xy, yaw = circle(7.0, 20.0, 8.0)
+    clip = make_ego_clip(t, xy, yaw, np.arange(0, len(t), 10))
     ego = clip_ground_truth(clip, GTConfig())
     lidar = clip_ground_truth(clip, GTConfig(frame="lidar"))
-    # Lidar x ~ -ego y, lidar y ~ ego x, and in the turn the lidar origin (0.94 m ahead) moves differently.
-    p_e, p_l = ego.points["temporal_2hz"], lidar.points["temporal_2hz"]
-    assert np.abs(p_l[..., 1] - p_e[..., 0]).max() > 0.05
-    np.testing.assert_allclose(p_l[0, :, 1], p_e[0, :, 0], atol=0.02)  # still straight at the start
+    for k in range(6):
+        t0 = 0.5 * k
+        phi0 = 7.0 * t0 / 15.0
+        ts = t0 + 0.5 * np.arange(1, 7)
+        phi = 7.0 * ts / 15.0
+        p = np.stack([15 * np.sin(phi), 15 * (1 - np.cos(phi))], 1)
+        p0 = np.array([15 * np.sin(phi0), 15 * (1 - np.cos(phi0))])
+        lid = p + 0.94 * np.stack([np.cos(phi), np.sin(phi)], 1)
+        c, s = np.cos(phi0), np.sin(phi0)
+
+        rot = np.array([[c, s], [-s, c]])  # R(-phi0)
+        e = (lid - p0) @ rot.T
+        np.testing.assert_allclose(ego.points["temporal_2hz"][k], (p - p0) @ rot.T, atol=1e-9)
+        np.testing.assert_allclose(lidar.points["temporal_2hz"][k], np.stack([-e[:, 1], e[:, 0] - 0.94], 1),
+                                   atol=1e-9)
+        assert ego.valid["temporal_2hz"][k].all() and lidar.valid["temporal_2hz"][k].all()
+
+
+def _scripted(**kw):  # type: ignore[no-untyped-def]
+    from hipad_data.testing.clips import make_scripted_clip
+
+    return make_scripted_clip(**kw)
+
+
+def test_preset_takes_its_points_by_time_at_10hz() -> None:
+    """6 m/s for 4 s, keyframes at 10 Hz: the preset's points are 0.5 s apart (every 5th frame, as HiP-AD's own
+    Bench2Drive GT), so the 3 s point is 18 m ahead; by index (the next 6 keyframes) it was 3.6 m. In LIDAR_TOP
+    axes (x right, y forward) on this straight line: (0, 3 (j + 1)). The keyframe at 3 s has 3.5 s and 4 s in the
+    clip; after that the last point (0, 6) repeats with mask 0, as the converters do at the scene's end."""
+    cfg = load_config(None, preset="sparsedrive")
+    gt = clip_ground_truth(_scripted(keyframe_hz=10.0, speed_mps=6.0), cfg)
+    want = np.array([[0.0, 3.0 * (j + 1)] for j in range(6)])
+    np.testing.assert_allclose(gt.points["temporal_2hz"][0], want, atol=1e-9)
+    assert gt.valid["temporal_2hz"][0].all()
+    np.testing.assert_allclose(gt.points["temporal_2hz"][30], [[0, 3], [0, 6], [0, 6], [0, 6], [0, 6], [0, 6]],
+                               atol=1e-9)
+    assert gt.valid["temporal_2hz"][30].tolist() == [True, True, False, False, False, False]
+    offsets = clip_ground_truth(_scripted(keyframe_hz=10.0, speed_mps=6.0), load_config(
+        None, preset="vad", as_offsets=True)).points["temporal_2hz"]
+    np.testing.assert_allclose(offsets[0], [[0.0, 3.0]] * 6, atol=1e-9)
+
+
+def test_preset_interpolates_a_missing_keyframe() -> None:
+    """2 Hz keyframes without the one at 1.5 s: step 2 of the first keyframe has no keyframe within the tolerance
+    and takes the LIDAR_TOP origin interpolated on the 20 Hz ego track, (0, 4 x 1.5) = (0, 6); the others are
+    keyframes. The last keyframe (4 s) has no valid point: the current origin (0, 0) repeats."""
+    gt = clip_ground_truth(_scripted(drop_keyframes_s=(1.5,)), load_config(None, preset="sparsedrive"))
+    np.testing.assert_allclose(gt.points["temporal_2hz"][0], [[0.0, 2.0 * (j + 1)] for j in range(6)], atol=1e-9)
+    assert gt.valid["temporal_2hz"][0].all()
+    assert not gt.valid["temporal_2hz"][-1].any()
+    np.testing.assert_allclose(gt.points["temporal_2hz"][-1], 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize(("v0", "accel"), [(0.0, 1.5), (10.0, -2.0)])
+def test_ego_accel_is_the_signed_longitudinal_acceleration(v0: float, accel: float) -> None:
+    """s(t) = v0 t + a t^2 / 2 along a line at 0.9 rad: centred differences of a quadratic are exact away from
+    the track's ends, so at interior keyframes ego_accel_mps2 = a (sign included) and ego_speed_mps = v0 + a t."""
+    t = np.arange(0, 81) * (NS // 20)
+    ts = t * 1e-9
+    s = v0 * ts + 0.5 * accel * ts**2
+    xy = np.stack([s * np.cos(0.9), s * np.sin(0.9)], 1)
+    kf = np.arange(10, 71, 10)
+    gt = clip_ground_truth(make_ego_clip(t, xy, np.full(len(t), 0.9), kf), GTConfig())
+    np.testing.assert_allclose(gt.ego_accel_mps2, accel, atol=1e-6)
+    np.testing.assert_allclose(gt.ego_speed_mps, v0 + accel * ts[kf], atol=1e-6)
 
 
 def test_agent_futures_follow_linear_tracks(nuscenes_cache, synth_nuscenes) -> None:  # type: ignore[no-untyped-def]
@@ -288,9 +356,19 @@ def test_config_toml(tmp_path) -> None:  # type: ignore[no-untyped-def]
     cfg = load_config(p)
     assert cfg.spatial_mode == "nearest" and cfg.temporal[1] == TemporalSpec("temporal_10hz", 10.0, 10)
     assert cfg.spatial == (SpatialSpec("spatial_1m", 1.0, 4),)
+    # 5 m/s for 10 s, poses every 0.25 m (20 Hz), keyframes every 0.5 s (t_k = 0.5 k, k < 20).
     t, xy, yaw = straight(5.0, 20.0, 10.0)
     gt = clip_ground_truth(make_ego_clip(t, xy, yaw, np.arange(0, 200, 10)), cfg)
-    assert gt.points["temporal_10hz"].shape == (20, 10, 2) and gt.points["spatial_1m"].shape == (20, 4, 2)
+    for name, n, dt in (("temporal_10hz", 10, 0.1), ("temporal_2hz", 8, 0.5)):
+        ok = gt.valid[name]
+        for k in range(20):  # point j at 5 (j + 1) dt m, valid while 0.5 k + (j + 1) dt <= 10 s
+            assert ok[k].tolist() == [0.5 * k + (j + 1) * dt <= 10.0 + 1e-9 for j in range(n)], (name, k)
+            np.testing.assert_allclose(gt.points[name][k][ok[k]], [[5.0 * (j + 1) * dt, 0.0] for j in range(n)
+                                                                  if ok[k][j]], atol=1e-9)
+    # nearest mode, 1 m apart: poses lie on every 0.25 m, so each point is exact while the future reaches it; at
+    # 9.5 s (2.5 m of future) 3 m and 4 m are 0.5 / 1.5 m from the last pose: over 0.25 x 1 m, rejected.
+    np.testing.assert_allclose(gt.points["spatial_1m"][0], [[1.0, 0], [2.0, 0], [3.0, 0], [4.0, 0]], atol=1e-9)
+    assert gt.valid["spatial_1m"][:19].all() and gt.valid["spatial_1m"][19].tolist() == [True, True, False, False]
     bad = tmp_path / "bad.toml"
     bad.write_text("spatial_modes = 'arc'\n")
     with pytest.raises(ValueError, match="unknown key"):

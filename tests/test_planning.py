@@ -125,41 +125,71 @@ def _run(*args: str):  # type: ignore[no-untyped-def]
     return CliRunner().invoke(eval_app, list(args))
 
 
-@pytest.mark.parametrize("protocol", ["sparsedrive", "stp3", "uniad", "bevplanner"])
-def test_gt_as_prediction_scores_zero(nuscenes_cache, eval_setup, protocol: str) -> None:  # type: ignore[no-untyped-def]
-    tmp, gt, _ = eval_setup
+def _gt_plans(gt: Path, shift: tuple[float, float] = (0.0, 0.0)) -> dict[str, object]:
     import pyarrow.parquet as pq
 
-    table = pq.read_table(gt).to_pylist()
-    pred = {"results": {r["token"]: {"plan": {"temporal_2hz": r["temporal_2hz"]}} for r in table}}
-    path = tmp / f"gt-{protocol}.json"
-    path.write_text(json.dumps(pred))
-    out = tmp / f"report-{protocol}.json"
-    r = _run("--pred", str(path), "--cache", str(nuscenes_cache.root), "--gt", str(gt), "--metrics", "planning",
-             "--protocol", protocol, "--out", str(out))
-    assert r.exit_code == 0, r.output
-    rep = json.loads(out.read_text())["planning"]
-    assert rep["L2"]["avg"] == pytest.approx(0.0, abs=1e-9)
-    assert rep["collision"]["avg"] == 0.0 or protocol == "bevplanner"  # bevplanner does not subtract GT
-    assert set(rep) >= {"protocol", "n_samples", "L2", "collision", "gt_collision", "boundary"}
+    rows = pq.read_table(gt).to_pylist()
+    return {"results": {r["token"]: {"plan": {"temporal_2hz": (np.asarray(r["temporal_2hz"]) + shift).tolist()}}
+                        for r in rows}}
+
+
+@pytest.mark.parametrize("protocol", ["sparsedrive", "stp3", "uniad", "bevplanner"])
+def test_gt_plans_on_the_cache(nuscenes_cache, eval_setup, protocol: str) -> None:  # type: ignore[no-untyped-def]
+    """The GT moved 0.3 m forward scores L2 0.3 at every horizon (every valid step is 0.3 off); the GT itself
+    collides exactly where the GT does: reported 0 where GT collisions are subtracted, and for bevplanner (which
+    does not subtract) the reported rate equals the GT rate, step by step."""
+    tmp, gt, _ = eval_setup
+    for name, shift in (("shifted", (0.3, 0.0)), ("exact", (0.0, 0.0))):
+        path = tmp / f"gt-{name}-{protocol}.json"
+        path.write_text(json.dumps(_gt_plans(gt, shift)))
+        out = tmp / f"report-{name}-{protocol}.json"
+        r = _run("--pred", str(path), "--cache", str(nuscenes_cache.root), "--gt", str(gt), "--metrics", "planning",
+                 "--protocol", protocol, "--out", str(out), "--csv", str(tmp / f"csv-{name}-{protocol}"))
+        assert r.exit_code == 0, r.output
+        rep = json.loads(out.read_text())["planning"]
+        if name == "shifted":
+            assert [rep["L2"][k] for k in ("1s", "2s", "3s", "avg")] == pytest.approx([0.3] * 4, abs=1e-9)
+            continue
+        import pandas as pd
+
+        rows = pd.read_parquet(tmp / f"csv-{name}-{protocol}" / "planning_per_sample.parquet")
+        for j in range(1, 7):
+            if protocol == "bevplanner":
+                assert (rows[f"collision_{j}"] == rows[f"gt_collision_{j}"]).all()
+            else:
+                assert (rows[f"collision_{j}"] == 0).all()
+        if protocol == "bevplanner":
+            assert rep["collision"] == rep["gt_collision"]
 
 
 def test_lidar_frame_predictions(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]
-    from hipad_data.gt import clip_ground_truth, load_config
+    """Plans in the LIDAR_TOP frame built by the loop reference of the converters' gt_ego_fut_trajs (from the
+    keyframe poses, not from hipad_data's GT), moved 0.5 m along lidar x: L2 is 0.5 at every horizon only if
+    the evaluator scores them against the preset's GT in the same frame."""
+    from reference_hipad_gt import vad_ego_future
+
+    from hipad_data.geometry import matrix_from_pose
 
     tmp, _, _ = eval_setup
-    cfg = load_config(None, preset="sparsedrive")
     results = {}
     for c in nuscenes_cache.clip_ids():
-        g = clip_ground_truth(nuscenes_cache.read(c), cfg)
-        for i, tok in enumerate(g.token.to_pylist()):
-            results[tok] = {"plan": {"temporal_2hz": g.points["temporal_2hz"][i].tolist()}}
+        clip = nuscenes_cache.read(c)
+        world_lidar = [matrix_from_pose(clip.keyframes.ego_translation_m[k], clip.keyframes.ego_rotation_wxyz[k])
+                       @ clip.ego_from_lidar for k in range(clip.n_frames)]
+        for k, tok in enumerate(clip.keyframes.token.tolist()):
+            offsets, _ = vad_ego_future(world_lidar, k)
+            moved = np.cumsum(offsets, axis=0) + np.array([0.5, 0.0])
+            results[tok] = {"plan": {"temporal_2hz": moved.tolist()}}
     path = tmp / "lidar.json"
     path.write_text(json.dumps({"results": results}))
-    r = _run("--pred", str(path), "--cache", str(nuscenes_cache.root), "--metrics", "planning", "--pred-frame",
-             "lidar", "--out", str(tmp / "lidar-report.json"))
-    assert r.exit_code == 0, r.output
-    assert json.loads((tmp / "lidar-report.json").read_text())["planning"]["L2"]["avg"] == pytest.approx(0, abs=1e-9)
+    for protocol in ("sparsedrive", "uniad"):
+        out = tmp / f"lidar-report-{protocol}.json"
+        r = _run("--pred", str(path), "--cache", str(nuscenes_cache.root), "--metrics", "planning", "--pred-frame",
+                 "lidar", "--protocol", protocol, "--out", str(out))
+        assert r.exit_code == 0, r.output
+        rep = json.loads(out.read_text())
+        assert [rep["planning"]["L2"][k] for k in ("1s", "2s", "3s", "avg")] == pytest.approx([0.5] * 4, abs=1e-9)
+        assert rep["config"]["pred_frame"] == "lidar"
 
 
 def test_baselines_order(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]
@@ -272,3 +302,141 @@ def test_raster_collisions_match_whole_grid_reference(seed: int, rotated: bool) 
         per_step = [[(*center[i], length[i], width[i], yaw[i]) for i in range(n) if sample[i] == s and step[i] == j]
                     for j in range(6)]
         assert got[s].tolist() == ref_raster([tuple(p) for p in traj[s]], per_step, res, rotated)
+
+
+Q = np.pi / 4
+HEADING_CASES = {  # forward-left plan -> (official, corrected) yaw per step, worked by hand from SparseDrive's get_yaw
+    # |p5 - p0| = |(0.3, 0.2) - (0, 0)| = 0.36 < 0.5: every step "forward" (pi/2 in SparseDrive's lidar frame)
+    "under 0.5 m": ([(0.0, 0.0), (0.1, 0.0), (0.2, 0.1), (0.1, 0.0), (0.2, 0.0), (0.3, 0.2)], [0.0] * 6, [0.0] * 6),
+    # stands at (2, 0) for steps 1..3: p3 - p1 = 0 at step 2 -> lidar atan2(0, 0) = 0 = the ego's right
+    "stop": ([(1.0, 0.0), (2.0, 0.0), (2.0, 0.0), (2.0, 0.0), (3.0, 0.0), (4.0, 0.0)],
+             [0.0, 0.0, -np.pi / 2, 0.0, 0.0, 0.0], [0.0] * 6),
+    # the last step uses p5 - p4 = 0 (one-sided): right; corrected keeps step 4's p5 - p3 = (1, 1): pi/4
+    "last step": ([(1.0, 1.0), (2.0, 2.0), (3.0, 3.0), (4.0, 4.0), (5.0, 5.0), (5.0, 5.0)],
+                  [Q, Q, Q, Q, Q, -np.pi / 2], [Q] * 6),
+    # step 0 uses p1 - origin = 0: right; corrected has no earlier heading: forward. Step 1: p2 - p0 = (0.5, 0),
+    # step 2: p3 - p1 = (2, 0), ...: forward
+    "first step": ([(0.5, 0.0), (0.0, 0.0), (1.0, 0.0), (2.0, 0.0), (3.0, 0.0), (4.0, 0.0)],
+                   [-np.pi / 2, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0] * 6),
+    # a left turn, then still for steps 2..4 (p4 - p2 = 0 at step 3): corrected keeps step 2's p3 - p1 = (0.5, 1)
+    "turn then stop": ([(1.0, 0.0), (2.0, 0.5), (2.5, 1.5), (2.5, 1.5), (2.5, 1.5), (2.5, 2.5)],
+                       [np.arctan2(0.5, 2.0), np.arctan2(1.5, 1.5), np.arctan2(1.0, 0.5), -np.pi / 2,
+                        np.arctan2(1.0, 0.0), np.arctan2(1.0, 0.0)],
+                       [np.arctan2(0.5, 2.0), np.arctan2(1.5, 1.5), np.arctan2(1.0, 0.5), np.arctan2(1.0, 0.5),
+                        np.arctan2(1.0, 0.0), np.arctan2(1.0, 0.0)]),
+}
+
+
+@pytest.mark.parametrize("case", list(HEADING_CASES))
+def test_sparsedrive_heading_quirk_hand_worked(case: str) -> None:
+    from hipad_data.metrics.open_loop import _forward_left
+    from hipad_data.metrics.planning import Heading
+
+    plan, official, corrected = HEADING_CASES[case]
+    fl = np.array([plan])
+    lidar = np.array([[(0.0 - y, x) for x, y in plan]])  # the same plan as SparseDrive receives it
+    for traj in (fl, _forward_left(lidar, "lidar")):  # --pred-frame ego and lidar
+        for heading, want in ((Heading.OFFICIAL, official), (Heading.CORRECTED, corrected)):
+            got = trajectory_yaw(traj, heading)[0]
+            np.testing.assert_allclose(np.cos(got), np.cos(want), atol=1e-12, err_msg=f"{case} {heading.value}")
+            np.testing.assert_allclose(np.sin(got), np.sin(want), atol=1e-12, err_msg=f"{case} {heading.value}")
+
+
+def test_heading_quirk_changes_the_collision() -> None:
+    """The 'stop' plan at step 2: the official box points right (centre (2, -0.5), left [-2.542, 1.542]) and
+    meets a 1 x 1 box at (2, -2.2) (left [-2.7, -1.7]); the corrected one (left [-0.925, 0.925]) does not."""
+    from hipad_data.metrics.planning import Heading
+
+    traj = np.array([HEADING_CASES["stop"][0]])
+    box = StepBoxes(np.array([0]), np.array([2]), np.array([[2.0, -2.2]]), np.array([1.0]), np.array([1.0]),
+                    np.array([0.0]))
+    assert sparsedrive_collisions(traj, box, Heading.OFFICIAL)[0].tolist() == [0, 0, 1, 0, 0, 0]
+    assert not sparsedrive_collisions(traj, box, Heading.CORRECTED).any()
+
+
+def test_open_loop_options_validate() -> None:
+    from hipad_data.errors import HipadInputError
+    from hipad_data.metrics.modes import Heading, OpenLoopMetric, PredFrame
+    from hipad_data.metrics.open_loop import OpenLoopOptions
+
+    o = OpenLoopOptions(metrics=("planning",), protocol="uniad", pred_frame="lidar", heading="corrected")
+    assert (o.metrics, o.protocol, o.pred_frame, o.heading) == ((OpenLoopMetric.PLANNING,), Protocol.UNIAD,
+                                                                PredFrame.LIDAR, Heading.CORRECTED)
+    bad = {"metrics": ("planning", "tracking"), "protocol": "vad", "pred_frame": "camera", "heading": "up",
+           "plan_key": "", "allow_missing": 1, "boundary": "yes", "tables": None, "gt_path": 3, "source": "",
+           "detection": {}}
+    for name, value in bad.items():
+        with pytest.raises(HipadInputError) as e:
+            OpenLoopOptions(**{name: value})
+        assert e.value.field == ("metrics" if name == "metrics" else name), name
+    for metrics in ((), "planning", None):
+        with pytest.raises(HipadInputError):
+            OpenLoopOptions(metrics=metrics)  # type: ignore[arg-type]
+
+
+def test_heading_flag_and_bad_enum_on_the_cli(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]
+    tmp, gt, preds = eval_setup
+    out = tmp / "corrected.json"
+    r = _run("--pred", str(preds["gt-noise"]), "--cache", str(nuscenes_cache.root), "--gt", str(gt), "--metrics",
+             "planning", "--heading", "corrected", "--out", str(out))
+    assert r.exit_code == 0, r.output
+    assert json.loads(out.read_text())["config"]["heading"] == "corrected"
+    r = _run("--pred", str(preds["gt-noise"]), "--cache", str(nuscenes_cache.root), "--protocol", "vad")
+    assert r.exit_code == 2 and "--protocol" in r.output
+
+
+def test_a_sample_with_boxes_but_no_plan_is_an_error(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]
+    tmp, gt, preds = eval_setup
+    doc = json.loads(preds["gt-noise"].read_text())
+    tok = next(iter(doc["results"]))
+    del doc["results"][tok]["plan"]
+    path = tmp / "no-plan.json"
+    path.write_text(json.dumps(doc))
+    r = _run("--pred", str(path), "--cache", str(nuscenes_cache.root), "--gt", str(gt))
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1, r.output
+    assert str(path) in lines[0] and f"record {tok}" in lines[0] and "field plan.temporal_2hz" in lines[0]
+    out = tmp / "no-plan-report.json"
+    r = _run("--pred", str(path), "--cache", str(nuscenes_cache.root), "--gt", str(gt), "--allow-missing",
+             "--metrics", "planning", "--protocol", "uniad", "--out", str(out))
+    assert r.exit_code == 0, r.output
+    assert json.loads(out.read_text())["planning"]["n_samples"] == len(doc["results"]) - 1
+
+
+def _scripted_cache(tmp: Path, duration_s: float) -> tuple[Path, Path]:
+    from hipad_data.cache import ClipStore
+    from hipad_data.testing.clips import make_scripted_clip
+
+    clip = make_scripted_clip(duration_s=duration_s, clip_id=f"short-{duration_s}")
+    store = ClipStore(tmp / f"cache-{duration_s}", create=True)
+    store.commit([store.write_clip(clip, clip.clip_id)])
+    pred = tmp / f"pred-{duration_s}.json"
+    pred.write_text(json.dumps({"results": {str(t): {"plan": {"temporal_2hz": [[1.0 * (j + 1), 0.0]
+                                                                              for j in range(6)]}}
+                                            for t in clip.keyframes.token}}))
+    return store.root, pred
+
+
+def test_no_scorable_sample_is_an_error(tmp_path: Path) -> None:
+    """A 2 s clip: no keyframe has 3 s of future, so no sample has 6 valid GT steps."""
+    cache, pred = _scripted_cache(tmp_path, 2.0)
+    r = _run("--pred", str(pred), "--cache", str(cache), "--metrics", "planning")
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1, r.output
+    assert str(cache) in lines[0] and "field temporal_2hz_valid" in lines[0] and "6 valid GT steps" in lines[0]
+
+
+def test_nan_values_get_a_note(tmp_path: Path) -> None:
+    """A 2.5 s clip under uniad (every sample counts): the keyframe at 0 s has GT up to 2.5 s (step 5), none has a
+    3 s point, so L2 at 3 s (step 6) is NaN, and so is its mean; both are named in the notes, null in the file."""
+    cache, pred = _scripted_cache(tmp_path, 2.5)
+    out = tmp_path / "report.json"
+    r = _run("--pred", str(pred), "--cache", str(cache), "--metrics", "planning", "--protocol", "uniad",
+             "--out", str(out))
+    assert r.exit_code == 0, r.output
+    rep = json.loads(out.read_text())
+    assert rep["planning"]["L2"]["3s"] is None and rep["planning"]["L2"]["avg"] is None
+    # L2_j = |(j + 1) - 4 * 0.5 (j + 1)| = j + 1 at the valid steps; step 2 (1 s) and step 4 (2 s) are valid
+    assert (rep["planning"]["L2"]["1s"], rep["planning"]["L2"]["2s"]) == pytest.approx((2.0, 4.0))
+    assert rep["notes"] == ["planning.L2.3s is NaN: no scored sample has a valid GT point at step 6 (3.0 s)",
+                            "planning.L2.avg is NaN: the mean of its horizons, one of which is NaN"]

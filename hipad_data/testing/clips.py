@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from hipad_data._arrays import strings
@@ -115,3 +117,79 @@ def make_ego_clip(t_ns: np.ndarray, xy: np.ndarray, yaw: np.ndarray, keyframe_in
     lidar = matrix_from_pose(np.array([0.94, 0.0, 1.84]), quat_from_yaw(-np.pi / 2)) if with_lidar else None
     return Clip(clip_id, Provenance("synthetic", "v0", clip_id, "nowhere", "0.1.0"), keyframes, ego, Agents.empty(),
                 MapElements.empty(), CameraRig.empty(len(k)), lidar)
+
+
+@dataclass(frozen=True)
+class ScriptedTrack:
+    """An analytic box track for :func:`make_scripted_clip`, in the ego frame of the clip's start (x forward along
+    the ego's line, y left): centre ``xy0_m + velocity_mps * t``, constant ``yaw_rad`` relative to the ego's
+    heading; annotated at every keyframe whose time (s from the start) lies in [t_from_s, t_to_s]."""
+
+    track_id: str
+    category: str  # unified class
+    source_category: str  # the nuScenes name (what the ROS / MCAP writers label the box with)
+    xy0_m: tuple[float, float]
+    velocity_mps: tuple[float, float]
+    yaw_rad: float
+    length_m: float
+    width_m: float
+    t_from_s: float = 0.0
+    t_to_s: float = 1e9
+    num_lidar_pts: int = 10
+
+
+def make_scripted_clip(tracks: tuple[ScriptedTrack, ...] = (), *, keyframe_hz: float = 2.0, duration_s: float = 4.0,
+                       speed_mps: float = 4.0, heading_rad: float = 0.6,
+                       origin_xy: tuple[float, float] = (100.0, 200.0), drop_keyframes_s: tuple[float, ...] = (),
+                       ego_hz: float = 20.0, clip_id: str = "scripted",
+                       ego_from_lidar: np.ndarray | None = None, t0_ns: int = 1_600_000_000_000_000_000) -> Clip:
+    """A hand-made clip for end-to-end metric tests: the ego on a straight line at constant speed, yawed by
+    ``heading_rad`` in the world, keyframes every 1 / keyframe_hz s from 0 to ``duration_s`` (minus
+    ``drop_keyframes_s``), ego poses every 1 / ego_hz s over the same span, and analytic box tracks.
+    ``ego_from_lidar`` defaults to the LIDAR_TOP axes of nuScenes (x right, y forward: yaw -pi/2) 1 m ahead of
+    the ego origin and 1.8 m up, so the lidar frame's forward coordinates are the ego frame's minus 1 m."""
+    c, s = np.cos(heading_rad), np.sin(heading_rad)
+    rot = np.array([[c, -s], [s, c]])
+    origin = np.asarray(origin_xy, np.float64)
+
+    def world(xy_fl: np.ndarray) -> np.ndarray:
+        return np.asarray(np.asarray(xy_fl, np.float64) @ rot.T + origin)
+
+    def ns(t_s: np.ndarray) -> np.ndarray:
+        return np.asarray(t0_ns + np.round(np.asarray(t_s) * 1e9).astype(np.int64), np.int64)
+
+    ego_s = np.arange(round(duration_s * ego_hz) + 1) / ego_hz
+    ego_xy = world(np.stack([speed_mps * ego_s, np.zeros_like(ego_s)], 1))
+    n_ego = len(ego_s)
+    vel = np.tile([speed_mps * c, speed_mps * s, 0.0], (n_ego, 1))
+    ego = EgoTrack(ns(ego_s), strings([f"pose{i}" for i in range(n_ego)]),
+                   np.concatenate([ego_xy, np.zeros((n_ego, 1))], 1), quat_from_yaw(np.full(n_ego, heading_rad)), vel,
+                   np.zeros((n_ego, 3)), np.zeros(n_ego))
+    kf_all = np.arange(round(duration_s * keyframe_hz) + 1) / keyframe_hz
+    kf_s = np.array([t for t in kf_all if not any(abs(t - d) < 1e-9 for d in drop_keyframes_s)])
+    n_kf = len(kf_s)
+    kf_xy = world(np.stack([speed_mps * kf_s, np.zeros_like(kf_s)], 1))
+    keyframes = Keyframes(ns(kf_s), strings([f"{clip_id}-kf{i:03d}" for i in range(n_kf)]),
+                          np.concatenate([kf_xy, np.zeros((n_kf, 1))], 1), quat_from_yaw(np.full(n_kf, heading_rad)))
+    rows = [(k, tr) for k in range(n_kf) for tr in tracks if tr.t_from_s - 1e-9 <= kf_s[k] <= tr.t_to_s + 1e-9]
+    m = len(rows)
+    if m:
+        t_r = np.array([kf_s[k] for k, _ in rows])
+        fl = np.array([tr.xy0_m for _, tr in rows]) + np.array([tr.velocity_mps for _, tr in rows]) * t_r[:, None]
+        yaw = np.array([(tr.yaw_rad + heading_rad + np.pi) % (2 * np.pi) - np.pi for _, tr in rows])
+        vel_w = np.array([tr.velocity_mps for _, tr in rows]) @ rot.T
+        agents = Agents(
+            frame_index=np.array([k for k, _ in rows], np.int32), track_id=strings([tr.track_id for _, tr in rows]),
+            token=strings([f"{tr.track_id}@{k}" for k, tr in rows]), category=strings([tr.category for _, tr in rows]),
+            source_category=strings([tr.source_category for _, tr in rows]),
+            center_m=np.concatenate([world(fl), np.full((m, 1), 0.8)], 1),
+            size_m=np.array([[tr.length_m, tr.width_m, 1.6] for _, tr in rows]), yaw_rad=yaw,
+            rotation_wxyz=quat_from_yaw(yaw), velocity_mps=vel_w,
+            num_lidar_pts=np.array([tr.num_lidar_pts for _, tr in rows], np.int32),
+            num_radar_pts=np.full(m, -1, np.int32), attribute=strings([""] * m), visibility=strings([""] * m))
+    else:
+        agents = Agents.empty()
+    lidar = ego_from_lidar if ego_from_lidar is not None else matrix_from_pose(np.array([1.0, 0.0, 1.8]),
+                                                                               quat_from_yaw(-np.pi / 2))
+    return Clip(clip_id, Provenance("synthetic", "v0", clip_id, "nowhere", "0.1.0"), keyframes, ego, agents,
+                MapElements.empty(), CameraRig.empty(n_kf), lidar)
