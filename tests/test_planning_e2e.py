@@ -250,3 +250,64 @@ def test_ros_log_clip(tmp_path: Path, protocol: str) -> None:
     assert first_sample(rows, "collision") == col
     assert first_sample(rows, "gt_collision") == gt_col
     np.testing.assert_allclose(first_sample(rows, "l2"), [1, 2, 3, 4, 5, 6], atol=1e-6)
+
+
+STEP1 = [0, 1, 0, 0, 0, 0]
+BAR = {  # (collision, GT collision) per step, module-style hand working in the test's docstring
+    ("sparsedrive", "ego"): (ZERO, STEP1), ("sparsedrive", "lidar"): (ZERO, STEP1),
+    ("uniad", "ego"): (ZERO, STEP1), ("uniad", "lidar"): (ZERO, STEP1),
+    ("bevplanner", "ego"): (STEP1, STEP1), ("bevplanner", "lidar"): (STEP1, ZERO),
+}
+
+
+@pytest.mark.parametrize("frame", ["ego", "lidar"])
+@pytest.mark.parametrize("protocol", ["sparsedrive", "uniad", "bevplanner"])
+def test_obstacle_orientation_reaches_the_frame(tmp_path: Path, protocol: str, frame: str) -> None:
+    """A 10 m x 0.5 m trailer across the road (yaw +pi/2 from the ego's heading, centre (4, 5): forward
+    [3.75, 4.25], left [0, 10]; in the lidar frame forward [2.75, 3.25]), seen only at 1 s (step 1). At step 1
+    the prediction is at p = 2, the GT at p = 4.
+    - sparsedrive: GT box [2.458, 6.542] and prediction box [0.458, 4.542] both meet it (either frame): GT
+      collision at step 1, nothing reported.
+    - uniad: the trailer fills row round(107.5) = round(108.5) = 108 (lidar: round(105.5) = round(106.5) = 106);
+      the GT covers rows 105 ... 112, the prediction 101 ... 108: both meet it, as above.
+    - bevplanner: GT [3.444, 7.528], prediction [1.444, 5.528]: both meet it in the ego frame (reported = the
+      prediction's collision); in the lidar frame the GT misses it (3.25 < 3.444), the prediction does not.
+    Turned the wrong way (world yaw negated: 0.37 rad from the path) it would lie 3.2 ... 6.8 m to the left: no
+    collision anywhere."""
+    bar = ScriptedTrack("T", "trailer", "vehicle.trailer", (4.0, 5.0), (0.0, 0.0), HALF_PI, 10.0, 0.5, 1.0, 1.0, 20)
+    clip = make_scripted_clip((bar,), clip_id=f"bar-{protocol}-{frame}")
+    _, tables = evaluate(tmp_path, clip, protocol, frame, times_s=(0.0,))
+    col, gt_col = BAR[(protocol, frame)]
+    assert first_sample(tables["planning_per_sample"], "collision") == col
+    assert first_sample(tables["planning_per_sample"], "gt_collision") == gt_col
+
+
+def test_interpolated_obstacles() -> None:
+    """Keyframes at 0, 1, 1.5, 2 ... s (the one at 0.5 s dropped): step 0 of the sample at 0 s (0.5 s) has no
+    keyframe within the tolerance. P, seen at 0 s (centre (10, 0), yaw 3.0, 5 points) and 1 s ((12, 2), yaw -3.0,
+    count unknown), is interpolated halfway: centre (11, 1), yaw 3.0 + 0.5 x wrap(-6.0) = 3.0 + 0.5 x 0.2832 = pi
+    (the short way round, not 0), count unknown (-1). Q (seen at 0 s and 2 s: 2 s apart, over the 1 s gap) and R
+    (seen only after) are left out. Step 1 (1 s) is the keyframe at 1 s: P and R."""
+    from hipad_data._arrays import strings
+    from hipad_data.clip import Agents
+    from hipad_data.geometry import quat_from_yaw
+    from hipad_data.metrics.obstacles import FROM_KEYFRAME, INTERPOLATED, future_obstacles
+
+    base = make_scripted_clip((), drop_keyframes_s=(0.5,))
+    frame = np.array([0, 0, 1, 1, 3], np.int32)
+    track = ["P", "Q", "P", "R", "Q"]
+    center = np.array([[10.0, 0, 0], [0, 0, 0], [12, 2, 0], [5, 5, 0], [0, 0, 0]])
+    yaw = np.array([3.0, 0.0, -3.0, 0.0, 0.0])
+    pts = np.array([5, 3, -1, 4, 3], np.int32)
+    agents = Agents(frame, strings(track), strings([f"a{i}" for i in range(5)]), strings(["car"] * 5),
+                    strings(["vehicle.car"] * 5), center, np.tile([4.0, 2.0, 1.5], (5, 1)), yaw, quat_from_yaw(yaw),
+                    np.zeros((5, 2)), pts, np.full(5, -1, np.int32), strings([""] * 5), strings([""] * 5))
+    clip = type(base)(**{f: getattr(base, f) for f in base.__dataclass_fields__ if f != "agents"}, agents=agents)
+    ob = future_obstacles([clip], np.array([0]), np.array([0]), 6)
+    assert ob.step_source[0, :2].tolist() == [INTERPOLATED, FROM_KEYFRAME]
+    at0 = ob.step == 0
+    np.testing.assert_allclose(ob.center_m[at0], [[11.0, 1.0, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(np.cos(ob.yaw_rad[at0]), [-1.0], atol=1e-12)
+    np.testing.assert_allclose(np.sin(ob.yaw_rad[at0]), [0.0], atol=1e-12)
+    assert ob.num_lidar_pts[at0].tolist() == [-1] and (ob.length_m[at0], ob.width_m[at0]) == ([4.0], [2.0])
+    np.testing.assert_array_equal(ob.center_m[ob.step == 1], center[[2, 3]])
