@@ -181,7 +181,8 @@ def _planning_inputs(clips: list[Clip], rows: NDArray[np.int64], pred: F64, gt: 
     ab: dict[str, list[Any]] = {k: [] for k in ("sample", "step", "center", "length", "width", "yaw")}
     if opts.protocol is Protocol.STP3:
         # VAD: the current agents inside its window, moved along their GT futures (by timestamp, gt.clip_gt).
-        agent_gt = batch_ground_truth([GTInput.from_clip(c) for c in clips], GTConfig(frame=opts.pred_frame)).agents
+        agent_gt = batch_ground_truth([GTInput.from_clip(c) for c in clips],
+                                      GTConfig(frame=opts.pred_frame.value)).agents
         n_ag = np.array([len(c.agents) for c in clips], np.int64)
         ag_start = np.concatenate([[0], np.cumsum(n_ag)[:-1]]).astype(np.int64)
         size = np.concatenate([c.agents.size_m for c in clips])
