@@ -45,3 +45,11 @@ class ConversionError(HipadError):
         super().__init__(message)
         self.detail = detail
         self.report = report
+
+
+class MissingDependencyError(HipadInputError):
+    """An optional dependency (an extra of the package) that this input or option needs is not installed.
+
+    A subclass of :class:`HipadInputError` so that the CLI prints it as one line with exit code 2: the command
+    line asked for something this installation cannot do, and the message says which extra to install.
+    """

@@ -69,7 +69,7 @@ def _run_demo(out_dir: Path, scenes: int, samples_per_scene: int, with_images: b
         mc = run_conversion(convert_log, mcap_units([log]), cache, workers=1)
         mcap_note = f", {len(mc.converted) + len(mc.skipped)} MCAP clip (from {log})"
     except ImportError:
-        mcap_note = " (no MCAP clip: install the [mcap] extra)"
+        mcap_note = " (no MCAP clip: install the \\[mcap] extra)"  # escaped: Rich would read [mcap] as markup
     out.print(f"[2/6] converted {len(report.converted)} nuScenes and {len(b2d.converted)} Bench2Drive clips"
               f"{mcap_note} into {cache} ({len(report.skipped) + len(b2d.skipped)} already complete)")
     findings, n = validate_cache(str(cache))

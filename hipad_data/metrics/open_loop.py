@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -10,6 +10,7 @@ import numpy as np
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
+from hipad_data._optional import has_module, opencv
 from hipad_data.cache.store import ClipStore
 from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.clip import Clip
@@ -256,6 +257,12 @@ def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopO
         tables.update(det_tables)
         notes += [f"detection: {n}" for n in report["detection"]["notes"]]
     if "planning" in opts.metrics:
+        if opts.protocol is not Protocol.SPARSEDRIVE:  # fail before the work, not after it
+            opencv(f"the {opts.protocol.value} protocol (a BEV raster drawn with cv2.fillPoly)", field="--protocol")
+        if opts.boundary and not has_module("cv2"):
+            opts = replace(opts, boundary=False)
+            notes.append("planning: the road-boundary rate was not computed: it rasterises with OpenCV "
+                         "(pip install 'hipad-data[images]')")
         rows, pred = _plans(preds, tokens, pred_path, opts)
         gt_traj, gt_valid, _ = _gt_trajectories(clips, opts)
         if gt_traj.shape[1] != STEPS:

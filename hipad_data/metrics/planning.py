@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data._optional import opencv
+
 # The modes live in metrics.modes (no numpy there, for the CLI); re-exported here.
 from hipad_data.metrics.modes import Heading as Heading
 from hipad_data.metrics.modes import PredFrame as PredFrame
@@ -207,8 +209,7 @@ def raster_collisions(traj: F64, boxes: StepBoxes, raster: Raster, *, rotated: b
     canvas border, so a window that cut a shape would change its pixels (the test against a whole-grid
     reference checks this).
     """
-    import cv2
-
+    cv2 = opencv("BEV rasterisation (stp3, uniad, bevplanner, boundary)")
     s_count, t_count = traj.shape[:2]
     n = raster.size
     out = np.zeros((s_count, t_count), bool)
