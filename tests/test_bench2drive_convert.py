@@ -10,9 +10,8 @@ import pytest
 from typer.testing import CliRunner
 
 from hipad_data.cli.data_app import app
-from hipad_data.converters.bench2drive.carla import ue_matrix
 from hipad_data.converters.bench2drive.convert import convert_clip, list_units
-from hipad_data.geometry import invert_rigid, matrix_from_pose, yaw_from_quat
+from hipad_data.geometry import invert_rigid, matrix_from_pose, quat_to_matrix, yaw_from_quat
 from hipad_data.testing.bench2drive import generate
 
 runner = CliRunner()
@@ -20,8 +19,9 @@ runner = CliRunner()
 
 @pytest.fixture(scope="module")
 def b2d(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    # 70 frames (6.9 s): the left turn (clip 1) turns from 2.7 s to 6.6 s; the stop-and-go clip (2) brakes from 4 s.
     root = tmp_path_factory.mktemp("b2d")
-    specs = generate(root / "data", root / "maps", n_frames=25, seed=4, images=False)
+    specs = generate(root / "data", root / "maps", n_frames=70, seed=4, images=False)
     units = {u.clip_id: u for u in list_units(root / "data", maps=root / "maps")}
     return root, specs, {s.folder: convert_clip(units[f"b2d-{s.folder}"]) for s in specs}
 
@@ -30,15 +30,69 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def test_ego_poses_and_yaw_after_handedness_change(b2d) -> None:  # type: ignore[no-untyped-def]
+def _same_rotation(q: np.ndarray, rot: np.ndarray) -> None:
+    """Quaternions (N, 4) against right-handed rotation matrices (N, 3, 3) or one (3, 3)."""
+    np.testing.assert_allclose(quat_to_matrix(q), np.broadcast_to(rot, (len(q), 3, 3)), atol=1e-9)
+
+
+def test_ego_poses_after_handedness_change(b2d) -> None:  # type: ignore[no-untyped-def]
+    """The ego on its tilted ground: position (z included) and the whole attitude (heading, pitch and roll)."""
     _, specs, clips = b2d
     for s in specs:
         clip = clips[s.folder]
         t = np.arange(clip.n_frames) * 0.1
-        xy, yaw = s.spec.motion.pose(t)
-        np.testing.assert_allclose(clip.keyframes.ego_translation_m[:, :2], xy, atol=1e-9)
+        truth = s.ego_truth(t)
+        np.testing.assert_allclose(clip.keyframes.ego_translation_m, truth["position"], atol=1e-9)
+        _same_rotation(clip.keyframes.ego_rotation_wxyz, truth["rotation"])
+        _, yaw = s.spec.motion.pose(t)
         np.testing.assert_allclose(_wrap(yaw_from_quat(clip.keyframes.ego_rotation_wxyz) - yaw), 0, atol=1e-9)
+        pitch = np.arcsin(truth["rotation"][:, 2, 0])
+        roll = np.arcsin(truth["rotation"][:, 2, 1] / np.cos(pitch))
+        assert min(np.abs(pitch).max(), np.abs(roll).max()) > np.deg2rad(0.7)  # the data really pitches and rolls
         np.testing.assert_array_equal(clip.keyframes.timestamp_ns, np.arange(clip.n_frames) * 100_000_000)
+        ok = ~clip.keyframes.extra["speed_repaired"]
+        np.testing.assert_allclose(clip.ego.velocity_mps[ok], truth["velocity"][ok], atol=1e-9)
+
+
+def test_yaw_rate_sign_and_magnitude(b2d) -> None:  # type: ignore[no-untyped-def]
+    """CARLA's gyroscope (rad/s, left-handed body axes) -> the right-handed yaw rate: + v kappa in the left turn.
+
+    Hand check: the left turn runs at 6 m/s on a 15 m radius, so the heading turns at 6 / 15 = +0.4 rad/s (the
+    ground's tilt changes the rate about the body's up axis by less than 0.2 %)."""
+    _, specs, clips = b2d
+    s = specs[1]
+    assert s.spec.kind == "left_turn"
+    clip = clips[s.folder]
+    t = np.arange(clip.n_frames) * 0.1
+    truth = s.ego_truth(t)["yaw_rate"]
+    np.testing.assert_allclose(clip.ego.yaw_rate_radps, truth, atol=1e-9)
+    turning = np.abs(truth) > 0.1
+    assert 20 <= turning.sum() < len(t)
+    np.testing.assert_allclose(clip.ego.yaw_rate_radps[turning], 0.4, rtol=2e-3)
+    np.testing.assert_allclose(clip.ego.yaw_rate_radps[~turning], 0.0, atol=1e-12)
+
+
+def test_imu_acceleration_in_the_world_without_gravity(b2d) -> None:  # type: ignore[no-untyped-def]
+    """CARLA's accelerometer (sensor frame, gravity included, at the mount 1.4 m behind the origin) -> the world.
+
+    Hand check on the stop-and-go clip: straight (no rotation, so the mount accelerates like the origin), braking
+    from 5 to 0 m/s between 4.0 s and 6.5 s: -2 m/s^2 along the (pitched) forward axis."""
+    _, specs, clips = b2d
+    for s in specs:
+        clip = clips[s.folder]
+        t = np.arange(clip.n_frames) * 0.1
+        np.testing.assert_allclose(clip.ego.acceleration_mps2, s.ego_truth(t)["imu_acceleration"], atol=1e-9)
+    s = specs[2]
+    clip = clips[s.folder]
+    t = np.arange(clip.n_frames) * 0.1
+    fwd = quat_to_matrix(clip.ego.rotation_wxyz)[:, :, 0]
+    along = np.einsum("ni,ni->n", clip.ego.acceleration_mps2, fwd)
+    braking = (t > 4.05) & (t < 6.45)
+    assert braking.sum() == 24
+    grade = fwd[braking, 2] / np.linalg.norm(fwd[braking, :2], axis=1)
+    # The acceleration is -2 m/s^2 horizontally and follows the ground up: |a| = 2 sqrt(1 + grade^2) along fwd.
+    np.testing.assert_allclose(along[braking], -2.0 * np.sqrt(1 + grade ** 2), atol=1e-9)
+    np.testing.assert_allclose(clip.ego.acceleration_mps2[t < 3.95], 0.0, atol=1e-9)
 
 
 def test_nan_theta_and_none_speed_are_repaired_and_flagged(b2d) -> None:  # type: ignore[no-untyped-def]
@@ -49,32 +103,43 @@ def test_nan_theta_and_none_speed_are_repaired_and_flagged(b2d) -> None:  # type
         assert np.nonzero(e["speed_repaired"])[0].tolist() == [s.none_speed_frame]
         assert np.isfinite(e["speed_mps"]).all()
         t = np.arange(len(e["speed_mps"])) * 0.1
-        np.testing.assert_allclose(e["speed_mps"], s.spec.motion.speed(t), atol=0.3)
+        truth = s.ego_truth(t)["speed"]
+        ok = ~e["speed_repaired"]
+        np.testing.assert_allclose(e["speed_mps"][ok], truth[ok], atol=1e-12)
+        i = s.none_speed_frame  # constant speed there: the neighbours' mean is the truth to the grade's change
+        np.testing.assert_allclose(e["speed_mps"][i], truth[i], atol=1e-3)
 
 
 def test_boxes_static_vehicles_and_walkers(b2d) -> None:  # type: ignore[no-untyped-def]
     _, specs, clips = b2d
+    for s in specs:
+        clip = clips[s.folder]
+        a = clip.agents
+        for k, (tr, cls, _) in enumerate(s.boxes):
+            rows = np.nonzero(a.track_id == str(2000 + k))[0]
+            assert a.frame_index[rows].tolist() == tr.samples
+            t = a.frame_index[rows] * 0.1
+            centre, rot = s.box_truth(tr, t)
+            np.testing.assert_allclose(a.center_m[rows], centre, atol=1e-9)
+            _same_rotation(a.rotation_wxyz[rows], rot)  # pitch and roll from Unreal's [pitch, roll, yaw]
+            w, length, h = tr.size_wlh
+            np.testing.assert_allclose(a.size_m[rows], np.tile([length, w, h], (len(rows), 1)), atol=1e-9)
+            np.testing.assert_allclose(_wrap(a.yaw_rad[rows] - tr.yaw_rad), 0, atol=1e-9)
+            v = a.velocity_mps[rows]
+            if cls == "walker" and len(rows) > 1:  # the source says 0: differentiated positions recover the truth
+                np.testing.assert_allclose(v, np.tile(tr.velocity_xy, (len(rows), 1)), atol=1e-6)
+            elif cls == "vehicle":  # the forward speed along the pitched axis, seen from above: the truth
+                np.testing.assert_allclose(v, np.tile(tr.velocity_xy, (len(rows), 1)), atol=1e-9)
+        tilted = [np.arcsin(s.box_truth(tr, np.zeros(1))[1][2, 0]) for tr, _, _ in s.boxes]
+        assert np.abs(tilted).max() > np.deg2rad(1.0)
     s = specs[0]
-    clip = clips[s.folder]
-    a = clip.agents
-    for k, (tr, cls, _) in enumerate(s.boxes):
-        rows = np.nonzero(a.track_id == str(2000 + k))[0]
-        assert a.frame_index[rows].tolist() == tr.samples
-        t = a.frame_index[rows] * 0.1
-        np.testing.assert_allclose(a.center_m[rows], tr.position(t), atol=1e-9)
-        w, length, h = tr.size_wlh
-        np.testing.assert_allclose(a.size_m[rows], np.tile([length, w, h], (len(rows), 1)), atol=1e-9)
-        np.testing.assert_allclose(_wrap(a.yaw_rad[rows] - tr.yaw_rad), 0, atol=1e-9)
-        v = a.velocity_mps[rows]
-        if cls == "walker":  # the source says 0: differentiated positions recover the truth
-            np.testing.assert_allclose(v, np.tile(tr.velocity_xy, (len(rows), 1)), atol=1e-6)
-        elif cls == "vehicle":
-            speed = np.linalg.norm(tr.velocity_xy)
-            np.testing.assert_allclose(np.linalg.norm(v, axis=1), speed, atol=1e-9)
+    a = clips[s.folder].agents
     parked = np.nonzero(a.track_id == "3000")[0]
     px, py, pyaw = s.parked_xy_yaw
-    np.testing.assert_allclose(a.center_m[parked, :2], np.tile([px, py], (len(parked), 1)), atol=1e-9)
-    np.testing.assert_allclose(_wrap(a.yaw_rad[parked] - pyaw), 0, atol=1e-9)  # from world2vehicle, not rotation
+    rot = s.attitude(pyaw)
+    want = np.array([px, py, float(s.ground_z(np.array([px, py])))]) + 0.75 * rot[:, 2]
+    np.testing.assert_allclose(a.center_m[parked], np.tile(want, (len(parked), 1)), atol=1e-9)
+    _same_rotation(a.rotation_wxyz[parked], rot)  # from world2vehicle, not rotation
     assert set(a.category[parked]) == {"car"} and set(a.extra["state"][parked]) == {"static"}
     light = a.track_id == "4000"
     assert set(a.category[light]) == {"traffic_light"} and a.extra["affects_ego"][light].all()
@@ -126,12 +191,17 @@ def test_cameras_project_like_carla(b2d) -> None:  # type: ignore[no-untyped-def
         uv = (k @ optical)[:2] / optical[2]
         ours = (k @ cam[:3])[:2] / cam[2]
         np.testing.assert_allclose(ours, uv, atol=1e-6)
+        np.testing.assert_allclose(clip.cameras.ego_from_camera[c], s.camera_truth(str(name)), atol=1e-12)
     assert math.isclose(clip.cameras.intrinsics[0, 0, 2], 800.0)
 
 
 def test_lidar_calibration(b2d) -> None:  # type: ignore[no-untyped-def]
+    """lidar2ego, a pitched, yawed and rolled mount, against the generator's right-handed truth; hand check of the
+    translation: (-0.39, 0, 1.84) in CARLA's ego frame is (-0.39, -0, 1.84) right-handed."""
     _, specs, clips = b2d
-    np.testing.assert_allclose(clips[specs[0].folder].ego_from_lidar, ue_matrix([0, 0, 2.5], [0, 0, 0]), atol=1e-12)
+    got = clips[specs[0].folder].ego_from_lidar
+    np.testing.assert_allclose(got, specs[0].lidar_truth(), atol=1e-12)
+    np.testing.assert_allclose(got[:3, 3], [-0.39, 0.0, 1.84], atol=1e-12)
 
 
 def test_cli_convert_and_bad_input(tmp_path: Path) -> None:

@@ -69,7 +69,7 @@ def test_process_pool_equals_serial(tmp_path: Path) -> None:
 
 def test_sigkill_midway_then_resume_equals_uninterrupted(tmp_path: Path) -> None:
     killed, clean = tmp_path / "killed", tmp_path / "clean"
-    cmd = [sys.executable, "-m", "hipad_data.testing.synthetic_source", "--clips", "8", "--sleep", "0.4"]
+    cmd = [sys.executable, str(Path(__file__).with_name("driver_harness.py")), "--clips", "8", "--sleep", "0.4"]
     proc = subprocess.Popen([*cmd, str(killed)], start_new_session=True)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:

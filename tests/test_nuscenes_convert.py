@@ -95,7 +95,13 @@ def test_agents_equal_the_truth(nuscenes_cache: ClipStore, synth_nuscenes) -> No
             assert np.isnan(v[:2]).all()
             np.testing.assert_allclose(v[2:], np.tile(tr.velocity_xy, (2, 1)), atol=1e-6)
         else:
-            np.testing.assert_allclose(v, np.tile(tr.velocity_xy, (len(rows), 1)), atol=1e-6)
+            # The devkit differences 1e-6 * timestamp (float64 seconds since 1970, spacing ~2.4e-7 s), so its
+            # velocity is the truth times (exact time step / the devkit's time step): up to 5e-7 relative.
+            us = spec.sample_us[tr.samples]
+            j = np.arange(len(us))
+            lo, hi = np.maximum(j - 1, 0), np.minimum(j + 1, len(us) - 1)
+            scale = (us[hi] - us[lo]) * 1e-6 / (1e-6 * us[hi].astype(np.float64) - 1e-6 * us[lo].astype(np.float64))
+            np.testing.assert_allclose(v, scale[:, None] * tr.velocity_xy, rtol=0, atol=1e-9)
     assert (a.num_lidar_pts == 0).any(), "the data must hold boxes without lidar points"
 
 

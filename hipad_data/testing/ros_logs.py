@@ -17,8 +17,44 @@ import numpy as np
 
 from hipad_data.categories import NUSCENES_TO_UNIFIED
 from hipad_data.clip import Clip
-from hipad_data.converters.mcap.ros import DETECTIONS, MARKERS, typestore
 from hipad_data.geometry import invert_rigid, matrix_from_pose, pose_from_matrix
+
+DETECTIONS = "vision_msgs/msg/Detection3DArray"
+MARKERS = "visualization_msgs/msg/MarkerArray"
+# The message definitions the writer needs beyond rosbags' built-in stores, from the vision_msgs packages (ROS 2
+# Humble: vision_msgs 4.x, string class ids, ``id`` on the detection; ROS 1 Noetic: vision_msgs 0.0.x, integer
+# class ids, ``is_tracking`` / ``tracking_id``) and tf2_msgs (absent from rosbags' ROS 1 store). Written here, not
+# imported from the converter, so that the ROS tests do not compare the converter's definitions with themselves.
+_ROS2_TYPES = {
+    "vision_msgs/msg/ObjectHypothesis": "string class_id\nfloat64 score\n",
+    "vision_msgs/msg/ObjectHypothesisWithPose": "vision_msgs/ObjectHypothesis hypothesis\n"
+                                                "geometry_msgs/PoseWithCovariance pose\n",
+    "vision_msgs/msg/BoundingBox3D": "geometry_msgs/Pose center\ngeometry_msgs/Vector3 size\n",
+    "vision_msgs/msg/Detection3D": "std_msgs/Header header\nvision_msgs/ObjectHypothesisWithPose[] results\n"
+                                   "vision_msgs/BoundingBox3D bbox\nstring id\n",
+    "vision_msgs/msg/Detection3DArray": "std_msgs/Header header\nvision_msgs/Detection3D[] detections\n",
+}
+_ROS1_TYPES = {
+    "tf2_msgs/msg/TFMessage": "geometry_msgs/TransformStamped[] transforms\n",
+    "vision_msgs/msg/ObjectHypothesisWithPose": "int64 id\nfloat64 score\ngeometry_msgs/PoseWithCovariance pose\n",
+    "vision_msgs/msg/BoundingBox3D": "geometry_msgs/Pose center\ngeometry_msgs/Vector3 size\n",
+    "vision_msgs/msg/Detection3D": "std_msgs/Header header\nvision_msgs/ObjectHypothesisWithPose[] results\n"
+                                   "vision_msgs/BoundingBox3D bbox\nsensor_msgs/PointCloud2 source_cloud\n"
+                                   "bool is_tracking\nstring tracking_id\n",
+    "vision_msgs/msg/Detection3DArray": "std_msgs/Header header\nvision_msgs/Detection3D[] detections\n",
+}
+
+
+def typestore(ros1: bool) -> Any:
+    """rosbags' ROS 1 Noetic or ROS 2 Humble store, with the message types above registered."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    for name, text in (_ROS1_TYPES if ros1 else _ROS2_TYPES).items():
+        if name not in store.types:
+            store.register(get_types_from_msg(text, name))
+    return store
+
 
 # ROS 1 vision_msgs class ids are integers: 1, 2, ... for the nuScenes categories in sorted order.
 ROS1_LABELS = {name: i + 1 for i, name in enumerate(sorted(NUSCENES_TO_UNIFIED))}

@@ -42,6 +42,7 @@ from hipad_data.geometry import pose_from_matrix, quat_from_matrix, yaw_from_qua
 from hipad_data.version import __version__
 
 FRAME_NS = 100_000_000  # 10 Hz
+GRAVITY_MPS2 = 9.81  # what CARLA's IMU adds to the accelerometer
 FOLDER = re.compile(r"^(?P<scenario>.+)_Town(?P<town>\d+\w*?)_Route(?P<route>\d+)_Weather(?P<weather>\d+)$")
 SCENARIO_ALIASES = {"TJunction": "T_Junction", "LaneChange": "SequentialLaneChange"}
 CAMERAS = ("CAM_FRONT", "CAM_FRONT_LEFT", "CAM_FRONT_RIGHT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT")
@@ -153,12 +154,16 @@ def convert_clip(u: ClipUnit) -> Clip:
             pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
             pose[:3, 3] = point_to_right_handed(np.array([get(f, "x", i), get(f, "y", i), 0.0], np.float64))
             world_from_ego[i] = np.linalg.inv(to_right_handed(pose))  # stored like world2ego (left-handed)
-    trans, quat = pose_from_matrix(to_right_handed(np.asarray(np.linalg.inv(world_from_ego), np.float64)))
-    heading = yaw_from_quat(quat)
-    vel = np.stack([speed * np.cos(heading), speed * np.sin(heading), np.zeros(n)], 1)
-    acc = np.array([point_to_right_handed(np.asarray(f.get("acceleration", [np.nan] * 3), np.float64))
-                    for _, f in frames])
-    yaw_rate = np.array([-np.deg2rad(float(f.get("angular_velocity", [0, 0, np.nan])[2])) for _, f in frames])
+    world_from_ego_lh = np.asarray(np.linalg.inv(world_from_ego), np.float64)
+    trans, quat = pose_from_matrix(to_right_handed(world_from_ego_lh))
+    # CARLA's speed is the forward speed (the 3-D velocity along the actor's forward axis).
+    vel = speed[:, None] * to_right_handed(world_from_ego_lh)[:, :3, 0]
+    # The IMU (Bench2Drive mounts it unrotated, 1.4 m behind the ego origin): the accelerometer reads the mount's
+    # acceleration plus gravity in the sensor frame; back to the world, gravity removed. The gyroscope is in rad/s,
+    # about the left-handed body axes: the right-handed yaw rate is -z.
+    imu = np.array([np.asarray(f.get("acceleration", [np.nan] * 3), np.float64) for _, f in frames])
+    acc = point_to_right_handed(np.einsum("nij,nj->ni", world_from_ego_lh[:, :3, :3], imu)) - [0.0, 0.0, GRAVITY_MPS2]
+    yaw_rate = np.array([-float(f.get("angular_velocity", [0, 0, np.nan])[2]) for _, f in frames])
     ego_track = EgoTrack(t_ns, tokens, trans, quat, vel, acc, yaw_rate)
 
     def target(f: dict[str, Any], key: str) -> list[float]:
@@ -244,7 +249,8 @@ def _agents(frames: list[tuple[int, dict[str, Any]]], t_ns: NDArray[np.int64], t
     vel = np.zeros((m, 2))
     speed = np.array([np.nan if s is None else float(s) for s in rows["speed"]])
     moving = (cls == "vehicle") & (np.array(rows["state"]) != "static")
-    vel[moving] = (speed[moving] * np.stack([np.cos(yaw[moving]), np.sin(yaw[moving])], 1).T).T
+    # The forward speed along the box's (pitched) forward axis, seen from above.
+    vel[moving] = speed[moving, None] * (mirror @ rot[moving] @ mirror)[:, :2, 0]
     # Walkers report speed 0: differentiate their positions by timestamp, per track.
     for tid in np.unique(track[cls == "walker"]):
         idx = np.nonzero((track == tid) & (cls == "walker"))[0]

@@ -300,7 +300,7 @@ def _write_can_bus(folder: Path, spec: SceneSpec) -> None:
     t = spec.t_s(t_us)
     xy, heading = spec.motion.pose(t)
     v = spec.motion.speed(t)
-    dv = np.gradient(v, t)
+    dv = spec.motion.speed_rate(t)
     s = spec.motion.arc_length(t)
     kappa = spec.motion.curvature_at_s(s)
     q = quat_from_yaw(heading)

@@ -54,6 +54,14 @@ class Motion:
     def speed(self, t: F64) -> F64:
         return np.asarray(np.interp(t, self.knots_t, self.knots_v))
 
+    def speed_rate(self, t: F64) -> F64:
+        """d speed / dt, exact: the slope of the knot segment (right-sided at a knot; 0 outside the knots)."""
+        kt, kv = np.asarray(self.knots_t), np.asarray(self.knots_v)
+        t = np.asarray(t, dtype=np.float64)
+        i = np.searchsorted(kt, t, side="right") - 1
+        j = np.clip(i, 0, len(kt) - 2)
+        return np.asarray(np.where((i >= 0) & (i < len(kt) - 1), (kv[j + 1] - kv[j]) / (kt[j + 1] - kt[j]), 0.0))
+
     def pose_at_s(self, s: F64) -> tuple[F64, F64]:
         """((..., 2) xy, (...,) heading) at arc lengths s (the last piece extends straight past the end)."""
         s = np.asarray(s, dtype=np.float64)
