@@ -110,6 +110,36 @@ def test_synth_ros1_detections_cli(tmp_path: Path) -> None:
     assert {"car", "pedestrian"} <= set(clip.agents.category.tolist())
 
 
+@pytest.mark.parametrize(("flavour", "boxes"), [("ros2", "detections"), ("ros1", "markers")])
+def test_synth_ego_tf_writes_the_matching_profile(tmp_path: Path, flavour: str, boxes: str) -> None:
+    """Logs with the ego on /tf have no /odom, so the built-in profile cannot read them: synth writes
+    <flavour>_tf.toml beside them, prints its path, and convert mcap reads the logs with it."""
+    logs = tmp_path / "logs"
+    r = runner.invoke(app, ["synth", "mcap", "--profile", flavour, "--ego", "tf", "--boxes", boxes, "--scenes", "1",
+                            "--samples-per-scene", "4", "--out", str(logs)])
+    assert r.exit_code == 0, r.output
+    prof = logs / f"{flavour}_tf.toml"
+    assert f"the ego poses are on /tf: convert with --profile {prof}" in " ".join(r.output.split())
+    p = load_profile(str(prof))
+    assert (p.ego_source, p.world_frame, p.ego_frame) == ("tf", "map", "base_link")
+    r = runner.invoke(app, ["convert", "mcap", "--profile", flavour, "--input", str(logs), "--out",
+                            str(tmp_path / "builtin"), "--executor", "serial"])
+    assert r.exit_code == 2 and "missing topic" in r.output and "/odom" in r.output, r.output
+    r = runner.invoke(app, ["convert", "mcap", "--profile", str(prof), "--input", str(logs), "--out",
+                            str(tmp_path / "c"), "--executor", "serial"])
+    assert r.exit_code == 0 and "1 converted" in r.output, r.output
+    store = ClipStore(tmp_path / "c")
+    clip = store.read(store.clip_ids()[0])
+    assert clip.n_frames == 4 and len(clip.ego) > 4 and {"car", "pedestrian"} <= set(clip.agents.category.tolist())
+
+
+def test_synth_odometry_needs_no_profile(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["synth", "mcap", "--profile", "ros2", "--scenes", "1", "--samples-per-scene", "4",
+                            "--out", str(tmp_path / "logs")])
+    assert r.exit_code == 0 and "--profile" not in r.output, r.output
+    assert not list((tmp_path / "logs").glob("*.toml"))
+
+
 def test_extract_images_writes_the_recorded_jpegs(source, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     data, orig = source
     log = write_ros_log(orig, tmp_path / "log", source_root=data)

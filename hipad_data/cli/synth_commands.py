@@ -76,7 +76,8 @@ def mcap(
                                             "beside the logs) or markers (visualization_msgs/MarkerArray).")
                      ] = "detections",
     untracked: Annotated[bool, typer.Option(help="ros1/ros2 detections: leave the track ids empty.")] = False,
-    ego: Annotated[str, typer.Option(help="ros1/ros2: odometry (/odom) or tf (/tf map -> base_link).")] = "odometry",
+    ego: Annotated[str, typer.Option(help="ros1/ros2: odometry (/odom) or tf (/tf map -> base_link; the matching "
+                                          "profile <flavour>_tf.toml is written beside the logs).")] = "odometry",
     box_frame: Annotated[str, typer.Option(help="ros1/ros2: frame of the boxes, map or base_link.")] = "map",
     images: Annotated[bool, typer.Option(help="Render camera JPEGs and embed them in the logs.")] = False,
 ) -> None:
@@ -89,6 +90,7 @@ def mcap(
     from hipad_data.converters.mcap.export import export_mcap
     from hipad_data.converters.nuscenes import convert_scene, plan_units
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
+    from hipad_data.testing.ros_logs import matching_profile
 
     choices = {"profile": (profile, ("nuscenes2mcap", "ros2", "ros1")),
                "storage": (storage, ("mcap", "sqlite3", "bare-mcap")), "boxes": (boxes, ("detections", "markers")),
@@ -105,16 +107,19 @@ def mcap(
             files = export_mcap(cache, out_dir, source_root=data, id_chars=4 if short_ids else None,
                                 uppercase=uppercase)
         else:
-            from hipad_data.testing.ros_logs import ros1_labels_profile, write_ros_log
+            from hipad_data.testing.ros_logs import write_ros_log
 
             out_dir.mkdir(parents=True, exist_ok=True)
             store = ClipStore(cache)
             files = [write_ros_log(store.read(c), out_dir / c, profile, storage, boxes, ego, box_frame, data,
                                    tracked=not untracked) for c in store.clip_ids()]
     out.print(f"wrote {len(files)} {profile} logs to {out_dir}", markup=False)
-    if profile == "ros1" and boxes == "detections":
+    matching = matching_profile(profile, ego, boxes) if profile != "nuscenes2mcap" else None
+    if matching is not None:  # the built-in profile cannot read these logs: write the one that can, beside them
         from hipad_data.cache.store import atomic_write_bytes
 
-        labels = out_dir / "ros1_labels.toml"
-        atomic_write_bytes(labels, ros1_labels_profile(ego).encode())
-        out.print(f"ROS 1 class ids are integers: convert with --profile {labels}", markup=False)
+        name, text = matching
+        path = out_dir / name
+        atomic_write_bytes(path, text.encode())
+        why = "ROS 1 class ids are integers" if name == "ros1_labels.toml" else "the ego poses are on /tf"
+        out.print(f"{why}: convert with --profile {path}", markup=False)

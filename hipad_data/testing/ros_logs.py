@@ -64,9 +64,28 @@ def ros1_labels_profile(ego_source: str = "odometry") -> str:
     """A TOML profile (the ros1 defaults plus ``[categories]``) that maps :data:`ROS1_LABELS` to categories."""
     lines = ["# hipad-data convert mcap --profile this.toml: the ros1 profile, with the integer class ids of",
              "# the synthetic ROS 1 Detection3DArray messages mapped to categories.",
-             "[ego]", f'source = "{ego_source}"', "[categories]"]
+             *_ego_lines(ego_source), "[categories]"]
     lines += [f'"{code}" = "{NUSCENES_TO_UNIFIED[name]}"  # {name}' for name, code in ROS1_LABELS.items()]
     return "\n".join(lines) + "\n"
+
+
+def _ego_lines(ego_source: str) -> list[str]:
+    lines = ["[ego]", f'source = "{ego_source}"']
+    if ego_source == "tf":  # the transform write_ros_log puts on /tf
+        lines += ['world_frame = "map"', 'ego_frame = "base_link"']
+    return lines
+
+
+def matching_profile(flavour: str, ego: str, boxes: str) -> tuple[str, str] | None:
+    """(file name, TOML text) of the profile that ``convert mcap`` needs for logs written with these options, or
+    None when the built-in ``--profile ros2|ros1`` reads them as they are (ego on /odom, string labels)."""
+    if flavour == "ros1" and boxes == "detections":  # integer class ids need a [categories] table
+        return "ros1_labels.toml", ros1_labels_profile(ego)
+    if ego == "tf":  # the built-in profiles read the ego from /odom
+        lines = [f"# hipad-data convert mcap --profile this.toml: the {flavour} profile, with the ego poses taken",
+                 "# from the /tf transforms map -> base_link (the logs have no /odom).", *_ego_lines("tf")]
+        return f"{flavour}_tf.toml", "\n".join(lines) + "\n"
+    return None
 
 
 class _Msgs:
