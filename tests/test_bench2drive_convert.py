@@ -220,3 +220,25 @@ def test_cli_convert_and_bad_input(tmp_path: Path) -> None:
     lines = [ln for ln in r.output.splitlines() if ln.startswith("error:")]
     assert len(lines) == 1 and str(f) in lines[0] and "gzip" in lines[0]
     assert not (tmp_path / "d" / "clips" / f"b2d-{bad.name}.arrow").exists()
+
+
+@pytest.mark.parametrize("bad", [{"center": [1.0, 2.0]}, {"rotation": [0.0, "north", 0.0]}, {"extent": None},
+                                 {"center": None}])
+def test_malformed_box_names_its_frame_and_record(tmp_path: Path, bad: dict) -> None:  # type: ignore[type-arg]
+    """The boxes are converted in bulk; a malformed one still gives the error that names it."""
+    import gzip
+    import json
+
+    from hipad_data.errors import HipadInputError
+
+    generate(tmp_path / "data", tmp_path / "maps", n_frames=12, seed=1, images=False, n_clips=1)
+    (unit,) = list_units(tmp_path / "data")
+    f = Path(unit.clip_dir) / "anno" / "00007.json.gz"
+    frame = json.loads(gzip.decompress(f.read_bytes()))
+    frame["bounding_boxes"][2].update(bad)
+    bid = frame["bounding_boxes"][2]["id"]
+    f.write_bytes(gzip.compress(json.dumps(frame).encode()))
+    with pytest.raises(HipadInputError) as e:
+        convert_clip(unit)
+    assert e.value.file == str(f) and e.value.record.endswith(f"/00007/{bid}")
+    assert e.value.field == "center/rotation/extent"

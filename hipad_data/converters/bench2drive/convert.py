@@ -10,14 +10,18 @@ None speed is repaired from the neighbouring frames and flagged (``theta_repaire
 
 from __future__ import annotations
 
+import functools
+import gc
 import gzip
 import hashlib
 import json
 import os
 import re
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from fnmatch import fnmatch
+from itertools import chain, compress, repeat
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +47,8 @@ from hipad_data.version import __version__
 
 FRAME_NS = 100_000_000  # 10 Hz
 GRAVITY_MPS2 = 9.81  # what CARLA's IMU adds to the accelerometer
+_ZERO3 = (0.0, 0.0, 0.0)
+_NAN3 = (np.nan, np.nan, np.nan)
 FOLDER = re.compile(r"^(?P<scenario>.+)_Town(?P<town>\d+\w*?)_Route(?P<route>\d+)_Weather(?P<weather>\d+)$")
 SCENARIO_ALIASES = {"TJunction": "T_Junction", "LaneChange": "SequentialLaneChange"}
 CAMERAS = ("CAM_FRONT", "CAM_FRONT_LEFT", "CAM_FRONT_RIGHT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT")
@@ -87,7 +93,8 @@ def list_units(root: str | Path, clips: str = "*", maps: str | Path | None = Non
 
 
 def _read_frames(clip_dir: Path) -> list[tuple[int, dict[str, Any]]]:
-    files = sorted((clip_dir / "anno").glob("*.json.gz"))
+    anno = clip_dir / "anno"  # names sorted as strings: sorting Path objects cost 5 % of a conversion
+    files = [anno / name for name in sorted(os.listdir(anno)) if name.endswith(".json.gz")] if anno.is_dir() else []
     if not files:
         raise HipadInputError("no anno/*.json.gz frames", file=str(clip_dir / "anno"))
     out = []
@@ -103,6 +110,8 @@ def _read_frames(clip_dir: Path) -> list[tuple[int, dict[str, Any]]]:
                 frame = json.loads(raw)
             except ValueError:
                 raise HipadInputError(f"invalid JSON ({e})", file=str(f)) from e
+        if out and isinstance(frame, dict):
+            frame.pop("sensors", None)  # only the first frame's calibration is read: free the rest while reading
         try:
             out.append((int(f.name.split(".")[0]), frame))
         except ValueError:
@@ -123,6 +132,24 @@ def _repair(values: list[Any], angle: bool = False) -> tuple[NDArray[np.float64]
     return v, bad
 
 
+def _gc_paused(fn: Callable[[ClipUnit], Clip]) -> Callable[[ClipUnit], Clip]:
+    """Run ``fn`` with the cyclic garbage collector paused: a clip keeps hundreds of parsed frames (millions of
+    acyclic dicts and lists) alive, and the collections their allocation triggers took a third of the time."""
+
+    @functools.wraps(fn)
+    def wrapper(u: ClipUnit) -> Clip:
+        was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return fn(u)
+        finally:
+            if was_enabled:
+                gc.enable()
+
+    return wrapper
+
+
+@_gc_paused
 def convert_clip(u: ClipUnit) -> Clip:
     clip_dir = Path(u.clip_dir)
     m = FOLDER.match(clip_dir.name)
@@ -143,17 +170,21 @@ def convert_clip(u: ClipUnit) -> Clip:
     theta, theta_bad = _repair([get(f, "theta", i) for i, (_, f) in enumerate(frames)], angle=True)
     speed, speed_bad = _repair([get(f, "speed", i) for i, (_, f) in enumerate(frames)])
     world_from_ego = np.tile(np.eye(4), (n, 1, 1))
+    w2e_rows, w2e = [], []  # converted in one call below
     for i, (_, f) in enumerate(frames):
         boxes = get(f, "bounding_boxes", i)
         ego = boxes[0] if boxes and boxes[0].get("class") == "ego_vehicle" else None
         if ego is not None and "world2ego" in ego:
-            world_from_ego[i] = np.asarray(ego["world2ego"], np.float64)
+            w2e_rows.append(i)
+            w2e.append(ego["world2ego"])
         else:  # no ego box: x / y and the compass
             yaw = float(compass_to_yaw(theta[i]))
             pose = np.eye(4)
             pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
             pose[:3, 3] = point_to_right_handed(np.array([get(f, "x", i), get(f, "y", i), 0.0], np.float64))
             world_from_ego[i] = np.linalg.inv(to_right_handed(pose))  # stored like world2ego (left-handed)
+    if w2e:
+        world_from_ego[w2e_rows] = np.array(w2e, np.float64).reshape(len(w2e), 4, 4)
     world_from_ego_lh = np.asarray(np.linalg.inv(world_from_ego), np.float64)
     trans, quat = pose_from_matrix(to_right_handed(world_from_ego_lh))
     # CARLA's speed is the forward speed (the 3-D velocity along the actor's forward axis).
@@ -161,7 +192,7 @@ def convert_clip(u: ClipUnit) -> Clip:
     # The IMU (Bench2Drive mounts it unrotated, 1.4 m behind the ego origin): the accelerometer reads the mount's
     # acceleration plus gravity in the sensor frame; back to the world, gravity removed. The gyroscope is in rad/s,
     # about the left-handed body axes: the right-handed yaw rate is -z.
-    imu = np.array([np.asarray(f.get("acceleration", [np.nan] * 3), np.float64) for _, f in frames])
+    imu = np.array([f.get("acceleration", _NAN3) for _, f in frames], np.float64).reshape(n, 3)
     acc = point_to_right_handed(np.einsum("nij,nj->ni", world_from_ego_lh[:, :3, :3], imu)) - [0.0, 0.0, GRAVITY_MPS2]
     yaw_rate = np.array([-float(f.get("angular_velocity", [0, 0, np.nan])[2]) for _, f in frames])
     ego_track = EgoTrack(t_ns, tokens, trans, quat, vel, acc, yaw_rate)
@@ -197,8 +228,86 @@ def convert_clip(u: ClipUnit) -> Clip:
 
 def _agents(frames: list[tuple[int, dict[str, Any]]], t_ns: NDArray[np.int64], tokens: NDArray[np.str_],
             anno: str) -> Agents:
-    rows: dict[str, list[Any]] = {k: [] for k in ("frame", "track", "token", "cat", "src", "center", "size", "rot",
-                                                  "w2v", "speed", "class", "lidar", "state", "light", "affects")}
+    # One tuple of raw fields per box, converted to arrays in bulk: a per-box Python conversion was half the
+    # conversion time. When the bulk conversion fails, _raise_box_error names the malformed box.
+    per_frame = [f.get("bounding_boxes", [])[1:] for _, f in frames]
+    all_boxes = [b for boxes in per_frame for b in boxes]
+    all_frames = [i for i, boxes in enumerate(per_frame) for _ in boxes]
+
+    def column(key: str, default: Any = None, of: list[dict[str, Any]] | None = None) -> list[Any]:
+        return list(map(dict.get, all_boxes if of is None else of, repeat(key), repeat(default)))  # C-level loop
+
+    keep = [c != "ego_vehicle" for c in column("class", "")]
+    boxes = all_boxes if all(keep) else list(compress(all_boxes, keep))
+    frame_l = all_frames if all(keep) else list(compress(all_frames, keep))
+    m = len(boxes)
+    if m == 0:
+        return Agents.empty()
+    ids, classes, type_ids = column("id", "", boxes), column("class", "", boxes), column("type_id", None, boxes)
+    centers, rots, exts = column("center", None, boxes), column("rotation", _ZERO3, boxes), column("extent", _ZERO3,
+                                                                                                     boxes)
+    states, speeds, lidar = column("state", None, boxes), column("speed", None, boxes), column("num_points", -1, boxes)
+    lights, affects = column("light_state", "", boxes), column("affects_ego", False, boxes)
+    w2vs = column("world2vehicle", None, boxes)
+    try:
+        center_lh, rot_deg, ext = (_triples(v, m) for v in (centers, rots, exts))
+        ext = ext * 2.0
+        static = [r for r in range(m) if states[r] == "static" and w2vs[r] is not None]
+        w2v = np.array([w2vs[r] for r in static], np.float64).reshape(len(static), 4, 4)
+    except (TypeError, ValueError):
+        _raise_box_error(frames, tokens, anno)
+        raise
+    frame = np.array(frame_l, np.int32)
+    bid = [str(x) for x in ids]
+    track = strings(bid)
+    cls_s = [str(c) for c in classes]
+    src = [str(t if t is not None else c) for t, c in zip(type_ids, cls_s, strict=True)]
+    category = {k: bench2drive_category(*k) for k in set(zip(cls_s, (str(t or "") for t in type_ids), strict=True))}
+    state_s = [str(st if st is not None else c) for st, c in zip(states, cls_s, strict=True)]
+    tok = tokens.tolist()
+    token = [f"{tok[i]}/{b}" for i, b in zip(frame_l, bid, strict=True)]
+    cat = [category[(c, str(t or ""))] for c, t in zip(cls_s, type_ids, strict=True)]
+    center = point_to_right_handed(center_lh)
+    # Orientation: Unreal (pitch, roll, yaw), except static vehicles (their rotation is wrong): world2vehicle.
+    rot = ue_rotations(rot_deg)
+    if static:
+        rot[static] = np.linalg.inv(w2v)[:, :3, :3]
+    mirror = np.diag([1.0, -1.0, 1.0])
+    quat = quat_from_matrix(mirror @ rot @ mirror)
+    yaw = yaw_from_quat(quat)
+    cls = np.array(cls_s)
+    vel = np.zeros((m, 2))
+    speed = np.array([np.nan if s is None else float(s) for s in speeds])
+    moving = (cls == "vehicle") & (np.array(state_s) != "static")
+    # The forward speed along the box's (pitched) forward axis, seen from above.
+    vel[moving] = speed[moving, None] * (mirror @ rot[moving] @ mirror)[:, :2, 0]
+    # Walkers report speed 0: differentiate their positions by timestamp, per track.
+    for tid in np.unique(track[cls == "walker"]):
+        idx = np.nonzero((track == tid) & (cls == "walker"))[0]
+        if len(idx) < 2:
+            vel[idx] = np.nan
+            continue
+        t = (t_ns[frame[idx]] * 1e-9).astype(np.float64)
+        vel[idx] = centred_difference(center[idx, :2], t)
+    return Agents(
+        frame_index=frame, track_id=track, token=strings(token), category=strings(cat),
+        source_category=strings(src), center_m=center, size_m=np.abs(ext), yaw_rad=yaw,
+        rotation_wxyz=quat, velocity_mps=vel, num_lidar_pts=np.array([int(x) for x in lidar], np.int32),
+        num_radar_pts=np.full(m, -1, np.int32), attribute=strings([""] * m), visibility=strings([""] * m),
+        extra={"state": strings(state_s), "light_state": strings([str(x) for x in lights]),
+               "affects_ego": np.array([bool(x) for x in affects], bool)})
+
+
+def _triples(values: list[Any], m: int) -> NDArray[np.float64]:
+    """(m, 3) float64 from m sequences of 3 numbers, flattened in C (faster than np.array on nested lists);
+    TypeError / ValueError when one is not 3 numbers."""
+    if (np.fromiter(map(len, values), np.int64, m) != 3).any():
+        raise ValueError("expected 3 values")
+    return np.fromiter(chain.from_iterable(values), np.float64, 3 * m).reshape(m, 3)
+
+
+def _raise_box_error(frames: list[tuple[int, dict[str, Any]]], tokens: NDArray[np.str_], anno: str) -> None:
+    """Raise the error that names the first malformed box (center, rotation, extent, a static world2vehicle)."""
     for i, (num, f) in enumerate(frames):
         file = f"{anno}/{num:05d}.json.gz"
         for b in f.get("bounding_boxes", [])[1:]:
@@ -213,59 +322,11 @@ def _agents(frames: list[tuple[int, dict[str, Any]]], t_ns: NDArray[np.int64], t
                 ext = np.asarray(b.get("extent", [0, 0, 0]), np.float64) * 2.0
                 if len(box_center) != 3 or len(box_rot) != 3 or ext.shape != (3,):
                     raise ValueError("expected 3 values")
+                if w2v is not None and w2v.shape != (4, 4):
+                    raise ValueError("world2vehicle is not 4 x 4")
             except (KeyError, TypeError, ValueError) as e:
                 raise HipadInputError(f"malformed box ({e!r})", file=file, record=f"{tokens[i]}/{bid}",
                                       field="center/rotation/extent") from e
-            rows["frame"].append(i)
-            rows["track"].append(bid)
-            rows["token"].append(f"{tokens[i]}/{bid}")
-            rows["cat"].append(bench2drive_category(str(b.get("class", "")), str(b.get("type_id", ""))))
-            rows["src"].append(str(b.get("type_id", b.get("class", ""))))
-            rows["center"].append(box_center)
-            rows["size"].append(np.abs(ext))
-            rows["rot"].append(box_rot)
-            rows["w2v"].append(w2v)
-            rows["speed"].append(b.get("speed"))
-            rows["class"].append(str(b.get("class", "")))
-            rows["lidar"].append(int(b.get("num_points", -1)))
-            rows["state"].append(str(b.get("state", b.get("class", ""))))
-            rows["light"].append(str(b.get("light_state", "")))
-            rows["affects"].append(bool(b.get("affects_ego", False)))
-    m = len(rows["frame"])
-    if m == 0:
-        return Agents.empty()
-    frame = np.array(rows["frame"], np.int32)
-    track = strings(rows["track"])
-    center = point_to_right_handed(np.array(rows["center"], np.float64))
-    # Orientation: Unreal (pitch, roll, yaw), except static vehicles (their rotation is wrong): world2vehicle.
-    rot = ue_rotations(np.array(rows["rot"], np.float64))
-    for r, w2v in enumerate(rows["w2v"]):
-        if w2v is not None:
-            rot[r] = np.linalg.inv(w2v)[:3, :3]
-    mirror = np.diag([1.0, -1.0, 1.0])
-    quat = quat_from_matrix(mirror @ rot @ mirror)
-    yaw = yaw_from_quat(quat)
-    cls = np.array(rows["class"])
-    vel = np.zeros((m, 2))
-    speed = np.array([np.nan if s is None else float(s) for s in rows["speed"]])
-    moving = (cls == "vehicle") & (np.array(rows["state"]) != "static")
-    # The forward speed along the box's (pitched) forward axis, seen from above.
-    vel[moving] = speed[moving, None] * (mirror @ rot[moving] @ mirror)[:, :2, 0]
-    # Walkers report speed 0: differentiate their positions by timestamp, per track.
-    for tid in np.unique(track[cls == "walker"]):
-        idx = np.nonzero((track == tid) & (cls == "walker"))[0]
-        if len(idx) < 2:
-            vel[idx] = np.nan
-            continue
-        t = (t_ns[frame[idx]] * 1e-9).astype(np.float64)
-        vel[idx] = centred_difference(center[idx, :2], t)
-    return Agents(
-        frame_index=frame, track_id=track, token=strings(rows["token"]), category=strings(rows["cat"]),
-        source_category=strings(rows["src"]), center_m=center, size_m=np.array(rows["size"]), yaw_rad=yaw,
-        rotation_wxyz=quat, velocity_mps=vel, num_lidar_pts=np.array(rows["lidar"], np.int32),
-        num_radar_pts=np.full(m, -1, np.int32), attribute=strings([""] * m), visibility=strings([""] * m),
-        extra={"state": strings(rows["state"]), "light_state": strings(rows["light"]),
-               "affects_ego": np.array(rows["affects"], bool)})
 
 
 def _cameras(frames: list[tuple[int, dict[str, Any]]], clip_dir: Path, root: Path, trans: NDArray[np.float64],
