@@ -97,7 +97,7 @@ def _read_frames(clip_dir: Path) -> list[tuple[int, dict[str, Any]]]:
     files = [anno / name for name in sorted(os.listdir(anno)) if name.endswith(".json.gz")] if anno.is_dir() else []
     if not files:
         raise HipadInputError("no anno/*.json.gz frames", file=str(clip_dir / "anno"))
-    out = []
+    out: list[tuple[int, dict[str, Any]]] = []
     for f in files:
         try:
             raw = gzip.decompress(f.read_bytes())
