@@ -11,7 +11,10 @@ instance token) are disambiguated by continuity with the previous frame's boxes.
 
 from __future__ import annotations
 
+import functools
+import gc
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -89,8 +92,11 @@ def _read(path: Path) -> dict[str, list[tuple[str, int, Any]]]:
     try:
         with open(path, "rb") as f:
             reader = make_reader(f, validate_crcs=True)
+            kinds: dict[int, str | None] = {}  # per channel: the topic's kind, worked out once
             for schema, channel, message in reader.iter_messages(log_time_order=False):
-                kind = _kind(channel.topic)
+                kind = kinds.get(channel.id, "")
+                if kind == "":
+                    kind = kinds[channel.id] = _kind(channel.topic)
                 if kind is None:
                     continue
                 if kind == "img":
@@ -120,6 +126,25 @@ def _read(path: Path) -> dict[str, list[tuple[str, int, Any]]]:
     return by_kind
 
 
+def _gc_paused(fn: Callable[[McapUnit], Clip]) -> Callable[[McapUnit], Clip]:
+    """Run ``fn`` with the cyclic garbage collector paused: a log's decoded messages (tens of thousands of acyclic
+    protobuf objects) stay alive during the conversion, and the collections their allocation triggers took 15 %
+    of the time."""
+
+    @functools.wraps(fn)
+    def wrapper(u: McapUnit) -> Clip:
+        was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return fn(u)
+        finally:
+            if was_enabled:
+                gc.enable()
+
+    return wrapper
+
+
+@_gc_paused
 def convert_log(u: McapUnit) -> Clip:
     path = Path(u.path)
     msgs = _read(path)
@@ -231,18 +256,20 @@ def _agents(ann: list[tuple[str, int, Any]], kf_t: np.ndarray) -> Agents:
     tokens: list[str] = []
     cats: list[tuple[str, str]] = []
     nums: list[tuple[float, ...]] = []
+    add_frame, add_id, add_token, add_cat, add_num = frames.append, ids.append, tokens.append, cats.append, nums.append
     for fi, (_, _, upd) in enumerate(ann):
         for ent in upd.entities:
             meta = {kv.key: kv.value for kv in ent.metadata}
             key = (meta.get("category", ""), meta.get("unified_category", ""))
+            eid, token = ent.id, meta.get("token", "")
             for cube in ent.cubes:
                 pose, size = cube.pose, cube.size
                 p, q = pose.position, pose.orientation
-                frames.append(fi)
-                ids.append(ent.id)
-                tokens.append(meta.get("token", ""))
-                cats.append(key)
-                nums.append((p.x, p.y, p.z, size.x, size.y, size.z, q.w, q.x, q.y, q.z))
+                add_frame(fi)
+                add_id(eid)
+                add_token(token)
+                add_cat(key)
+                add_num((p.x, p.y, p.z, size.x, size.y, size.z, q.w, q.x, q.y, q.z))
     m = len(frames)
     if m == 0:
         return Agents.empty()
