@@ -3,9 +3,10 @@
     python benchmarks/bench_planning.py [--samples 6000]
 
 Random scenes: 6-step plans at 2 Hz and 30 obstacle boxes per step around them. Times SparseDrive's oriented-box
-collisions (vectorised separating-axis test) against the loop reference (shapely, per sample and step) and checks
-that they agree; also times the raster protocols (stp3 / uniad at 0.5 m, bevplanner at 0.1 m), which are
-windowed per-step rasterisations.
+collisions (vectorised separating-axis test) against the loop reference (shapely, per sample and step) on every
+sample (the full input; the loop is not timed on a part and scaled) and checks that they agree on every sample;
+also times the raster protocols (stp3 / uniad at 0.5 m, bevplanner at 0.1 m), which are windowed per-step
+rasterisations.
 """
 
 from __future__ import annotations
@@ -39,19 +40,20 @@ def main() -> int:
     t0 = time.perf_counter()
     fast = sparsedrive_collisions(traj, boxes)
     t_fast = time.perf_counter() - t0
-    sub = min(s, 600)
-    t0 = time.perf_counter()
-    agree = True
-    for i in range(sub):
-        rows = np.nonzero(sample == i)[0] if i < 50 else np.arange(i * 6 * b, (i + 1) * 6 * b)
-        per_step = [[(*center[r], boxes.length[r], boxes.width[r], boxes.yaw[r]) for r in rows if step[r] == j]
-                    for j in range(6)]
-        agree &= loop_collisions([tuple(p) for p in traj[i]], per_step) == fast[i].tolist()
-    t_loop = (time.perf_counter() - t0) * s / sub
+    t0 = time.perf_counter()  # the loop's own input: Python tuples (boxes are ordered by sample, then step)
+    box_rows = list(zip(center[:, 0].tolist(), center[:, 1].tolist(), boxes.length.tolist(), boxes.width.tolist(),
+                        boxes.yaw.tolist(), strict=True))
+    plans = traj.tolist()
+    disagree = 0
+    for i in range(s):
+        per_step = [box_rows[(i * 6 + j) * b:(i * 6 + j + 1) * b] for j in range(6)]
+        disagree += loop_collisions([tuple(p) for p in plans[i]], per_step) != fast[i].tolist()
+    t_loop = time.perf_counter() - t0
+    agree = disagree == 0
     print(f"{s} samples x 6 steps x {b} boxes ({n:,} box tests)")
     print(f"sparsedrive collisions, vectorised SAT : {t_fast:7.2f} s")
-    print(f"sparsedrive collisions, loop reference : {t_loop:7.2f} s (timed on {sub} samples, scaled)")
-    print(f"ratio {t_loop / t_fast:.0f}x; results agree on the timed samples: {agree}")
+    print(f"sparsedrive collisions, loop reference : {t_loop:7.2f} s (every sample)")
+    print(f"ratio {t_loop / t_fast:.0f}x; results agree on all {s} samples: {agree} ({disagree} differ)")
     for name, res, rotated in (("stp3 / uniad raster 0.5 m", 0.5, False), ("bevplanner raster 0.1 m", 0.1, True)):
         t0 = time.perf_counter()
         raster_collisions(traj, boxes, Raster(res), rotated=rotated)
