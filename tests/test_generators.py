@@ -205,3 +205,31 @@ def test_gt_collides_exactly_at_the_graze(nuscenes_cache, synth_nuscenes, tmp_pa
     got = {tok: [row[f"gt_collision_{j + 1}"] for j in range(6)] for tok, row in table.set_index("token").iterrows()}
     assert got == {tok: expected[tok] for tok in got}
     assert sum(map(sum, got.values())) >= (1 if protocol == "sparsedrive" else 6)
+
+
+def test_bench2drive_boxes_keep_clear_of_the_ego(tmp_path: Path) -> None:
+    """Every Bench2Drive box (traffic, the parked car, the traffic light and the stop sign) keeps CLEARANCE_M from
+    the ego's footprint in every 10 Hz frame, except the deliberate near miss (NEAR_MISS_M)."""
+    from hipad_data.converters.bench2drive.convert import convert_clip, list_units
+    from hipad_data.geometry import yaw_from_quat
+    from hipad_data.testing.bench2drive import generate as generate_b2d
+
+    specs = generate_b2d(tmp_path / "data", tmp_path / "maps", n_frames=60, seed=2, images=False)
+    units = {u.clip_id: u for u in list_units(tmp_path / "data")}
+    near_misses = 0
+    for cs in specs:
+        clip = convert_clip(units[f"b2d-{cs.folder}"])
+        roles = {str(2000 + k): tr.role for k, (tr, _, _) in enumerate(cs.boxes)}
+        k, a = clip.keyframes, clip.agents
+        yaw = yaw_from_quat(k.ego_rotation_wxyz)
+        for r in range(len(a)):
+            i = int(a.frame_index[r])
+            centre = k.ego_translation_m[i, :2] + EGO_FORWARD_M * np.array([math.cos(yaw[i]), math.sin(yaw[i])])
+            ego = _footprint(centre, float(yaw[i]), EGO_LENGTH_M, EGO_WIDTH_M)
+            box = _footprint(a.center_m[r, :2], float(a.yaw_rad[r]), float(a.size_m[r, 0]), float(a.size_m[r, 1]))
+            gap = -1.0 if ego.intersects(box) else ego.distance(box)
+            role = roles.get(str(a.track_id[r]), "")
+            near_misses += role == "near_miss"
+            assert gap >= (NEAR_MISS_M if role == "near_miss" else CLEARANCE_M) - 0.05, (cs.folder, a.track_id[r])
+        assert {"traffic_light", "traffic_sign", "car"} <= set(a.category.tolist())
+    assert near_misses > 0

@@ -280,7 +280,7 @@ def _write_clip(clip_dir: Path, cs: B2DClipSpec, n: int, images: bool) -> None:
             elif cls == "walker":
                 box.update(speed=0.0)  # CARLA reports 0 for walkers
             boxes.append(box)
-        boxes += _fixed_actors(cs, h)
+        boxes += _fixed_actors(cs)
         frame = {"x": float(ego["position"][i, 0]), "y": -float(ego["position"][i, 1]),
                  "theta": float("nan") if i == cs.nan_theta_frame else theta,
                  "speed": None if i == cs.none_speed_frame else float(ego["speed"][i]),
@@ -296,24 +296,27 @@ def _write_clip(clip_dir: Path, cs: B2DClipSpec, n: int, images: bool) -> None:
         _render(clip_dir, cs, n)
 
 
-def _fixed_actors(cs: B2DClipSpec, ego_heading: float) -> list[dict[str, Any]]:
+def _fixed_actors(cs: B2DClipSpec) -> list[dict[str, Any]]:
     """The parked car (wrong location / rotation, right world2vehicle), a traffic light and a stop sign."""
     px, py, pyaw = cs.parked_xy_yaw
     rot = cs.attitude(pyaw)
     ground = np.array([px, py, float(cs.ground_z(np.array([px, py])))])
     centre = ground + 0.75 * rot[:, 2]
-    light = cs.spec.motion.pose_at_s(np.array([25.0]))[0][0]
-    lz = float(cs.ground_z(light))
+    # The light and the stop sign stand at the roadside (their trigger volume, in the map, lies on the lane).
+    (at, ), (ah, ) = cs.spec.motion.pose_at_s(np.array([25.0]))
+    right = np.array([math.sin(ah), -math.cos(ah)])
+    light, sign = at + 4.5 * right, at + 4.0 * right + 2.0 * np.array([math.cos(ah), math.sin(ah)])
+    lz, sz = float(cs.ground_z(light)), float(cs.ground_z(sign))
     return [{"class": "vehicle", "state": "static", "id": "3000", "type_id": PARKED,
              "location": [0.0, 0.0, 0.0], "rotation": [0.0, 0.0, 0.0],  # wrong, as in the real data
              "center": _lh(centre), "extent": [2.4, 1.0, 0.75], "num_points": 120,
              "world2vehicle": np.linalg.inv(_actor_lh(centre, rot)).tolist()},
             {"class": "traffic_light", "id": "4000", "type_id": "traffic.traffic_light", "state": "Red",
              "affects_ego": True, "center": _lh(np.array([light[0], light[1], lz + 3.0])),
-             "rotation": [0.0, 0.0, -math.degrees(ego_heading)], "extent": [0.3, 0.3, 1.0]},
+             "rotation": [0.0, 0.0, -math.degrees(ah)], "extent": [0.3, 0.3, 1.0]},
             {"class": "traffic_sign", "id": "5000", "type_id": "traffic.stop",
-             "center": _lh(np.array([light[0] + 2, light[1] + 2, lz + 1.5])),
-             "rotation": [0.0, 0.0, 0.0], "extent": [0.1, 0.4, 1.0]}]
+             "center": _lh(np.array([sign[0], sign[1], sz + 1.5])),
+             "rotation": [0.0, 0.0, -math.degrees(ah)], "extent": [0.1, 0.4, 1.0]}]
 
 
 def _render(clip_dir: Path, cs: B2DClipSpec, n: int) -> None:
