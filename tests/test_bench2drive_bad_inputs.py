@@ -31,6 +31,10 @@ def _set(key: str, value: object) -> Callable[[dict[str, object]], None]:
     return lambda frame: frame.__setitem__(key, value)
 
 
+def _drop(key: str) -> Callable[[dict[str, object]], None]:
+    return lambda frame: frame.__delitem__(key)
+
+
 def _set_box(i: int, key: str, value: object) -> Callable[[dict[str, object]], None]:
     return lambda frame: frame["bounding_boxes"][i].__setitem__(key, value)  # type: ignore[index]
 
@@ -52,6 +56,15 @@ B2D_CASES: dict[str, tuple[Callable[[dict[str, object]], None], str, str]] = {
     "box-speed-string": (_set_box(1, "speed", "slow"), "bounding_boxes[1].speed", "expected a number or null"),
     "box-points-string": (_set_box(1, "num_points", "many"), "bounding_boxes[1].num_points", "expected an integer"),
     "box-centre-infinite": (_set_box(1, "center", [1e400, 0.0, 0.0]), "bounding_boxes[1].center", "non-finite"),
+    # Frames are read in bulk when every value is of its plain type: a bool (Python's bool is an int), a NaN in
+    # a matrix or a missing field must still reach the field-by-field reader and its message.
+    "theta-missing": (_drop("theta"), "theta", "missing field"),
+    "command-bool": (_set("command_near", True), "command_near", "expected an integer, got True"),
+    "brake-bool": (_set("brake", False), "brake", "expected a number or null, got False"),
+    "ego-matrix-bool": (_set_box(0, "world2ego", [[True, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]),
+                        "bounding_boxes[0].world2ego", "expected a 4x4 matrix of numbers"),
+    "ego-matrix-nan": (_set_box(0, "world2ego", [[float("nan")] * 4] * 4), "bounding_boxes[0].world2ego",
+                       "non-finite value"),
 }
 
 

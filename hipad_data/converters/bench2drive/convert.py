@@ -6,18 +6,28 @@ frame: the ego pose from the ego box's ``world2ego`` (else x / y / compass theta
 walker velocities differentiated from positions (the source's are 0), traffic lights with their state and
 ``affects_ego``, stop signs, near / far commands with their target points, and the cameras. A NaN theta or a
 None speed is repaired from the neighbouring frames and flagged (``theta_repaired``, ``speed_repaired``).
+
+Every field is read with its type (:mod:`.fields`: a wrong one names the frame file, the frame and the field). For
+speed, the frames' numeric fields, the ego's ``world2ego`` and the boxes (:mod:`.boxes`) are first read in bulk,
+accepted only when every value has its plain JSON type (:mod:`.plain`); otherwise they are read again field by
+field through :class:`Fields`, in the same order as always, so the error is the same and good values convert the
+same.
 """
 
 from __future__ import annotations
 
+import functools
+import gc
 import gzip
 import hashlib
 import json
 import os
 import re
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from fnmatch import fnmatch
+from itertools import chain
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +38,7 @@ from numpy.typing import NDArray
 from hipad_data._arrays import strings
 from hipad_data.categories import bench2drive_category
 from hipad_data.clip import Agents, CameraRig, Clip, EgoTrack, Keyframes, MapElements, Provenance
+from hipad_data.converters.bench2drive.boxes import BoxColumns, read_boxes
 from hipad_data.converters.bench2drive.carla import (
     BODY_FROM_OPTICAL,
     compass_to_yaw,
@@ -37,12 +48,16 @@ from hipad_data.converters.bench2drive.carla import (
 )
 from hipad_data.converters.bench2drive.fields import Fields
 from hipad_data.converters.bench2drive.hd_map import read_hd_map
+from hipad_data.converters.bench2drive.plain import ABSENT, column, only, plain_matrices, plain_numbers, plain_triples
 from hipad_data.converters.nuscenes.convert import centred_difference
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import pose_from_matrix, quat_from_matrix, yaw_from_quat
 from hipad_data.version import __version__
 
 FRAME_NS = 100_000_000  # 10 Hz
+GRAVITY_MPS2 = 9.81  # what CARLA's IMU adds to the accelerometer
+_NAN3 = (np.nan, np.nan, np.nan)
+_GYRO_DEFAULT = (0.0, 0.0, np.nan)
 FOLDER = re.compile(r"^(?P<scenario>.+)_Town(?P<town>\d+\w*?)_Route(?P<route>\d+)_Weather(?P<weather>\d+)$")
 SCENARIO_ALIASES = {"TJunction": "T_Junction", "LaneChange": "SequentialLaneChange"}
 CAMERAS = ("CAM_FRONT", "CAM_FRONT_LEFT", "CAM_FRONT_RIGHT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT")
@@ -94,30 +109,37 @@ def list_units(root: str | Path, clips: str = "*", maps: str | Path | None = Non
 
 
 def _read_frames(clip_dir: Path) -> list[tuple[int, dict[str, Any]]]:
-    files = sorted((clip_dir / "anno").glob("*.json.gz"))
-    if not files:
-        raise HipadInputError("no anno/*.json.gz frames", file=str(clip_dir / "anno"))
-    out = []
-    for f in files:
+    anno = clip_dir / "anno"  # names sorted and joined as strings: Path objects per file cost 5 % of a conversion
+    names = sorted(n for n in os.listdir(anno) if n.endswith(".json.gz")) if anno.is_dir() else []
+    if not names:
+        raise HipadInputError("no anno/*.json.gz frames", file=str(anno))
+    folder = str(anno)
+    out: list[tuple[int, dict[str, Any]]] = []
+    for name in names:
+        f = os.path.join(folder, name)
         try:
-            raw = gzip.decompress(f.read_bytes())
+            with open(f, "rb") as fh:
+                raw = gzip.decompress(fh.read())
         except (EOFError, OSError, zlib.error) as e:
-            raise HipadInputError(f"truncated or corrupt gzip ({e})", file=str(f)) from e
+            raise HipadInputError(f"truncated or corrupt gzip ({e})", file=f) from e
         try:
             frame = orjson.loads(raw)
         except orjson.JSONDecodeError as e:
             try:  # the real files are written by Python's json: a NaN theta is the literal NaN
                 frame = json.loads(raw)
             except ValueError:
-                raise HipadInputError(f"invalid JSON ({e})", file=str(f)) from e
+                raise HipadInputError(f"invalid JSON ({e})", file=f) from e
+        if out and isinstance(frame, dict):
+            frame.pop("sensors", None)  # only the first frame's calibration is read: free the rest while reading
         try:
-            out.append((int(f.name.split(".")[0]), frame))
+            out.append((int(name.split(".")[0]), frame))
         except ValueError:
-            raise HipadInputError("frame files are numbered %05d.json.gz", file=str(f)) from None
+            raise HipadInputError("frame files are numbered %05d.json.gz", file=f) from None
     return out
 
 
-def _repair(values: list[float], angle: bool = False) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+def _repair(values: list[float] | NDArray[np.float64],
+            angle: bool = False) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Replace NaN (a None read as NaN) by linear interpolation between the nearest valid neighbours (nearest at
     the ends)."""
     v = np.array(values, np.float64)
@@ -131,6 +153,24 @@ def _repair(values: list[float], angle: bool = False) -> tuple[NDArray[np.float6
     return v, bad
 
 
+def _gc_paused(fn: Callable[[ClipUnit], Clip]) -> Callable[[ClipUnit], Clip]:
+    """Run ``fn`` with the cyclic garbage collector paused: a clip keeps hundreds of parsed frames (millions of
+    acyclic dicts and lists) alive, and the collections their allocation triggers took a third of the time."""
+
+    @functools.wraps(fn)
+    def wrapper(u: ClipUnit) -> Clip:
+        was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return fn(u)
+        finally:
+            if was_enabled:
+                gc.enable()
+
+    return wrapper
+
+
+@_gc_paused
 def convert_clip(u: ClipUnit) -> Clip:
     clip_dir = Path(u.clip_dir)
     m = FOLDER.match(clip_dir.name)
@@ -141,48 +181,67 @@ def convert_clip(u: ClipUnit) -> Clip:
     anno = str(clip_dir / "anno")
     t_ns = np.array([i for i, _ in frames], np.int64) * FRAME_NS
     tokens = strings([f"{clip_dir.name}/{i:05d}" for i, _ in frames])
-    # Every field is read through Fields: a wrong type names the frame file, the frame and the field.
+    # Every field is read through Fields (a wrong type names the frame file, the frame and the field), unless
+    # every frame's value is of its plain type: then in bulk, with the same values (see plain.py).
     fs = [Fields(f, f"{anno}/{num:05d}.json.gz", str(tokens[i])) for i, (num, f) in enumerate(frames)]
+    p = _plain_frame_fields([f for _, f in frames])
 
-    theta, theta_bad = _repair([f.number("theta", none_ok=True) for f in fs], angle=True)
-    speed, speed_bad = _repair([f.number("speed", none_ok=True) for f in fs])
+    theta, theta_bad = _repair(p["theta"] if p else [f.number("theta", none_ok=True) for f in fs], angle=True)
+    speed, speed_bad = _repair(p["speed"] if p else [f.number("speed", none_ok=True) for f in fs])
     world_from_ego = np.tile(np.eye(4), (n, 1, 1))
+    # The ego boxes' world2ego stacked in one call when every one is plain and finite (reading each through
+    # Fields was a sixth of the conversion); else each frame is read through Fields, in frame order as always,
+    # which raises the error that names the bad field.
+    w2e_rows, w2e = _plain_world2ego([f for _, f in frames])
+    if w2e is not None:
+        world_from_ego[w2e_rows] = w2e
+    has_w2e = set(w2e_rows)
     for i, f in enumerate(fs):
-        boxes = f.objects("bounding_boxes")
-        ego = boxes[0] if boxes and boxes[0].doc.get("class") == "ego_vehicle" else None
-        if ego is not None and ego.has("world2ego"):
-            world_from_ego[i] = ego.matrix("world2ego")
-        else:  # no ego box: x / y and the compass
-            yaw = float(compass_to_yaw(theta[i]))
-            pose = np.eye(4)
-            pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-            pose[:3, 3] = point_to_right_handed(np.array([f.number("x"), f.number("y"), 0.0], np.float64))
-            world_from_ego[i] = np.linalg.inv(to_right_handed(pose))  # stored like world2ego (left-handed)
-    trans, quat = pose_from_matrix(to_right_handed(np.asarray(np.linalg.inv(world_from_ego), np.float64)))
-    heading = yaw_from_quat(quat)
-    vel = np.stack([speed * np.cos(heading), speed * np.sin(heading), np.zeros(n)], 1)
-    acc = np.array([point_to_right_handed(f.numbers("acceleration", 3, [np.nan] * 3)) for f in fs])
-    yaw_rate = np.array([-np.deg2rad(f.numbers("angular_velocity", 3, [0, 0, np.nan])[2]) for f in fs])
+        if w2e is None:
+            ego = _ego_box(f)
+            if ego is not None and ego.has("world2ego"):
+                world_from_ego[i] = ego.matrix("world2ego")
+                continue
+        elif i in has_w2e:
+            continue
+        # no ego box: x / y and the compass
+        yaw = float(compass_to_yaw(theta[i]))
+        pose = np.eye(4)
+        pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        pose[:3, 3] = point_to_right_handed(np.array([f.number("x"), f.number("y"), 0.0], np.float64))
+        world_from_ego[i] = np.linalg.inv(to_right_handed(pose))  # stored like world2ego (left-handed)
+    world_from_ego_lh = np.asarray(np.linalg.inv(world_from_ego), np.float64)
+    trans, quat = pose_from_matrix(to_right_handed(world_from_ego_lh))
+    # CARLA's speed is the forward speed (the 3-D velocity along the actor's forward axis).
+    vel = speed[:, None] * to_right_handed(world_from_ego_lh)[:, :3, 0]
+    # The IMU (Bench2Drive mounts it unrotated, 1.4 m behind the ego origin): the accelerometer reads the mount's
+    # acceleration plus gravity in the sensor frame; back to the world, gravity removed. The gyroscope is in rad/s,
+    # about the left-handed body axes: the right-handed yaw rate is -z.
+    imu = p["acceleration"] if p else np.array([f.numbers("acceleration", 3, _NAN3) for f in fs]).reshape(n, 3)
+    acc = point_to_right_handed(np.einsum("nij,nj->ni", world_from_ego_lh[:, :3, :3], imu)) - [0.0, 0.0, GRAVITY_MPS2]
+    gyro = p["angular_velocity"] if p else np.array([f.numbers("angular_velocity", 3, _GYRO_DEFAULT) for f in fs])
+    yaw_rate = -gyro.reshape(n, 3)[:, 2]
     ego_track = EgoTrack(t_ns, tokens, trans, quat, vel, acc, yaw_rate)
 
     def target(f: Fields, key: str) -> list[float]:
         x, y = f.optional_number(f"x_{key}"), f.optional_number(f"y_{key}")
         return [np.nan, np.nan] if x is None or y is None else [x, -y]
 
-    extra = {
+    read = p if p else {
         "command_near": np.array([f.integer("command_near", -1) for f in fs], np.int64),
         "command_far": np.array([f.integer("command_far", -1) for f in fs], np.int64),
-        "target_near_xy": np.array([target(f, "command_near") for f in fs], np.float64),
-        "target_far_xy": np.array([target(f, "command_far") for f in fs], np.float64),
-        "speed_mps": speed, "speed_repaired": speed_bad, "theta_repaired": theta_bad,
+        "target_near_xy": np.array([target(f, "command_near") for f in fs], np.float64).reshape(n, 2),
+        "target_far_xy": np.array([target(f, "command_far") for f in fs], np.float64).reshape(n, 2),
         "throttle": np.array([f.number("throttle", np.nan, none_ok=True) for f in fs]),
         "steer": np.array([f.number("steer", np.nan, none_ok=True) for f in fs]),
         "brake": np.array([f.number("brake", np.nan, none_ok=True) for f in fs]),
     }
+    extra = {k: read[k] for k in _EXTRA[:4]} | {"speed_mps": speed, "speed_repaired": speed_bad,
+                                                "theta_repaired": theta_bad} | {k: read[k] for k in _EXTRA[4:]}
     keyframes = Keyframes(t_ns, tokens, trans, quat, extra=extra)
-    agents = _agents(fs, t_ns, tokens)
+    agents = _agents(read_boxes([f for _, f in frames], fs), t_ns, tokens)
     sensors = fs[0].child(fs[0].get("sensors", {}), "sensors")
-    rig = _cameras(fs, sensors, clip_dir, Path(u.root), trans, quat)
+    rig = _cameras([num for num, _ in frames], sensors, clip_dir, Path(u.root), trans, quat)
     lidar = None
     if sensors.has("LIDAR_TOP"):
         lid = sensors.child(sensors.get("LIDAR_TOP"), "LIDAR_TOP")
@@ -196,61 +255,79 @@ def convert_clip(u: ClipUnit) -> Clip:
     return Clip(u.clip_id, prov, keyframes, ego_track, agents, map_elements, rig, lidar)
 
 
-def _agents(fs: list[Fields], t_ns: NDArray[np.int64], tokens: NDArray[np.str_]) -> Agents:
-    rows: dict[str, list[Any]] = {k: [] for k in ("frame", "track", "token", "cat", "src", "center", "size", "rot",
-                                                  "w2v", "speed", "class", "lidar", "state", "light", "affects")}
-    for i, f in enumerate(fs):
-        for b in f.objects("bounding_boxes", [])[1:]:
-            cls = b.string("class", "")
-            if cls == "ego_vehicle":
-                continue
-            bid = str(b.get("id", ""))
-            box_center = b.numbers("center", 3)
-            if not np.isfinite(box_center).all():
-                raise b.error(f"non-finite value in {box_center.tolist()}", "center")
-            box_rot = b.numbers("rotation", 3, (0.0, 0.0, 0.0))
-            state = b.string("state", cls)
-            static = state == "static" and b.has("world2vehicle")
-            w2v = b.matrix("world2vehicle") if static else None
-            ext = b.numbers("extent", 3, [0, 0, 0]) * 2.0
-            affects = b.get("affects_ego", False)
-            if not isinstance(affects, bool):
-                raise b.error(f"expected true or false, got {affects!r}", "affects_ego")
-            type_id = b.string("type_id", "")
-            rows["frame"].append(i)
-            rows["track"].append(bid)
-            rows["token"].append(f"{tokens[i]}/{bid}")
-            rows["cat"].append(bench2drive_category(cls, type_id))
-            rows["src"].append(type_id if b.has("type_id") else cls)
-            rows["center"].append(box_center)
-            rows["size"].append(np.abs(ext))
-            rows["rot"].append(box_rot)
-            rows["w2v"].append(w2v)
-            rows["speed"].append(b.optional_number("speed"))
-            rows["class"].append(cls)
-            rows["lidar"].append(b.integer("num_points", -1))
-            rows["state"].append(state)
-            rows["light"].append(b.string("light_state", ""))
-            rows["affects"].append(affects)
-    m = len(rows["frame"])
+_EXTRA = ("command_near", "command_far", "target_near_xy", "target_far_xy", "throttle", "steer", "brake")
+
+
+def _plain_frame_fields(frames: list[dict[str, Any]]) -> dict[str, NDArray[Any]] | None:
+    """The frames' numeric fields in bulk (``theta``, ``speed``, the IMU's and the ``_EXTRA`` keyframe columns),
+    with the values :class:`Fields` reads, when every value has its plain type; else None (then ``Fields`` reads
+    them, naming the first bad value, or converting a good one of another type, such as a command of 2.0)."""
+    out: dict[str, NDArray[Any]] = {}
+    for key, default in (("theta", ABSENT), ("speed", ABSENT), ("throttle", np.nan), ("steer", np.nan),
+                         ("brake", np.nan)):
+        v = plain_numbers(column(frames, key, default))
+        if v is None:
+            return None
+        out[key] = v
+    for key, default3 in (("acceleration", _NAN3), ("angular_velocity", _GYRO_DEFAULT)):
+        v = plain_triples(column(frames, key, default3))
+        if v is None:
+            return None
+        out[key] = v
+    for cmd in ("command_near", "command_far"):
+        c, x, y = column(frames, cmd, -1), column(frames, f"x_{cmd}", None), column(frames, f"y_{cmd}", None)
+        tx, ty = plain_numbers(x), plain_numbers(y)
+        if not only(c, int) or tx is None or ty is None:
+            return None
+        out[cmd] = np.array(c, np.int64).reshape(len(frames))
+        target = np.stack([tx, -ty], 1)
+        target[[a is None or b is None for a, b in zip(x, y, strict=True)]] = np.nan  # a null x or y: no target
+        out[f"target_{cmd[8:]}_xy"] = target
+    return out
+
+
+def _ego_box(f: Fields) -> Fields | None:
+    """The frame's ego box (box 0 of class ego_vehicle), if any; ``bounding_boxes`` must be a list of objects."""
+    boxes = [b.doc for b in f.objects("bounding_boxes")]
+    return f.child(boxes[0], "bounding_boxes[0]") if boxes and boxes[0].get("class") == "ego_vehicle" else None
+
+
+def _plain_world2ego(frames: list[dict[str, Any]]) -> tuple[list[int], NDArray[np.float64] | None]:
+    """The frames whose ego box has a world2ego, and those matrices (k, 4, 4); None when any frame's boxes are not
+    a list of objects or any of the matrices is not plain and finite (then :func:`_ego_box` and
+    :meth:`Fields.matrix` name the bad field)."""
+    per_frame: list[Any] = [f.get("bounding_boxes") for f in frames]
+    if not (only(per_frame, list) and only(chain.from_iterable(per_frame), dict)):
+        return [], None
+    rows = [i for i, b in enumerate(per_frame) if b and b[0].get("class") == "ego_vehicle" and "world2ego" in b[0]]
+    return rows, plain_matrices([per_frame[i][0]["world2ego"] for i in rows])
+
+
+def _agents(b: BoxColumns, t_ns: NDArray[np.int64], tokens: NDArray[np.str_]) -> Agents:
+    """The boxes, converted in bulk (a per-box conversion was half the conversion time)."""
+    m = len(b.frame)
     if m == 0:
         return Agents.empty()
-    frame = np.array(rows["frame"], np.int32)
-    track = strings(rows["track"])
-    center = point_to_right_handed(np.array(rows["center"], np.float64))
+    frame = np.array(b.frame, np.int32)
+    track = strings(b.track)
+    tok = tokens.tolist()
+    token = [f"{tok[i]}/{t}" for i, t in zip(b.frame, b.track, strict=True)]
+    category = {k: bench2drive_category(*k) for k in set(zip(b.cls, b.type_id, strict=True))}
+    cat = [category[k] for k in zip(b.cls, b.type_id, strict=True)]
+    center = point_to_right_handed(b.center)
     # Orientation: Unreal (pitch, roll, yaw), except static vehicles (their rotation is wrong): world2vehicle.
-    rot = ue_rotations(np.array(rows["rot"], np.float64))
-    for r, w2v in enumerate(rows["w2v"]):
-        if w2v is not None:
-            rot[r] = np.linalg.inv(w2v)[:3, :3]
+    rot = ue_rotations(b.rotation_deg)
+    if b.static:
+        rot[b.static] = np.linalg.inv(b.world2vehicle)[:, :3, :3]
     mirror = np.diag([1.0, -1.0, 1.0])
-    quat = quat_from_matrix(mirror @ rot @ mirror)
+    rot_rh = mirror @ rot @ mirror
+    quat = quat_from_matrix(rot_rh)
     yaw = yaw_from_quat(quat)
-    classes = np.array(rows["class"])
+    classes = np.array(b.cls)
     vel = np.zeros((m, 2))
-    speed = np.array([np.nan if s is None else float(s) for s in rows["speed"]])
-    moving = (classes == "vehicle") & (np.array(rows["state"]) != "static")
-    vel[moving] = (speed[moving] * np.stack([np.cos(yaw[moving]), np.sin(yaw[moving])], 1).T).T
+    moving = (classes == "vehicle") & (np.array(b.state) != "static")
+    # The forward speed along the box's (pitched) forward axis, seen from above.
+    vel[moving] = b.speed[moving, None] * rot_rh[moving, :2, 0]
     # Walkers report speed 0: differentiate their positions by timestamp, per track.
     for tid in np.unique(track[classes == "walker"]):
         idx = np.nonzero((track == tid) & (classes == "walker"))[0]
@@ -260,20 +337,20 @@ def _agents(fs: list[Fields], t_ns: NDArray[np.int64], tokens: NDArray[np.str_])
         t = (t_ns[frame[idx]] * 1e-9).astype(np.float64)
         vel[idx] = centred_difference(center[idx, :2], t)
     return Agents(
-        frame_index=frame, track_id=track, token=strings(rows["token"]), category=strings(rows["cat"]),
-        source_category=strings(rows["src"]), center_m=center, size_m=np.array(rows["size"]), yaw_rad=yaw,
-        rotation_wxyz=quat, velocity_mps=vel, num_lidar_pts=np.array(rows["lidar"], np.int32),
+        frame_index=frame, track_id=track, token=strings(token), category=strings(cat),
+        source_category=strings(b.source), center_m=center, size_m=np.abs(b.extent * 2.0), yaw_rad=yaw,
+        rotation_wxyz=quat, velocity_mps=vel, num_lidar_pts=np.array(b.num_points, np.int32),
         num_radar_pts=np.full(m, -1, np.int32), attribute=strings([""] * m), visibility=strings([""] * m),
-        extra={"state": strings(rows["state"]), "light_state": strings(rows["light"]),
-               "affects_ego": np.array(rows["affects"], bool)})
+        extra={"state": strings(b.state), "light_state": strings(b.light_state),
+               "affects_ego": np.array(b.affects_ego, bool)})
 
 
-def _cameras(fs: list[Fields], sensors: Fields, clip_dir: Path, root: Path, trans: NDArray[np.float64],
+def _cameras(nums: list[int], sensors: Fields, clip_dir: Path, root: Path, trans: NDArray[np.float64],
              quat: NDArray[np.float64]) -> CameraRig:
-    """The cameras of the first frame's ``sensors`` (the calibration does not change within a clip)."""
-    frames = [(int(Path(f.file).name.split(".")[0]), f) for f in fs]
+    """The cameras of the first frame's ``sensors`` (the calibration does not change within a clip) and their
+    images for the frames numbered ``nums``."""
     names = [c for c in CAMERAS if sensors.has(c)]
-    n, c = len(frames), len(names)
+    n, c = len(nums), len(names)
     k = np.zeros((c, 3, 3))
     ego_from_cam = np.zeros((c, 4, 4))
     size = np.zeros((c, 2), np.int32)
@@ -289,12 +366,12 @@ def _cameras(fs: list[Fields], sensors: Fields, clip_dir: Path, root: Path, tran
     for j, name in enumerate(names):
         folder = clip_dir / "camera" / CAMERA_FOLDERS[name]
         present = set(os.listdir(folder)) if folder.is_dir() else set()
-        for i, (num, _) in enumerate(frames):
+        for i, num in enumerate(nums):
             file = f"{num:05d}.jpg"
             if file in present:
                 paths[i, j] = f"{rel}/camera/{CAMERA_FOLDERS[name]}/{file}"
                 valid[i, j] = True
-    t = np.repeat((np.array([num for num, _ in frames], np.int64) * FRAME_NS)[:, None], c, axis=1)
+    t = np.repeat((np.array(nums, np.int64) * FRAME_NS)[:, None], c, axis=1)
     return CameraRig(strings(names), k, ego_from_cam, size, paths.astype(str).reshape(n, c), t, valid,
                      np.repeat(trans[:, None], c, axis=1), np.repeat(quat[:, None], c, axis=1))
 
