@@ -16,15 +16,12 @@ same.
 
 from __future__ import annotations
 
-import functools
-import gc
 import gzip
 import hashlib
 import json
 import os
 import re
 import zlib
-from collections.abc import Callable
 from dataclasses import dataclass
 from fnmatch import fnmatch
 from itertools import chain
@@ -49,6 +46,7 @@ from hipad_data.converters.bench2drive.carla import (
 from hipad_data.converters.bench2drive.fields import Fields
 from hipad_data.converters.bench2drive.hd_map import read_hd_map
 from hipad_data.converters.bench2drive.plain import ABSENT, column, only, plain_matrices, plain_numbers, plain_triples
+from hipad_data.converters.gc_pause import gc_paused
 from hipad_data.converters.nuscenes.convert import centred_difference
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import pose_from_matrix, quat_from_matrix, yaw_from_quat
@@ -153,24 +151,7 @@ def _repair(values: list[float] | NDArray[np.float64],
     return v, bad
 
 
-def _gc_paused(fn: Callable[[ClipUnit], Clip]) -> Callable[[ClipUnit], Clip]:
-    """Run ``fn`` with the cyclic garbage collector paused: a clip keeps hundreds of parsed frames (millions of
-    acyclic dicts and lists) alive, and the collections their allocation triggers took a third of the time."""
-
-    @functools.wraps(fn)
-    def wrapper(u: ClipUnit) -> Clip:
-        was_enabled = gc.isenabled()
-        gc.disable()
-        try:
-            return fn(u)
-        finally:
-            if was_enabled:
-                gc.enable()
-
-    return wrapper
-
-
-@_gc_paused
+@gc_paused
 def convert_clip(u: ClipUnit) -> Clip:
     clip_dir = Path(u.clip_dir)
     m = FOLDER.match(clip_dir.name)

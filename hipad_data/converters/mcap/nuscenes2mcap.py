@@ -11,10 +11,7 @@ instance token) are disambiguated by continuity with the previous frame's boxes.
 
 from __future__ import annotations
 
-import functools
-import gc
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +21,7 @@ import numpy as np
 from hipad_data._arrays import strings
 from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIES
 from hipad_data.clip import Agents, CameraRig, Clip, Keyframes, MapElements, Provenance
+from hipad_data.converters.gc_pause import gc_paused
 from hipad_data.converters.mcap.images import plan_image_extraction
 from hipad_data.converters.mcap.timeline import camera_rig, ego_track, poses_at, track_velocities
 from hipad_data.converters.mcap.units import files_fingerprint, log_clip_id
@@ -127,25 +125,7 @@ def _read(path: Path) -> dict[str, list[tuple[str, int, Any]]]:
     return by_kind
 
 
-def _gc_paused(fn: Callable[[McapUnit], Clip | Converted]) -> Callable[[McapUnit], Clip | Converted]:
-    """Run ``fn`` with the cyclic garbage collector paused: a log's decoded messages (tens of thousands of acyclic
-    protobuf objects) stay alive during the conversion, and the collections their allocation triggers took 15 %
-    of the time."""
-
-    @functools.wraps(fn)
-    def wrapper(u: McapUnit) -> Clip | Converted:
-        was_enabled = gc.isenabled()
-        gc.disable()
-        try:
-            return fn(u)
-        finally:
-            if was_enabled:
-                gc.enable()
-
-    return wrapper
-
-
-@_gc_paused
+@gc_paused
 def convert_log(u: McapUnit) -> Clip | Converted:
     path = Path(u.path)
     msgs = _read(path)
