@@ -18,19 +18,9 @@ BODY_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0,
                               [0.0, 0.0, 0.0, 1.0]])
 
 
-def ue_matrix(location: F64 | list[float], rotation_deg: F64 | list[float]) -> F64:
-    """CARLA ``Transform(location, Rotation(pitch, roll, yaw)).get_matrix()`` (left-handed world)."""
-    x, y, z = (float(v) for v in location)
-    pitch, roll, yaw = (np.deg2rad(float(v)) for v in rotation_deg)
-    cy, sy, cr, sr, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
-    return np.array([[cp * cy, cy * sp * sr - sy * cr, -cy * sp * cr - sy * sr, x],
-                     [sy * cp, sy * sp * sr + cy * cr, -sy * sp * cr + cy * sr, y],
-                     [sp, -cp * sr, cp * cr, z],
-                     [0.0, 0.0, 0.0, 1.0]])
-
-
 def ue_rotations(rotation_deg: F64) -> F64:
-    """(N, 3) (pitch, roll, yaw) degrees -> (N, 3, 3) rotation matrices, vectorised ``ue_matrix``."""
+    """(N, 3) Bench2Drive ``rotation`` values, [pitch, roll, yaw] in degrees -> (N, 3, 3) the rotation part of
+    CARLA's ``Transform.get_matrix()`` (left-handed world)."""
     r = np.deg2rad(np.asarray(rotation_deg, dtype=np.float64).reshape(-1, 3))
     cp, cr, cy = np.cos(r[:, 0]), np.cos(r[:, 1]), np.cos(r[:, 2])
     sp, sr, sy = np.sin(r[:, 0]), np.sin(r[:, 1]), np.sin(r[:, 2])
