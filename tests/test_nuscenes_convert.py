@@ -11,8 +11,8 @@ import pytest
 from hipad_data.cache import ClipStore
 from hipad_data.categories import DETECTION_CLASSES, IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIES
 from hipad_data.converters.nuscenes import box_velocity
-from hipad_data.converters.nuscenes.convert import centred_difference
 from hipad_data.geometry import matrix_from_pose, yaw_from_quat
+from hipad_data.kinematics import centred_difference
 from hipad_data.testing.nuscenes.constants import CAMERA_MOUNTS, CATEGORIES
 from hipad_data.testing.nuscenes.generator import LIDAR_ROTATION, camera_intrinsic
 

@@ -10,6 +10,7 @@ from hipad_data._arrays import strings
 from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.clip import Agents, CameraRig, Clip, EgoTrack, Keyframes, MapElements, Provenance
 from hipad_data.geometry import matrix_from_pose, quat_from_yaw
+from hipad_data.kinematics import centred_difference
 
 
 def make_clip(
@@ -95,18 +96,6 @@ def make_clip(
         keyframes=keyframes, ego=ego, agents=agents, map=map_elements, cameras=cameras, ego_from_lidar=lidar)
 
 
-def _centred_difference(v: np.ndarray, t_s: np.ndarray) -> np.ndarray:
-    """dv/dt: (v[i+1] - v[i-1]) / (t[i+1] - t[i-1]) inside, one-sided differences at both ends (written here, not
-    imported from a converter: testing never uses a converter's internals)."""
-    v = np.asarray(v, dtype=np.float64)
-    dt = np.asarray(t_s, dtype=np.float64).reshape(-1, *([1] * (v.ndim - 1)))
-    out = np.empty_like(v)
-    out[1:-1] = (v[2:] - v[:-2]) / (dt[2:] - dt[:-2])
-    out[0] = (v[1] - v[0]) / (dt[1] - dt[0])
-    out[-1] = (v[-1] - v[-2]) / (dt[-1] - dt[-2])
-    return out
-
-
 def make_ego_clip(t_ns: np.ndarray, xy: np.ndarray, yaw: np.ndarray, keyframe_index: np.ndarray, *,
                   clip_id: str = "ego-only", with_lidar: bool = True) -> Clip:
     """A clip with just an ego track (T poses) and keyframes at the given track indices (for GT tests)."""
@@ -116,9 +105,9 @@ def make_ego_clip(t_ns: np.ndarray, xy: np.ndarray, yaw: np.ndarray, keyframe_in
     nan3 = np.full((len(t_ns), 3), np.nan)
     if len(t_ns) > 1:
         ts = (t_ns - t_ns[0]) * 1e-9
-        vel = _centred_difference(xyz, ts)
-        acc = _centred_difference(vel, ts)
-        yaw_rate = _centred_difference(np.unwrap(yaw), ts)
+        vel = centred_difference(xyz, ts)
+        acc = centred_difference(vel, ts)
+        yaw_rate = centred_difference(np.unwrap(yaw), ts)
     else:
         vel, acc, yaw_rate = nan3, nan3, np.full(len(t_ns), np.nan)
     ego = EgoTrack(t_ns, strings([f"p{i}" for i in range(len(t_ns))]), xyz, q, vel, acc, yaw_rate)

@@ -47,9 +47,9 @@ from hipad_data.converters.bench2drive.fields import Fields
 from hipad_data.converters.bench2drive.hd_map import read_hd_map
 from hipad_data.converters.bench2drive.plain import ABSENT, column, only, plain_matrices, plain_numbers, plain_triples
 from hipad_data.converters.gc_pause import gc_paused
-from hipad_data.converters.nuscenes.convert import centred_difference
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import pose_from_matrix, quat_from_matrix, yaw_from_quat
+from hipad_data.kinematics import centred_difference
 from hipad_data.version import __version__
 
 FRAME_NS = 100_000_000  # 10 Hz

@@ -6,9 +6,9 @@ import numpy as np
 
 from hipad_data._arrays import strings
 from hipad_data.clip import CameraRig, EgoTrack
-from hipad_data.converters.nuscenes.convert import centred_difference
 from hipad_data.geometry import quat_slerp, yaw_from_quat
 from hipad_data.gt.waypoints import interpolate
+from hipad_data.kinematics import centred_difference
 
 
 def poses_at(t_ns: np.ndarray, pos: np.ndarray, quat: np.ndarray, query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,7 @@ from hipad_data.converters.nuscenes.can_bus import can_bus_columns
 from hipad_data.converters.nuscenes.scene_arrays import SceneArrays, assemble
 from hipad_data.converters.nuscenes.units import SceneUnit
 from hipad_data.geometry import matrix_from_pose, quat_normalize, yaw_from_quat
+from hipad_data.kinematics import centred_difference
 from hipad_data.version import __version__
 
 #: nuscenes-devkit ``NuScenes.box_velocity`` default: one-sided gaps over 1.5 s give NaN, centred ones over 3 s.
@@ -41,21 +42,6 @@ def box_velocity(translation: NDArray[np.float64], sample_us: NDArray[np.int64],
     bad = (~has_prev & ~has_next) | (time_diff > limit)
     vel[bad] = np.nan
     return np.asarray(vel)
-
-
-def centred_difference(values: NDArray[np.float64], t_s: NDArray[np.float64]) -> NDArray[np.float64]:
-    """d values / dt by centred differences over the neighbours' timestamps, one-sided at the ends.
-
-    v[i] = (x[i+1] - x[i-1]) / (t[i+1] - t[i-1]); NaN for a single sample.
-    """
-    out = np.full(values.shape, np.nan)
-    n = len(t_s)
-    if n < 2:
-        return out
-    lo = np.concatenate([[0], np.arange(n - 2), [n - 2]])
-    hi = np.concatenate([[1], np.arange(2, n), [n - 1]])
-    dt = (t_s[hi] - t_s[lo]).reshape(-1, *([1] * (values.ndim - 1)))
-    return np.asarray((values[hi] - values[lo]) / dt)
 
 
 def _ego_track(u: SceneArrays) -> EgoTrack:
