@@ -33,19 +33,17 @@ import sys
 from dataclasses import asdict, dataclass, fields, replace
 from enum import Enum
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 
+from hipad_data._enums import parse_mode
 from hipad_data.errors import HipadInputError
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
-
-E = TypeVar("E", bound=Enum)
-
 
 class SpatialMode(str, Enum):
     """``arc``: the paper (arc-length resampling of the future path); ``nearest``: the official HiP-AD code."""
@@ -117,13 +115,6 @@ def _flag(value: Any, field: str) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise _bad(field, "true or false", value)
     return bool(value)
-
-
-def _enum(cls: type[E], value: Any, field: str) -> E:
-    try:
-        return cls(value)
-    except ValueError:
-        raise _bad(field, "one of " + ", ".join(str(m.value) for m in cls), value) from None
 
 
 def _sequence(value: Any, field: str, what: str) -> tuple[Any, ...]:
@@ -224,13 +215,13 @@ class GTConfig:
             why = "is a GT column" if clash in FIXED_COLUMNS else "appears twice"
             raise HipadInputError(f"granularity names (and <name>_valid) must be unique GT columns: {clash!r} {why}",
                                   field="temporal/spatial")
-        put("spatial_mode", _enum(SpatialMode, self.spatial_mode, "spatial_mode"))
-        put("frame", _enum(Frame, self.frame, "frame"))
+        put("spatial_mode", parse_mode(SpatialMode, self.spatial_mode, "spatial_mode"))
+        put("frame", parse_mode(Frame, self.frame, "frame"))
         put("as_offsets", _flag(self.as_offsets, "as_offsets"))
         if self.preset is None or self.preset == "":
             put("preset", None)
         else:
-            preset = _enum(Preset, self.preset, "preset")
+            preset = parse_mode(Preset, self.preset, "preset")
             put("preset", Preset.SPARSEDRIVE if preset in (Preset.VAD, Preset.UNIAD) else preset)
         for name, unit in _POSITIVE.items():
             put(name, _number(getattr(self, name), name, positive=True, unit=unit))

@@ -10,6 +10,7 @@ import numpy as np
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
+from hipad_data._enums import parse_mode
 from hipad_data._optional import has_module, opencv
 from hipad_data.cache.store import ClipStore
 from hipad_data.categories import DETECTION_CLASSES
@@ -42,13 +43,6 @@ STP3_LATERAL_M = 15.0
 STP3_LONGITUDINAL_M = 30.0
 
 
-def _enum(cls: type[Any], value: Any, name: str) -> Any:
-    try:
-        return cls(value)
-    except ValueError:
-        raise HipadInputError(f"{value!r} is not one of {', '.join(m.value for m in cls)}", field=name) from None
-
-
 @dataclass(frozen=True)
 class OpenLoopOptions:
     """What ``hipad-eval --pred`` scores and how. Mode fields take their enum or its string value; every field is
@@ -69,10 +63,10 @@ class OpenLoopOptions:
     def __post_init__(self) -> None:
         if isinstance(self.metrics, str) or not isinstance(self.metrics, tuple | list) or not self.metrics:
             raise HipadInputError("metrics must be a non-empty tuple of planning / detection", field="metrics")
-        chosen = tuple(dict.fromkeys(_enum(OpenLoopMetric, m, "metrics") for m in self.metrics))
+        chosen = tuple(dict.fromkeys(parse_mode(OpenLoopMetric, m, "metrics") for m in self.metrics))
         object.__setattr__(self, "metrics", chosen)
         for name, cls in (("protocol", Protocol), ("pred_frame", PredFrame), ("heading", Heading)):
-            object.__setattr__(self, name, _enum(cls, getattr(self, name), name))
+            object.__setattr__(self, name, parse_mode(cls, getattr(self, name), name))
         if not isinstance(self.plan_key, str) or not self.plan_key:
             raise HipadInputError("plan_key must be a non-empty string", field="plan_key")
         for name in ("allow_missing", "boundary", "tables"):
