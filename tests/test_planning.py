@@ -385,6 +385,28 @@ def test_heading_flag_and_bad_enum_on_the_cli(nuscenes_cache, eval_setup) -> Non
     assert r.exit_code == 2 and "--protocol" in r.output
 
 
+def test_gt_frame_mismatch_names_both_frames(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]
+    """An ego-frame GT file with --pred-frame lidar: one line naming both frames by their values (a mode printed
+    as its enum member, 'PredFrame.LIDAR', is not what the user typed)."""
+    tmp, gt, preds = eval_setup
+    r = _run("--pred", str(preds["gt-noise"]), "--cache", str(nuscenes_cache.root), "--gt", str(gt), "--metrics",
+             "planning", "--pred-frame", "lidar")
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1, r.output
+    assert "the GT file is in the ego frame but predictions are in the lidar frame" in lines[0], lines[0]
+
+
+def test_modes_print_as_their_values() -> None:
+    from hipad_data.converters.executors import ExecutorKind
+    from hipad_data.gt.config import Frame
+    from hipad_data.metrics.closed_loop.modes import ComfortMode
+    from hipad_data.metrics.modes import Heading, OpenLoopMetric, PredFrame
+
+    for mode in (Protocol.STP3, PredFrame.LIDAR, Heading.CORRECTED, OpenLoopMetric.DETECTION, Frame.LIDAR,
+                 ComfortMode.CORRECTED, ExecutorKind.SERIAL):
+        assert f"{mode}" == str(mode) == mode.value and mode == mode.value
+
+
 def test_a_sample_with_boxes_but_no_plan_is_an_error(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]
     tmp, gt, preds = eval_setup
     doc = json.loads(preds["gt-noise"].read_text())

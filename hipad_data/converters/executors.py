@@ -10,9 +10,9 @@ import multiprocessing as mp
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from enum import Enum
 from typing import Any, Protocol, TypeVar
 
+from hipad_data._enums import ModeEnum
 from hipad_data.errors import HipadInputError
 
 T = TypeVar("T")
@@ -68,16 +68,13 @@ class ProcessExecutor:
         self._pool.shutdown(wait=True, cancel_futures=cancel)
 
 
-class ExecutorKind(str, Enum):
+class ExecutorKind(ModeEnum):
     """``--executor``: ``process`` (a process pool; in-process when workers == 1), ``serial`` (in-process, in
     order, for debugging), ``ray`` (reserved for the Ray backend, issue #18: not implemented yet)."""
 
     PROCESS = "process"
     SERIAL = "serial"
     RAY = "ray"
-
-    def __str__(self) -> str:  # f-strings and messages print the value, as for a plain string
-        return self.value
 
 
 def check_executor(kind: ExecutorKind | str) -> ExecutorKind:

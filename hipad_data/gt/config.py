@@ -31,13 +31,12 @@ import math
 import numbers
 import sys
 from dataclasses import asdict, dataclass, fields, replace
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hipad_data._enums import parse_mode
+from hipad_data._enums import ModeEnum, parse_mode
 from hipad_data.errors import HipadInputError
 
 if sys.version_info >= (3, 11):
@@ -45,36 +44,28 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-class SpatialMode(str, Enum):
+
+class SpatialMode(ModeEnum):
     """``arc``: the paper (arc-length resampling of the future path); ``nearest``: the official HiP-AD code."""
 
     ARC = "arc"
     NEAREST = "nearest"
 
-    def __str__(self) -> str:  # f-strings print the value (Python >= 3.11 would print "SpatialMode.ARC")
-        return self.value
 
-
-class Frame(str, Enum):
+class Frame(ModeEnum):
     """``ego``: x forward, y left; ``lidar``: the LIDAR_TOP origin's trajectory, x right, y forward."""
 
     EGO = "ego"
     LIDAR = "lidar"
 
-    def __str__(self) -> str:
-        return self.value
 
-
-class Preset(str, Enum):
+class Preset(ModeEnum):
     """The reference converters' ``gt_ego_fut_trajs``. ``vad`` and ``uniad`` build the same GT as ``sparsedrive``
     and are stored as ``sparsedrive``. No preset is ``None`` (``preset = ""`` in TOML)."""
 
     SPARSEDRIVE = "sparsedrive"
     VAD = "vad"
     UNIAD = "uniad"
-
-    def __str__(self) -> str:
-        return self.value
 
 
 #: GT.parquet columns that do not come from a granularity (gt/writer.py: frame_table); granularity names and

@@ -3,17 +3,17 @@
 
 from __future__ import annotations
 
-from enum import Enum
+from hipad_data._enums import ModeEnum
 
 
-class Protocol(str, Enum):
+class Protocol(ModeEnum):
     SPARSEDRIVE = "sparsedrive"
     STP3 = "stp3"
     UNIAD = "uniad"
     BEVPLANNER = "bevplanner"
 
 
-class PredFrame(str, Enum):
+class PredFrame(ModeEnum):
     """The frame of the predicted plans: the ego frame (x forward, y left) or nuScenes' LIDAR_TOP frame (x right,
     y forward), as UniAD / VAD / SparseDrive emit them."""
 
@@ -21,7 +21,7 @@ class PredFrame(str, Enum):
     LIDAR = "lidar"
 
 
-class Heading(str, Enum):
+class Heading(ModeEnum):
     """The ego box's heading along a plan under the sparsedrive protocol (see :func:`trajectory_yaw`).
 
     ``official``: SparseDrive's ``get_yaw``, its atan2(0, 0) quirk included. ``corrected``: a zero difference
@@ -31,6 +31,6 @@ class Heading(str, Enum):
     CORRECTED = "corrected"
 
 
-class OpenLoopMetric(str, Enum):
+class OpenLoopMetric(ModeEnum):
     PLANNING = "planning"
     DETECTION = "detection"

@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-from enum import Enum
+from hipad_data._enums import ModeEnum
 
 
-class ComfortMode(str, Enum):
+class ComfortMode(ModeEnum):
     """``official`` reproduces Bench2Drive's smoothness script with its defects; ``corrected`` fixes them."""
 
     OFFICIAL = "official"
     CORRECTED = "corrected"
 
 
-class Dedupe(str, Enum):
+class Dedupe(ModeEnum):
     """What a route_id recorded twice does: ``error`` (default), or ``last`` (the last record wins, as a resumed
     leaderboard run overwrites)."""
 
