@@ -25,8 +25,8 @@ def gen_gt(
     as_offsets: Annotated[bool | None, typer.Option(
         "--as-offsets/--as-positions", help="Per-step offsets (as HiP-AD / VAD store them) or positions.")] = None,
     preset: Annotated[Preset | None, typer.Option(
-        help="sparsedrive (aliases vad, uniad): temporal_2hz = LIDAR_TOP origin of the next 6 keyframes by index, "
-             "in the LIDAR_TOP frame, as the reference converters build gt_ego_fut_trajs.")] = None,
+        help="sparsedrive (aliases vad, uniad): temporal_2hz = the reference converters' gt_ego_fut_trajs, the "
+             "LIDAR_TOP origin 0.5 ... 3 s ahead (chosen by timestamp) in the LIDAR_TOP frame.")] = None,
     workers: Annotated[int, typer.Option(help="Worker processes.", min=1)] = 1,
     agents: Annotated[bool, typer.Option("--agents/--no-agents", help="Also write agent futures.")] = True,
     executor: Annotated[ExecutorKind, typer.Option(

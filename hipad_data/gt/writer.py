@@ -99,7 +99,7 @@ def column_notes(cfg: GTConfig) -> dict[str, str]:
                  f"{i}={n} [{lo}, {hi})" for i, (n, lo, hi) in enumerate(
                      zip(cfg.style_names, cfg.style_bins_mps, cfg.style_bin_edges(), strict=True))),
              "style_active": "bin-major one-hot over (style bin x " + ", ".join(t.name for t in cfg.temporal) + ")",
-             "command": "left / right / straight from the 3 s point of " + cfg.command_source,
+             "command": "left / right / straight from the last valid point of " + cfg.command_source,
              "source_command": "the source's own command (Bench2Drive command_near, CARLA RoadOption: "
                                "-1 VOID, 1 LEFT, 2 RIGHT, 3 STRAIGHT, 4 LANEFOLLOW, 5/6 CHANGELANE L/R); -1 if none",
              "ego_accel_mps2": "longitudinal (along the heading), signed"}
@@ -108,8 +108,9 @@ def column_notes(cfg: GTConfig) -> dict[str, str]:
     for sp in cfg.spatial:
         notes[sp.name] = f"{sp.n} points every {sp.spacing_m:g} m ({cfg.spatial_mode} mode)"
     if cfg.preset:
-        notes["temporal_2hz"] = ("preset " + cfg.preset + ": LIDAR_TOP origin of the next 6 keyframes, by index, "
-                                 "in the current LIDAR_TOP frame; past the end the last point repeats, mask 0")
+        notes["temporal_2hz"] = ("preset " + cfg.preset + ": LIDAR_TOP origin 0.5, 1.0, ... 3.0 s ahead (the "
+                                 "keyframe at that time, else interpolated on the ego track), in the current "
+                                 "LIDAR_TOP frame; past the end the last point repeats, mask 0")
     return notes
 
 
