@@ -65,7 +65,8 @@ def _output_error(path: Path, e: OSError) -> HipadInputError:
     return HipadInputError(f"cannot write the output ({e.strerror or type(e).__name__})", file=str(path))
 
 
-def _check_folder(path: Path) -> None:
+def check_folder(path: Path) -> None:
+    """The folder ``path`` will be written into exists (writers call it before a long computation, too)."""
     if not path.parent.is_dir():
         raise HipadInputError("the output folder does not exist", file=str(path))
 
@@ -119,7 +120,7 @@ def atomic_paths(paths: Sequence[Path], *, sync_dir: bool = True) -> Iterator[tu
     """
     finals = [Path(p) for p in paths]
     for p in finals:
-        _check_folder(p)
+        check_folder(p)
     tmps = tuple(temp_path(p) for p in finals)
     try:
         yield tmps

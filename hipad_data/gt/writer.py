@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from hipad_data._atomic import atomic_paths
+from hipad_data._atomic import atomic_paths, check_folder
 from hipad_data.cache.clip_file import read_columns
 from hipad_data.cache.store import ClipStore
 from hipad_data.converters.executors import ExecutorKind, check_executor, make_executor
@@ -134,9 +134,7 @@ def generate_gt(cache: str | Path, out: str | Path, cfg: GTConfig, *, workers: i
     """
     executor = check_executor(executor)
     out = Path(out)
-    for p in (out, agents_path(out)) if with_agents else (out,):
-        if not p.parent.is_dir():
-            raise HipadInputError("the output folder does not exist", file=str(p))
+    check_folder(out)  # before the computation; the agents file goes into the same folder
     store = ClipStore(cache)
     rows = store.rows()
     ids = clip_ids if clip_ids is not None else store.clip_ids()
@@ -154,7 +152,6 @@ def generate_gt(cache: str | Path, out: str | Path, cfg: GTConfig, *, workers: i
     run_id = uuid.uuid4().hex
     meta = {b"hipad.gt_config": cfg.to_json().encode(), b"hipad.gt_version": __version__.encode(),
             b"hipad.gt_columns": json.dumps(column_notes(cfg)).encode(), META_RUN_ID: run_id.encode()}
-    out = Path(out)
     frames = _table([pa.ipc.open_stream(results[i][0]).read_all() for i in range(len(jobs))], meta,
                     frame_table(batch_ground_truth([], cfg), cfg).schema)
     if not with_agents:
