@@ -388,7 +388,7 @@ def test_heading_flag_and_bad_enum_on_the_cli(nuscenes_cache, eval_setup) -> Non
 def test_gt_frame_mismatch_names_both_frames(nuscenes_cache, eval_setup) -> None:  # type: ignore[no-untyped-def]
     """An ego-frame GT file with --pred-frame lidar: one line naming both frames by their values (a mode printed
     as its enum member, 'PredFrame.LIDAR', is not what the user typed)."""
-    tmp, gt, preds = eval_setup
+    _, gt, preds = eval_setup
     r = _run("--pred", str(preds["gt-noise"]), "--cache", str(nuscenes_cache.root), "--gt", str(gt), "--metrics",
              "planning", "--pred-frame", "lidar")
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
