@@ -87,6 +87,30 @@ def test_dangling_token_fails_only_its_scene(broken: Path, tmp_path: Path) -> No
     assert len(ClipStore(tmp_path / "k").clip_ids()) == 4
 
 
+@pytest.mark.parametrize("field", ["calibrated_sensor_token", "ego_pose_token"])
+def test_dangling_sample_data_token_fails_only_its_scene(broken: Path, tmp_path: Path, field: str) -> None:
+    """A sample_data record (a LIDAR_TOP sweep) pointing at no calibrated_sensor / ego_pose record: one line naming
+    sample_data.json, that record and the field; the other scenes convert (--keep-going)."""
+    table = broken / "v1.0-mini" / "sample_data.json"
+    rows = json.loads(table.read_text())
+    samples = {s["token"]: s for s in json.loads((broken / "v1.0-mini" / "sample.json").read_text())}
+    scenes = {s["token"]: s["name"] for s in json.loads((broken / "v1.0-mini" / "scene.json").read_text())}
+    sensors = {s["token"] for s in json.loads((broken / "v1.0-mini" / "sensor.json").read_text())
+               if s["channel"] == "LIDAR_TOP"}
+    lidar = {c["token"] for c in json.loads((broken / "v1.0-mini" / "calibrated_sensor.json").read_text())
+             if c["sensor_token"] in sensors}
+    bad = next(r for r in rows if r["calibrated_sensor_token"] in lidar)
+    bad[field] = "0" * 32
+    bad_scene = scenes[samples[bad["sample_token"]]["scene_token"]]
+    table.write_text(json.dumps(rows))
+    line = _one_line_error(_convert(broken, tmp_path / "c"))
+    assert f"record {bad['token']}" in line and f"field {field}" in line and "sample_data.json" in line, line
+    r = _convert(broken, tmp_path / "k", "--keep-going")
+    assert r.exit_code == 2 and f"failed nuscenes-{bad_scene}" in r.output
+    assert f"nuscenes-{bad_scene}" not in ClipStore(tmp_path / "k").clip_ids()
+    assert len(ClipStore(tmp_path / "k").clip_ids()) == 4
+
+
 def test_dangling_sample_token_is_a_file_error(broken: Path, tmp_path: Path) -> None:
     table = broken / "v1.0-mini" / "sample_data.json"
     records = json.loads(table.read_text())

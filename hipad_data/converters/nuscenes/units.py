@@ -207,8 +207,8 @@ def _location(logs: dict[str, dict[str, Any]], scene: dict[str, Any], table_root
     return str(log["location"])
 
 
-def _flag_rows(problems: dict[int, list[SceneProblem]], scene: np.ndarray, bad: np.ndarray, tokens: pa.Array,
-               reason: str, file: str, field: str) -> None:
+def _flag_rows(problems: dict[int, list[SceneProblem]], scene: np.ndarray, bad: np.ndarray,
+               tokens: pa.Array | pa.ChunkedArray, reason: str, file: str, field: str) -> None:
     """The first bad row of each scene becomes that scene's problem (its clip fails, the others convert)."""
     for i in np.unique(scene[bad]):
         j = int(np.nonzero(bad & (scene == i))[0][0])
@@ -244,10 +244,8 @@ def _sample_data(table_root: Path, all_samples: pa.Array, sel_tokens: pa.Array, 
     cs = pc.index_in(sd.column("calibrated_sensor_token"), value_set=pa.array(cs_tokens, pa.string()))
     cs_np = cs.to_numpy(zero_copy_only=False)
     dangling = np.isnan(cs_np) if cs_np.dtype.kind == "f" else np.zeros(len(cs_np), bool)
-    for i in np.unique(scene[dangling]):
-        j = int(np.nonzero(dangling & (scene == i))[0][0])
-        problems[int(i)].append(SceneProblem("dangling calibrated_sensor token", file,
-                                             str(sd.column("token")[j].as_py()), "calibrated_sensor_token"))
+    _flag_rows(problems, scene, dangling, sd.column("token"), "dangling calibrated_sensor token", file,
+               "calibrated_sensor_token")
     cs_idx = np.where(dangling, 0, np.nan_to_num(cs_np)).astype(np.int64)
     code = np.where(dangling, _OTHER, np.asarray(cs_code, np.int64)[cs_idx] if cs_code else _OTHER)
     key = sd.column("is_key_frame").to_numpy(zero_copy_only=False)
@@ -269,12 +267,9 @@ def _join_ego_poses(table_root: Path, sd: pa.Table, problems: dict[int, list[Sce
     idx = pc.index_in(sd.column("ego_pose_token"), value_set=ego.column("token").combine_chunks())
     missing = pc.is_null(idx)
     if pc.any(missing).as_py():
-        scene = sd.column("scene").to_numpy()
-        miss = missing.to_numpy(zero_copy_only=False)
-        for i in np.unique(scene[miss]):
-            j = int(np.nonzero(miss & (scene == i))[0][0])
-            problems[int(i)].append(SceneProblem("dangling ego_pose token", str(table_root / "sample_data.json"),
-                                                 str(sd.column("token")[j].as_py()), "ego_pose_token"))
+        _flag_rows(problems, sd.column("scene").to_numpy(), missing.to_numpy(zero_copy_only=False),
+                   sd.column("token"), "dangling ego_pose token", str(table_root / "sample_data.json"),
+                   "ego_pose_token")
         idx = pc.fill_null(idx, 0)
     if ego.num_rows == 0:
         zeros = pa.array([[0.0] * 3] * sd.num_rows, pa.list_(pa.float64()))
@@ -297,11 +292,12 @@ def _annotations(table_root: Path, all_samples: pa.Array, sel_tokens: pa.Array, 
         _lists(ann, name, width, file)
     sel = pc.index_in(ann.column("sample_token"), value_set=sel_tokens).to_numpy(zero_copy_only=False)
     sel = sel.astype(np.int64)
+    scene = sel_scene[sel]
     tokens = ann.column("token").combine_chunks()
-    _check_poses(problems, sel_scene[sel], tokens, file, _numbers(ann.column("translation"), 3),
+    _check_poses(problems, scene, tokens, file, _numbers(ann.column("translation"), 3),
                  _numbers(ann.column("rotation"), 4))
     size = _numbers(ann.column("size"), 3)
-    _flag_rows(problems, sel_scene[sel], ~(np.isfinite(size) & (size >= 0)).all(axis=1), tokens,
+    _flag_rows(problems, scene, ~(np.isfinite(size) & (size >= 0)).all(axis=1), tokens,
                "box sizes (width, length, height) must be finite and >= 0", file, "size")
     categories = {c["token"]: c["name"] for c in small["category"]}
     inst_tokens = pa.array([r["token"] for r in small["instance"]], pa.string())
@@ -313,7 +309,7 @@ def _annotations(table_root: Path, all_samples: pa.Array, sel_tokens: pa.Array, 
     first = pc.list_element(pc.if_else(pc.equal(n_attr, 0), pa.scalar([""], pa.list_(pa.string())),
                                        ann.column("attribute_tokens")), 0)
     attribute = pc.if_else(pc.equal(first, ""), "", attr_names.take(pc.index_in(first, value_set=attr_tokens)))
-    return ann.append_column("scene", pa.array(sel_scene[sel])).append_column(
+    return ann.append_column("scene", pa.array(scene)).append_column(
         "sample_index", pa.array(sel_order[sel])).append_column("category", category).append_column(
         "attribute", attribute).append_column("n_attributes", n_attr)
 
