@@ -247,27 +247,43 @@ def _first_clear(motion: Motion, dt: float, make: Callable[[float], list[Track]]
     return make(laterals[-1])  # far enough on any of the synthetic paths
 
 
-def _near_miss(motion: Motion, n_samples: int, rng: np.random.Generator, dt: float) -> Track | None:
-    """A deliberate near miss: a pedestrian running across the ego's path just ahead of it, clear of its footprint
-    by ``NEAR_MISS_M`` at the closest instant (when the ego's front reaches the crossing). The GT trajectory is
-    clear; obstacles taken one keyframe (0.5 s) too early put the pedestrian inside the footprint."""
+def _moving_sample(motion: Motion, n_samples: int, rng: np.random.Generator, dt: float,
+                   min_speed_mps: float) -> tuple[F64, int, float, F64, float] | None:
+    """A sample drawn among those at least 3 s after the start and 2 s before the end where the ego drives faster
+    than ``min_speed_mps``: (all sample times, its index, the ego's speed, xy and heading there); None if none."""
     t = np.arange(n_samples, dtype=np.float64) * dt
     speed = motion.speed(t)
-    candidates = [k for k in range(round(3.0 / dt), n_samples - round(2.0 / dt)) if speed[k] > 6.5]
+    candidates = [k for k in range(round(3.0 / dt), n_samples - round(2.0 / dt)) if speed[k] > min_speed_mps]
     if not candidates:
         return None
     k = int(rng.choice(candidates))
     xy, heading = motion.pose(t[k:k + 1])
-    fwd = np.array([np.cos(heading[0]), np.sin(heading[0])])
-    normal = np.array([-np.sin(heading[0]), np.cos(heading[0])])
+    return t, k, float(speed[k]), xy[0], float(heading[0])
+
+
+def _axes(heading_rad: float) -> tuple[F64, F64]:
+    """The unit vectors forward and to the left of a heading."""
+    return (np.array([np.cos(heading_rad), np.sin(heading_rad)]),
+            np.array([-np.sin(heading_rad), np.cos(heading_rad)]))
+
+
+def _near_miss(motion: Motion, n_samples: int, rng: np.random.Generator, dt: float) -> Track | None:
+    """A deliberate near miss: a pedestrian running across the ego's path just ahead of it, clear of its footprint
+    by ``NEAR_MISS_M`` at the closest instant (when the ego's front reaches the crossing). The GT trajectory is
+    clear; obstacles taken one keyframe (0.5 s) too early put the pedestrian inside the footprint."""
+    pick = _moving_sample(motion, n_samples, rng, dt, 6.5)
+    if pick is None:
+        return None
+    t, k, speed, xy, heading = pick
+    fwd, normal = _axes(heading)
     side = float(rng.choice([-1.0, 1.0]))
     width = 0.7
     # The footprint's front reaches the pedestrian's near edge tau before keyframe k; the pedestrian must be past
     # the footprint's side (plus the margin) by then.
-    tau = (EGO_LENGTH_M / 2 + width / 2) / float(speed[k])
+    tau = (EGO_LENGTH_M / 2 + width / 2) / speed
     offset = EGO_WIDTH_M / 2 + width / 2 + NEAR_MISS_M + tau * RUN_MPS  # from the path at keyframe k
     vel = side * RUN_MPS * normal
-    anchor_xy = xy[0] + EGO_FORWARD_M * fwd + side * offset * normal - vel * t[k]  # position = anchor + vel t
+    anchor_xy = xy + EGO_FORWARD_M * fwd + side * offset * normal - vel * t[k]  # position = anchor + vel t
     samples = [j for j in range(n_samples) if -3.0 <= t[j] - t[k] <= 2.0]
     tr = Track("human.pedestrian.adult", samples, np.array([*anchor_xy, 0.875]), vel,
                float(np.arctan2(vel[1], vel[0])), (width, width, 1.75), role="near_miss")
@@ -282,21 +298,17 @@ def _graze(motion: Motion, n_samples: int, rng: np.random.Generator, dt: float) 
     """A deliberate GT "collision", as real logs have about 1 % of them (annotation noise, close passes): an
     oncoming motorcycle whose box overlaps the ego's footprint by ``GRAZE_M`` at one keyframe, and keeps clear of
     it at the others. It keeps ``pred & ~gt`` (what the planning protocols report) exercised by the data."""
-    t = np.arange(n_samples, dtype=np.float64) * dt
-    speed = motion.speed(t)
-    candidates = [k for k in range(round(3.0 / dt), n_samples - round(2.0 / dt)) if speed[k] > 4.0]
-    if not candidates:
+    pick = _moving_sample(motion, n_samples, rng, dt, 4.0)
+    if pick is None:
         return None
-    k = int(rng.choice(candidates))
-    xy, heading = motion.pose(t[k:k + 1])
-    fwd = np.array([np.cos(heading[0]), np.sin(heading[0])])
-    normal = np.array([-np.sin(heading[0]), np.cos(heading[0])])
+    t, k, _, xy, heading = pick
+    fwd, normal = _axes(heading)
     width, length = 0.8, 2.1
     lateral = EGO_WIDTH_M / 2 + width / 2 - GRAZE_M
     vel = -5.0 * fwd
-    anchor_xy = xy[0] + EGO_FORWARD_M * fwd + lateral * normal - vel * t[k]
+    anchor_xy = xy + EGO_FORWARD_M * fwd + lateral * normal - vel * t[k]
     samples = [j for j in range(n_samples) if abs(t[j] - t[k]) <= 1.5]
-    tr = Track("vehicle.motorcycle", samples, np.array([*anchor_xy, 0.75]), vel, float(heading[0] + np.pi),
+    tr = Track("vehicle.motorcycle", samples, np.array([*anchor_xy, 0.75]), vel, heading + np.pi,
                (width, length, 1.5), role="graze")
     others = Track(tr.category, [j for j in samples if j != k], tr.anchor_xyz, vel, tr.yaw_rad, tr.size_wlh)
     return tr if others.samples and _keeps_clear(others, motion, dt, CLEARANCE_M, halfway=False) else None
