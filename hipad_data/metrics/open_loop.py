@@ -173,9 +173,8 @@ def _planning_inputs(clips: list[Clip], rows: NDArray[np.int64], pred: F64, gt: 
         size = np.concatenate([c.agents.size_m for c in clips])
         a_yaw = np.concatenate([c.agents.yaw_rad for c in clips])
         category = np.concatenate([c.agents.category for c in clips])
-        bounds = np.array([[c.agents_at(int(k)).start, c.agents_at(int(k)).stop]
-                           for c, k in zip([clips[i] for i in s_clip.tolist()], s_kf.tolist(), strict=True)],
-                          np.int64).reshape(-1, 2)
+        slices = [clips[c].agents_at(k) for c, k in zip(s_clip.tolist(), s_kf.tolist(), strict=True)]
+        bounds = np.array([[sl.start, sl.stop] for sl in slices], np.int64).reshape(-1, 2)
         owner, idx = expand_ranges(bounds[:, 0], bounds[:, 1])
         idx = idx + ag_start[s_clip[owner]]
         cur = _forward_left(agent_gt["current"][idx], opts.pred_frame)
