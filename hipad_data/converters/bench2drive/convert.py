@@ -164,8 +164,9 @@ def convert_clip(u: ClipUnit) -> Clip:
     tokens = strings([f"{clip_dir.name}/{i:05d}" for i, _ in frames])
     # Every field is read through Fields (a wrong type names the frame file, the frame and the field), unless
     # every frame's value is of its plain type: then in bulk, with the same values (see plain.py).
+    docs = [f for _, f in frames]
     fs = [Fields(f, f"{anno}/{num:05d}.json.gz", str(tokens[i])) for i, (num, f) in enumerate(frames)]
-    p = _plain_frame_fields([f for _, f in frames])
+    p = _plain_frame_fields(docs)
 
     theta, theta_bad = _repair(p["theta"] if p else [f.number("theta", none_ok=True) for f in fs], angle=True)
     speed, speed_bad = _repair(p["speed"] if p else [f.number("speed", none_ok=True) for f in fs])
@@ -173,7 +174,7 @@ def convert_clip(u: ClipUnit) -> Clip:
     # The ego boxes' world2ego stacked in one call when every one is plain and finite (reading each through
     # Fields was a sixth of the conversion); else each frame is read through Fields, in frame order as always,
     # which raises the error that names the bad field.
-    w2e_rows, w2e = _plain_world2ego([f for _, f in frames])
+    w2e_rows, w2e = _plain_world2ego(docs)
     if w2e is not None:
         world_from_ego[w2e_rows] = w2e
     has_w2e = set(w2e_rows)
@@ -220,7 +221,7 @@ def convert_clip(u: ClipUnit) -> Clip:
     extra = {k: read[k] for k in _EXTRA[:4]} | {"speed_mps": speed, "speed_repaired": speed_bad,
                                                 "theta_repaired": theta_bad} | {k: read[k] for k in _EXTRA[4:]}
     keyframes = Keyframes(t_ns, tokens, trans, quat, extra=extra)
-    agents = _agents(read_boxes([f for _, f in frames], fs), t_ns, tokens)
+    agents = _agents(read_boxes(docs, fs), t_ns, tokens)
     sensors = fs[0].child(fs[0].get("sensors", {}), "sensors")
     rig = _cameras([num for num, _ in frames], sensors, clip_dir, Path(u.root), trans, quat)
     lidar = None
