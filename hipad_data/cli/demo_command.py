@@ -23,11 +23,10 @@ def demo(
 ) -> None:
     """Synthesise nuScenes-format data, convert it into a cache, validate it, generate the planning ground truth,
     draw one BEV PNG per scene, export tables, score the baselines and print the summary."""
+    from hipad_data._optional import has_module
+
     check_output_dir(out_dir, "--out")
-    try:
-        import cv2  # noqa: F401
-    except ImportError:
-        with_images = False
+    with_images = with_images and has_module("cv2")  # a core install runs the demo without images
     with writing(out_dir, "--out"):
         _run_demo(out_dir, scenes, samples_per_scene, with_images, workers)
 
