@@ -29,6 +29,7 @@ import numpy as np
 import orjson
 from numpy.typing import NDArray
 
+from hipad_data._values import is_number
 from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.errors import HipadInputError
 from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX
@@ -66,7 +67,7 @@ def _vector(path: Path, token: str, fld: str, value: Any, n: int, allow_nan: boo
         raise _err(path, token, fld, f"expected a list of {n} numbers")
     out = []
     for v in value:
-        if isinstance(v, bool) or not isinstance(v, int | float):
+        if not is_number(v):
             if allow_nan and v is None:
                 out.append(math.nan)
                 continue
@@ -155,7 +156,7 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
                                                             f"{', '.join(DETECTION_CLASSES)})")
             cls.append(CLASS_INDEX[name])
             s = b["detection_score"]
-            if isinstance(s, bool) or not isinstance(s, int | float) or not math.isfinite(float(s)):
+            if not is_number(s) or not math.isfinite(float(s)):
                 raise _err(p, token, f"{f}.detection_score", f"expected a finite number, got {s!r}")
             score.append(float(s))
             a = b.get("attribute_name", "")

@@ -13,13 +13,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data._values import is_number
 from hipad_data.errors import HipadInputError
 
 _MISSING = object()
-
-
-def _is_number(v: object) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
 
 
 class Fields:
@@ -56,7 +53,7 @@ class Fields:
         v = self.get(key, default)
         if v is None and none_ok:
             return math.nan
-        if not _is_number(v):
+        if not is_number(v):
             raise self.error(f"expected a number{' or null' if none_ok else ''}, got {v!r}", key)
         return float(v)
 
@@ -64,13 +61,13 @@ class Fields:
         v = self.get(key, None)
         if v is None:
             return None
-        if not _is_number(v):
+        if not is_number(v):
             raise self.error(f"expected a number or null, got {v!r}", key)
         return float(v)
 
     def integer(self, key: str, default: Any = _MISSING) -> int:
         v = self.get(key, default)
-        if not _is_number(v) or not float(v).is_integer():
+        if not is_number(v) or not float(v).is_integer():
             raise self.error(f"expected an integer, got {v!r}", key)
         return int(v)
 
@@ -83,7 +80,7 @@ class Fields:
     def numbers(self, key: str, n: int, default: Any = _MISSING) -> NDArray[np.float64]:
         """A list of ``n`` numbers (NaN is accepted: where the source has none, the clip has NaN too)."""
         v = self.get(key, default)
-        if not isinstance(v, list | tuple) or len(v) != n or not all(_is_number(x) for x in v):
+        if not isinstance(v, list | tuple) or len(v) != n or not all(is_number(x) for x in v):
             raise self.error(f"expected {n} numbers, got {v!r}", key)
         return np.asarray(v, np.float64)
 
@@ -94,7 +91,7 @@ class Fields:
         rows = len(v) if isinstance(v, list) else 0
         want = (rows, rows) if corner and rows >= shape[0] else shape
         ok = isinstance(v, list) and len(v) == want[0] and all(
-            isinstance(row, list) and len(row) == want[1] and all(_is_number(x) for x in row) for row in v)
+            isinstance(row, list) and len(row) == want[1] and all(is_number(x) for x in row) for row in v)
         if not ok:
             raise self.error(f"expected a {shape[0]}x{shape[1]} matrix of numbers", key)
         m = np.asarray(v, np.float64)[:shape[0], :shape[1]]

@@ -13,6 +13,7 @@ import numpy as np
 import orjson
 from numpy.typing import NDArray
 
+from hipad_data._values import is_number
 from hipad_data.errors import HipadInputError
 
 CAN_COLUMNS = ("can_speed_mps", "can_accel_mps2", "can_yaw_rate_radps", "can_steering_rad")
@@ -47,10 +48,9 @@ def _column(msgs: list[Any], key: str, width: int, file: Path) -> NDArray[Any]:
         if width == 0:
             ok = isinstance(v, int) and not isinstance(v, bool)
         elif width == 1:
-            ok = isinstance(v, int | float) and not isinstance(v, bool)
+            ok = is_number(v)
         else:
-            ok = isinstance(v, list) and len(v) == width and all(
-                isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+            ok = isinstance(v, list) and len(v) == width and all(is_number(x) for x in v)
         if not ok:
             what = "an integer" if width == 0 else "a number" if width == 1 else f"{width} numbers"
             raise HipadInputError(f"expected {what}, got {v!r}", file=str(file), record=f"message {i}", field=key)

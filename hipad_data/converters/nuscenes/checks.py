@@ -15,6 +15,7 @@ import orjson
 import pyarrow as pa
 from numpy.typing import NDArray
 
+from hipad_data._values import is_number
 from hipad_data.errors import HipadInputError
 
 #: Below this norm a quaternion is "zero": normalising it gives NaN, so it is no rotation at all.
@@ -35,10 +36,6 @@ SMALL_FIELDS: dict[str, dict[str, str]] = {
 }
 
 
-def _is_number(v: object) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
-
-
 def value_problem(kind: str, v: object) -> str:
     """Why ``v`` is not of ``kind`` ('' when it is)."""
     if kind == "str":
@@ -47,7 +44,7 @@ def value_problem(kind: str, v: object) -> str:
         return "" if isinstance(v, int) and not isinstance(v, bool) else f"expected an integer, got {v!r}"
     if kind in ("vec3", "quat"):
         n = 3 if kind == "vec3" else 4
-        if not isinstance(v, list) or len(v) != n or not all(_is_number(x) for x in v):
+        if not isinstance(v, list) or len(v) != n or not all(is_number(x) for x in v):
             return f"expected {n} numbers, got {v!r}"
         if not all(math.isfinite(x) for x in v):
             return f"non-finite value in {v!r}"
@@ -84,7 +81,7 @@ def _arrow_problem(t: pa.DataType, v: object) -> str:
         if not isinstance(v, list):
             return f"expected a list, got {v!r}"
         inner = t.value_type
-        ok = all(_is_number(x) for x in v) if pa.types.is_floating(inner) else all(isinstance(x, str) for x in v)
+        ok = all(is_number(x) for x in v) if pa.types.is_floating(inner) else all(isinstance(x, str) for x in v)
         return "" if ok else f"expected a list of {'numbers' if pa.types.is_floating(inner) else 'strings'}, got {v!r}"
     return value_problem(_ARROW_KINDS.get(t, ""), v)
 

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data._values import is_number
 from hipad_data.errors import HipadInputError
 
 F64 = NDArray[np.float64]
@@ -51,8 +52,7 @@ def load_trace(path: Path) -> Trace:
     for k in ("acceleration", "angular_velocity", "forward_vector", "right_vector"):
         for i, s in enumerate(steps):
             v = s.get(k) if isinstance(s, dict) else None
-            if (not isinstance(v, list) or len(v) != 3 or
-                    not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)):
+            if not isinstance(v, list) or len(v) != 3 or not all(is_number(x) for x in v):
                 raise HipadInputError(f"expected 3 numbers, got {v!r}", file=str(path), record=f"step {i}",
                                       field=k)
         cols[k] = np.array([s[k] for s in steps], np.float64)

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hipad_data._values import is_number
 from hipad_data.errors import HipadInputError
 from hipad_data.metrics.closed_loop.comfort import LOGGED_DT_S, load_trace, route_comfort
 from hipad_data.metrics.closed_loop.modes import ComfortMode
@@ -72,7 +73,7 @@ class ClosedLoopConfig:
         except ValueError:
             raise bad("comfort_mode", "official or corrected") from None
         dt = self.comfort_dt_s
-        if isinstance(dt, bool) or not isinstance(dt, int | float) or not math.isfinite(dt) or dt <= 0:
+        if not is_number(dt) or not math.isfinite(dt) or dt <= 0:
             raise bad("comfort_dt_s", "a finite number of seconds > 0")
         if self.metric_dir is not None:
             if not isinstance(self.metric_dir, str | os.PathLike):

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hipad_data._values import is_number
 from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.errors import HipadInputError
 
@@ -31,7 +32,7 @@ UNDEFINED_TP: dict[str, tuple[str, ...]] = {"traffic_cone": ("attr_err", "vel_er
 
 
 def _number(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(float(value)):
+    if not is_number(value) or not math.isfinite(float(value)):
         raise HipadInputError(f"expected a finite number, got {value!r}", field=name)
     return float(value)
 
