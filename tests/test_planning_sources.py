@@ -129,17 +129,20 @@ def _score(tmp: Path, cache: Path, clip: Clip, plans: np.ndarray, protocol: str)
 
 @pytest.mark.parametrize("protocol", PROTOCOLS)
 def test_nuscenes_and_mcap_clips_of_a_scene_score_alike(nuscenes_and_mcap, protocol: str) -> None:  # type: ignore[no-untyped-def]
-    """The same plans (the GT moved 1.2 m left, by keyframe) score the same collisions through both clips; the
-    MCAP clip has no point counts (-1), so sparsedrive keeps every box there and must match the nuScenes clip
-    with every box kept (before: it dropped them all and reported 0 GT collisions)."""
+    """The same plans (the GT moved 3 m right, by keyframe: onto the shoulder where the parked cars stand, so that
+    every protocol has collisions to compare; traffic keeps clear of the GT path itself) score the same collisions
+    through both clips; the MCAP clip has no point counts (-1), so sparsedrive keeps every box there and must match
+    the nuScenes clip with every box kept (before: it dropped them all and reported 0 collisions)."""
     tmp, clip, mcap_clip = nuscenes_and_mcap
     np.testing.assert_array_equal(mcap_clip.keyframes.timestamp_ns, clip.keyframes.timestamp_ns)
     assert (mcap_clip.agents.num_lidar_pts == -1).all() and len(mcap_clip.agents) == len(clip.agents)
     gt = clip_ground_truth(clip, load_config(None))
-    plans = gt.points["temporal_2hz"] + np.array([0.0, 1.2])
+    plans = gt.points["temporal_2hz"] + np.array([0.0, -3.0])
     reference = tmp / ("all-kept" if protocol == "sparsedrive" else "nuscenes-one")
     want, want_rows = _score(tmp, reference, clip, plans, protocol)
     got, got_rows = _score(tmp, tmp / "mcap-cache", mcap_clip, plans, protocol)
+    collided = sum(int(np.sum(want_rows["planning_per_sample"][f"collision_{j}"])) for j in range(1, 7))
+    assert collided > 0, "the comparison needs predicted collisions on the reference clip"
     for name in ("collision", "gt_collision"):
         for j in range(1, 7):
             np.testing.assert_array_equal(got_rows["planning_per_sample"][f"{name}_{j}"],
