@@ -152,6 +152,8 @@ def test_gt_plans_on_the_cache(nuscenes_cache, eval_setup, protocol: str) -> Non
             continue
         import pandas as pd
 
+        # Not vacuous: the generator's graze makes the GT itself collide (sparsedrive avg 1/69 on this cache).
+        assert rep["gt_collision"]["avg"] > 0
         rows = pd.read_parquet(tmp / f"csv-{name}-{protocol}" / "planning_per_sample.parquet")
         for j in range(1, 7):
             if protocol == "bevplanner":
