@@ -10,10 +10,11 @@ import math
 from typing import Any
 
 from hipad_data.metrics.detection.config import UNDEFINED_TP
+from hipad_data.metrics.planning import HORIZONS_S
 
 _TP_SHORT = {"trans_err": "ATE", "scale_err": "ASE", "orient_err": "AOE", "vel_err": "AVE", "attr_err": "AAE"}
 _UNDEFINED = {(cls, _TP_SHORT[m]) for cls, ms in UNDEFINED_TP.items() for m in ms}
-_HORIZON_STEPS = {"1s": 2, "2s": 4, "3s": 6}
+_HORIZON_STEPS = {f"{h}s": 2 * h for h in HORIZONS_S}  # horizon h s = the first 2h steps (2 Hz)
 
 
 def _nan_paths(x: Any, path: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
@@ -33,7 +34,7 @@ def _reason(path: tuple[str, ...], report: dict[str, Any]) -> str:
         steps = _HORIZON_STEPS.get(key, 0)
         if path[1] == "L2" and protocol == "uniad":
             return f"no scored sample has a valid GT point at step {steps} ({steps / 2:.1f} s)"
-        return f"no scored sample has {6} valid GT steps, which this value needs (steps 1..{steps})"
+        return f"no scored sample has 6 valid GT steps, which this value needs (steps 1..{steps})"
     if path[0] == "detection" and len(path) == 4 and path[1] == "per_class":
         if (path[2], path[3]) in _UNDEFINED:
             return f"the devkit leaves {path[3]} undefined for {path[2]}"
