@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from hipad_data._atomic import atomic_paths
+from hipad_data._atomic import atomic_paths, check_folder
 from hipad_data.cache.clip_file import read_columns
 from hipad_data.cache.store import ClipStore
 from hipad_data.converters.executors import ExecutorKind, check_executor, make_executor
@@ -99,7 +99,7 @@ def column_notes(cfg: GTConfig) -> dict[str, str]:
                  f"{i}={n} [{lo}, {hi})" for i, (n, lo, hi) in enumerate(
                      zip(cfg.style_names, cfg.style_bins_mps, cfg.style_bin_edges(), strict=True))),
              "style_active": "bin-major one-hot over (style bin x " + ", ".join(t.name for t in cfg.temporal) + ")",
-             "command": "left / right / straight from the 3 s point of " + cfg.command_source,
+             "command": "left / right / straight from the last valid point of " + cfg.command_source,
              "source_command": "the source's own command (Bench2Drive command_near, CARLA RoadOption: "
                                "-1 VOID, 1 LEFT, 2 RIGHT, 3 STRAIGHT, 4 LANEFOLLOW, 5/6 CHANGELANE L/R); -1 if none",
              "ego_accel_mps2": "longitudinal (along the heading), signed"}
@@ -108,8 +108,9 @@ def column_notes(cfg: GTConfig) -> dict[str, str]:
     for sp in cfg.spatial:
         notes[sp.name] = f"{sp.n} points every {sp.spacing_m:g} m ({cfg.spatial_mode} mode)"
     if cfg.preset:
-        notes["temporal_2hz"] = ("preset " + cfg.preset + ": LIDAR_TOP origin of the next 6 keyframes, by index, "
-                                 "in the current LIDAR_TOP frame; past the end the last point repeats, mask 0")
+        notes["temporal_2hz"] = ("preset " + cfg.preset + ": LIDAR_TOP origin 0.5, 1.0, ... 3.0 s ahead (the "
+                                 "keyframe at that time, else interpolated on the ego track), in the current "
+                                 "LIDAR_TOP frame; past the end the last point repeats, mask 0")
     return notes
 
 
@@ -133,9 +134,7 @@ def generate_gt(cache: str | Path, out: str | Path, cfg: GTConfig, *, workers: i
     """
     executor = check_executor(executor)
     out = Path(out)
-    for p in (out, agents_path(out)) if with_agents else (out,):
-        if not p.parent.is_dir():
-            raise HipadInputError("the output folder does not exist", file=str(p))
+    check_folder(out)  # before the computation; the agents file goes into the same folder
     store = ClipStore(cache)
     rows = store.rows()
     ids = clip_ids if clip_ids is not None else store.clip_ids()
@@ -153,7 +152,6 @@ def generate_gt(cache: str | Path, out: str | Path, cfg: GTConfig, *, workers: i
     run_id = uuid.uuid4().hex
     meta = {b"hipad.gt_config": cfg.to_json().encode(), b"hipad.gt_version": __version__.encode(),
             b"hipad.gt_columns": json.dumps(column_notes(cfg)).encode(), META_RUN_ID: run_id.encode()}
-    out = Path(out)
     frames = _table([pa.ipc.open_stream(results[i][0]).read_all() for i in range(len(jobs))], meta,
                     frame_table(batch_ground_truth([], cfg), cfg).schema)
     if not with_agents:
