@@ -5,6 +5,17 @@ The CLI prints ``str(error)`` on one line and exits with code 2 for any :class:`
 
 from __future__ import annotations
 
+import errno
+
+#: OSErrors that say an output cannot be written (a full disk, a quota, a read-only or forbidden folder, a failing
+#: device): bad environment, not a bug, so they become one line naming the output.
+OUTPUT_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EIO})
+#: OSErrors about the machine or the paths the user gave (the above, plus a missing file, a folder where a file
+#: was expected, a name too long, ...): the CLI prints one line naming the path. Others (EBADF, EINVAL, ...) point
+#: at the code and keep their traceback.
+ENVIRONMENT_ERRNOS = OUTPUT_ERRNOS | frozenset({errno.ENAMETOOLONG, errno.EISDIR, errno.ENOTDIR, errno.EEXIST,
+                                                errno.EMFILE, errno.EFBIG, errno.ENOENT})
+
 
 class HipadError(Exception):
     """Base class of every error the toolkit raises on purpose."""

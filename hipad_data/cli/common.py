@@ -3,7 +3,6 @@ command reads and writes (made before any computation, so that a bad ``--out`` d
 
 from __future__ import annotations
 
-import errno
 import functools
 import os
 import sys
@@ -16,7 +15,7 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
-from hipad_data.errors import ConversionError, HipadInputError
+from hipad_data.errors import ENVIRONMENT_ERRNOS, ConversionError, HipadInputError
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -24,11 +23,6 @@ F = TypeVar("F", bound=Callable[..., Any])
 EXIT_CHECK_FAILED = 1
 EXIT_BAD_INPUT = 2
 
-#: OSErrors about the machine or the paths given (a full disk, a read-only folder, a missing file): one line naming
-#: the path. Others (EBADF, EINVAL, ...) point at the code and keep their traceback.
-ENVIRONMENT_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EIO,
-                                errno.ENAMETOOLONG, errno.EISDIR, errno.ENOTDIR, errno.EEXIST, errno.EMFILE,
-                                errno.EFBIG, errno.ENOENT})
 
 out = Console(soft_wrap=True)
 err = Console(stderr=True, soft_wrap=True)

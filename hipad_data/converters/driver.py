@@ -10,7 +10,6 @@ nothing on disk.
 
 from __future__ import annotations
 
-import errno
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -25,7 +24,7 @@ from hipad_data.cache.store import ClipStore, IndexRow
 from hipad_data.clip import Clip
 from hipad_data.converters.executors import Executor, ExecutorKind, check_executor, make_executor
 from hipad_data.converters.side_files import Converted, remove_created, write_side_files
-from hipad_data.errors import ClipValidationError, ConversionError, HipadInputError
+from hipad_data.errors import OUTPUT_ERRNOS, ClipValidationError, ConversionError, HipadInputError
 
 #: Commit the index at least this often (seconds) while a run is going, so that a crash loses little.
 INDEX_COMMIT_INTERVAL_S = 5.0
@@ -72,8 +71,6 @@ class _Task:
     store_root: str
 
 
-#: File-system errors of the cache (a full disk, a read-only folder): input-like failures, not bugs.
-_CACHE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EIO})
 
 
 def unit_source(unit: WorkUnit) -> str:
@@ -106,7 +103,7 @@ def _convert_and_write(task: _Task) -> IndexRow:
         return store.write_clip(clip, task.unit.fingerprint)
     except OSError as e:
         remove_created(created)
-        if e.errno not in _CACHE_ERRNOS:
+        if e.errno not in OUTPUT_ERRNOS:
             raise
         raise HipadInputError(f"cannot write the clip ({e.strerror})", file=str(store.clip_path(clip.clip_id)),
                               record=clip.clip_id) from e
