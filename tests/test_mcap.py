@@ -258,3 +258,93 @@ def test_export_mcap_draws_gt_and_predicted_waypoints(tmp_path: Path) -> None:
     r = runner.invoke(app, ["export-mcap", str(cache), "--pred", str(tmp_path / "bad.json"), "--out",
                             str(tmp_path / "viz2")])
     assert r.exit_code == 2 and "bad.json" in r.output
+
+
+def _hand_log(path: Path, boxes: list[list[tuple[str, str, float, float]]], times_s: list[float]) -> None:
+    """A log with one annotation message per entry of ``boxes`` ((entity id, token, x, y) per entity, in message
+    order) at ``times_s``, each entity a 4 x 2 x 1.5 m car, and a still ego with a pose at every keyframe."""
+    from foxglove_schemas_protobuf.CubePrimitive_pb2 import CubePrimitive
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+    from foxglove_schemas_protobuf.KeyValuePair_pb2 import KeyValuePair
+    from foxglove_schemas_protobuf.Pose_pb2 import Pose
+    from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
+    from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+    from google.protobuf.timestamp_pb2 import Timestamp
+    from mcap_protobuf.writer import Writer
+
+    stamps = [1_600_000_000_000_000_000 + round(t * 1e9) for t in times_s]
+    with open(path, "wb") as f:
+        w = Writer(f)
+        for ns in stamps:
+            w.write_message("/tf", FrameTransform(timestamp=Timestamp(seconds=ns // 10**9, nanos=ns % 10**9),
+                                                  parent_frame_id="map", child_frame_id="base_link",
+                                                  translation=Vector3(), rotation=Quaternion(w=1.0)),
+                            log_time=ns, publish_time=ns)
+        for ns, ents in zip(stamps, boxes, strict=True):
+            stamp = Timestamp(seconds=ns // 10**9, nanos=ns % 10**9)
+            update = SceneUpdate(entities=[SceneEntity(
+                timestamp=stamp, frame_id="map", id=eid,
+                metadata=[KeyValuePair(key="category", value="vehicle.car"),
+                          KeyValuePair(key="unified_category", value="car"), KeyValuePair(key="token", value=tok)],
+                cubes=[CubePrimitive(pose=Pose(position=Vector3(x=x, y=y), orientation=Quaternion(w=1.0)),
+                                     size=Vector3(x=4.0, y=2.0, z=1.5))]) for eid, tok, x, y in ents])
+            w.write_message("/markers/annotations", update, log_time=ns, publish_time=ns)
+        w.finish()  # type: ignore[no-untyped-call]
+
+
+def test_colliding_ids_hand_worked(tmp_path: Path) -> None:
+    """Track names by the rule of ``_assign`` / ``_track_names``, worked by hand. Keyframes at 0, 0.5, 1.0, 1.5,
+    1.6 and 2.1 s; the gate for a track last seen dt ago is 2 m + 20 m/s * dt (2 m within one message, 4 m after
+    0.1 s, 12 m after 0.5 s, 22 m after 1 s). Each id is on its own line y = const, far from the others.
+
+    - ``aa``: two entities share the id in one message. Frame 0: the first in the message gets ``aa`` (x=0), the
+      second ``aa#1`` (x=100). Frame 1 lists them the other way round (x=101, x=1): the assignment matches by
+      distance (1 m each), so x=101 stays ``aa#1`` and x=1 ``aa``. Frame 2: one box at x=2, 1 m from ``aa``, 99 m
+      from ``aa#1``: ``aa``. Frame 3: x=3 is 1 m from ``aa`` (gate 12 m); x=200 is 99 m from ``aa#1`` (last seen
+      at frame 1, gate 22 m): too far, a new track ``aa#2``.
+    - ``bb``: once per message but jumps: x=0, 1 (1 m: ``bb``), then x=60 (59 m > 12 m: new track ``bb#1``),
+      then x=61: 1 m from ``bb#1`` (gate 12 m) and 60 m from ``bb`` (gate 22 m): ``bb#1``.
+    - ``cc``: reused after a gap: x=0 (frame 0), x=1 (frame 1), absent in frames 2-3, x=21 in frame 4: 20 m after
+      1.1 s, within the 24 m gate (not within one step's 12 m): still ``cc``.
+    - ``dd``: x=0 in frame 0, x=500 in frame 5 (2.1 s, gate 44 m): ``dd`` then ``dd#1``.
+    - ``ee``: a unique id moving 1 m per keyframe: ``ee`` throughout (1 m in 0.1 s is within 4 m).
+    - ``ff``: twice in one message 1.5 m apart (within the 2 m gate, so only the repeat says it is two objects):
+      ``ff`` (x=0), ``ff#1`` (x=1.5); frame 1: x=1.6 is 0.1 m from ``ff#1``: ``ff#1``.
+    - ``gg``: 8 m in the 0.1 s from frame 3 to 4 (gate 4 m, though 12 m per 0.5 s keyframe): ``gg``, ``gg#1``.
+    - ``hh``: at x=0 (``hh``) and x=3 (``hh#1``), then x=2 and x=5: the nearest-first choice would give x=2 to
+      ``hh#1`` (1 m) and x=5 to ``hh`` (5 m), 6 m in all; the optimal assignment gives x=2 to ``hh`` and x=5 to
+      ``hh#1``, 2 m each, 4 m in all.
+    Velocities (centred differences over each track's keyframes): ``aa`` and ``aa#1`` move 1 m per 0.5 s, 2 m/s;
+    ``cc``: (1 - 0) / 0.5 = 2, (21 - 0) / 1.6 = 13.125, (21 - 1) / 1.1 = 18.18 m/s; ``ee``: 1 / 0.5 = 2,
+    2 / 1.0 = 2, 2 / 1.0 = 2, 2 / 0.6, 2 / 0.6, 1 / 0.5 = 2; single boxes NaN.
+    """
+    ee = [("ee", f"e{k}", float(k), 30.0) for k in range(6)]
+    boxes = [
+        [ee[0], ("aa", "a0", 0.0, 0.0), ("aa", "b0", 100.0, 0.0), ("bb", "j0", 0.0, 50.0), ("cc", "g0", 0.0, -50.0),
+         ("dd", "h0", 0.0, -100.0), ("ff", "f0", 0.0, 70.0), ("ff", "f1", 1.5, 70.0), ("hh", "k0", 0.0, 110.0),
+         ("hh", "k1", 3.0, 110.0)],
+        [("aa", "b1", 101.0, 0.0), ee[1], ("aa", "a1", 1.0, 0.0), ("bb", "j1", 1.0, 50.0), ("cc", "g1", 1.0, -50.0),
+         ("ff", "f2", 1.6, 70.0), ("hh", "k2", 2.0, 110.0), ("hh", "k3", 5.0, 110.0)],
+        [("bb", "j2", 60.0, 50.0), ("aa", "a2", 2.0, 0.0), ee[2]],
+        [("aa", "a3", 3.0, 0.0), ("aa", "c3", 200.0, 0.0), ("bb", "j3", 61.0, 50.0), ee[3], ("gg", "q3", 0.0, 90.0)],
+        [ee[4], ("cc", "g4", 21.0, -50.0), ("gg", "q4", 8.0, 90.0)],
+        [("dd", "h5", 500.0, -100.0), ee[5]],
+    ]
+    path = tmp_path / "hand.mcap"
+    _hand_log(path, boxes, [0.0, 0.5, 1.0, 1.5, 1.6, 2.1])
+    a = _convert(path).agents
+    got = dict(zip(a.token.tolist(), a.track_id.tolist(), strict=True))
+    want = {"a0": "aa", "a1": "aa", "a2": "aa", "a3": "aa", "b0": "aa#1", "b1": "aa#1", "c3": "aa#2",
+            "j0": "bb", "j1": "bb", "j2": "bb#1", "j3": "bb#1", "g0": "cc", "g1": "cc", "g4": "cc",
+            "h0": "dd", "h5": "dd#1", "f0": "ff", "f1": "ff#1", "f2": "ff#1", "q3": "gg", "q4": "gg#1",
+            "k0": "hh", "k1": "hh#1", "k2": "hh", "k3": "hh#1", **{f"e{k}": "ee" for k in range(6)}}
+    assert got == want
+    frame = dict(zip(a.token.tolist(), a.frame_index.tolist(), strict=True))
+    assert [frame[t] for t in ("a0", "b1", "a2", "c3", "g4", "h5")] == [0, 1, 2, 3, 4, 5]
+    vx = dict(zip(a.token.tolist(), a.velocity_mps[:, 0].tolist(), strict=True))
+    assert [vx[t] for t in ("a0", "a1", "a2", "a3", "b0", "b1")] == pytest.approx([2.0] * 6)
+    assert [vx[t] for t in ("g0", "g1", "g4")] == pytest.approx([2.0, 13.125, 20 / 1.1])
+    assert [vx[f"e{k}"] for k in range(6)] == pytest.approx([2.0, 2.0, 2.0, 2 / 0.6, 2 / 0.6, 2.0])
+    assert all(np.isnan(vx[t]) for t in ("c3", "h0", "h5", "f0", "q3", "q4"))
