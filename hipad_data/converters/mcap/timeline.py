@@ -30,15 +30,25 @@ def ego_track(t_ns: np.ndarray, pos: np.ndarray, quat: np.ndarray, token_prefix:
 
 
 def track_velocities(track: np.ndarray, frame: np.ndarray, center: np.ndarray, t_s: np.ndarray) -> np.ndarray:
-    """World (vx, vy) by centred differences along each track over its keyframes; NaN for single boxes."""
-    vel = np.full((len(track), 2), np.nan)
-    uniq, inv = np.unique(track, return_inverse=True)
-    order = np.argsort(inv, kind="stable")
-    bounds = np.searchsorted(inv[order], np.arange(len(uniq) + 1))
-    for g in range(len(uniq)):
-        idx = order[bounds[g]:bounds[g + 1]]
-        if len(idx) > 1:
-            vel[idx] = centred_difference(center[idx, :2], t_s[frame[idx]])
+    """World (vx, vy) by centred differences along each track over its keyframes; NaN for single boxes.
+
+    ``track`` (names or integer codes) groups the rows, taken in row order within a track: the same values as
+    ``centred_difference`` per track (one-sided at a track's ends), for all tracks at once."""
+    m = len(track)
+    vel = np.full((m, 2), np.nan)
+    if m < 2:
+        return vel
+    _, inv = np.unique(track, return_inverse=True)
+    order = np.argsort(inv.reshape(-1), kind="stable")  # rows grouped by track, in row order within a track
+    g = inv.reshape(-1)[order]
+    first = np.r_[True, g[1:] != g[:-1]]
+    last = np.r_[first[1:], True]
+    j = np.arange(m)
+    lo, hi = order[np.where(first, j, j - 1)], order[np.where(last, j, j + 1)]
+    multi = ~(first & last)
+    lo, hi, rows = lo[multi], hi[multi], order[multi]
+    dt = t_s[frame[hi]] - t_s[frame[lo]]
+    vel[rows] = (center[hi, :2] - center[lo, :2]) / dt[:, None]
     return vel
 
 
