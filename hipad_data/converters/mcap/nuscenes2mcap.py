@@ -7,11 +7,16 @@ interpolated at the message's own timestamp; velocities by centred differences (
 ``<file>#<topic>@<log time>`` (the nearest image message in time). Topics match case-insensitively (older files
 use ``/CAM_FRONT/...``). Entity ids that repeat within one message (the converter keeps 4 hex characters of the
 instance token) are disambiguated by continuity with the previous frame's boxes.
+
+The log is read once, in file order: each /tf and annotation message is decoded and the fields used are taken
+from it at once (the decoded messages are not kept); what was collected is then put in log-time order (file
+order within a tie), so the result is that of reading the messages in log-time order.
 """
 
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -75,100 +80,214 @@ def _kind(topic: str) -> str | None:
     return None
 
 
-def _read(path: Path) -> dict[str, list[tuple[str, int, Any]]]:
-    """The messages the profile uses, by kind, each list in log-time order (file order within a tie).
+_META_KEYS = ("category", "unified_category", "token")
 
-    Only what is needed is decoded: every /tf and annotation message, the first camera_info of each camera;
-    images are only located (topic and log time)."""
+
+def _meta(metadata: Any) -> tuple[str, str, str]:
+    """category, unified_category and token of an entity's metadata ('' where absent; the last of a repeated key
+    wins, as in a dict)."""
+    category = unified = token = ""
+    for kv in metadata:
+        key = kv.key
+        if key == "category":
+            category = kv.value
+        elif key == "unified_category":
+            unified = kv.value
+        elif key == "token":
+            token = kv.value
+    return category, unified, token
+
+
+class _Log:
+    """What one pass over the log collects, in file order (``convert_log`` puts it in log-time order).
+
+    The fields are taken from each message as soon as it is decoded: the decoded messages are not kept, which
+    saves holding tens of thousands of them (and walking them again, cold, afterwards). Per box only a few
+    appends: entity ids and categories are interned to integers, numbers go to one flat float buffer."""
+
+    def __init__(self) -> None:
+        self.ego_lt: list[int] = []  # per map -> base_link transform: log time, header stamp (ns), pose
+        self.ego_t: list[int] = []
+        self.ego_pose = array("d")  # x, y, z, qw, qx, qy, qz
+        self.link: dict[tuple[str, str], str] = {}  # (parent, child) -> "ego" | "camera" | ""
+        self.calib: dict[str, tuple[int, tuple[float, ...]]] = {}  # camera frame -> (log time, pose), latest
+        self.ann_lt: list[int] = []  # per annotation message: log time, keyframe stamp, number of boxes
+        self.ann_t: list[int] = []
+        self.ann_n: list[int] = []
+        self.id_code: dict[str, int] = {}
+        self.cat_code: dict[tuple[str, str], int] = {}  # (category, unified_category) -> code
+        self.box_id: list[int] = []  # per box: entity id code, category code, token, numbers
+        self.box_cat: list[int] = []
+        self.box_token: list[str] = []
+        self.box_num = array("d")  # x, y, z, l, w, h, qw, qx, qy, qz
+        self.info: list[tuple[str, int, Any]] = []  # (topic, log time, decoded): the first camera_info of each
+        self.img: list[tuple[str, int]] = []  # (topic, log time) of each image
+
+    def tf_link(self, parent: str, child: str) -> str:
+        kind = self.link.get((parent, child))
+        if kind is None:
+            low = (parent.lower(), child.lower())
+            kind = self.link[parent, child] = ("ego" if low == ("map", "base_link") else
+                                               "camera" if low[0] == "base_link" else "")
+        return kind
+
+    def annotations(self, upd: Any, log_time: int) -> None:
+        ents = upd.entities
+        self.ann_t.append(_ns(ents[0].timestamp) if len(ents) else log_time)  # the keyframe's stamp
+        self.ann_lt.append(log_time)
+        id_code, cat_code, add_nums = self.id_code, self.cat_code, self.box_num.extend
+        codes, cats, tokens = self.box_id, self.box_cat, self.box_token
+        add_code, add_cat, add_token = codes.append, cats.append, tokens.append
+        n_boxes = 0
+        for ent in ents:
+            cubes = ent.cubes
+            n = len(cubes)
+            if not n:
+                continue
+            md = ent.metadata
+            if len(md) == 3:  # the layout's own order, read without a loop
+                m0, m1, m2 = md
+                if (m0.key, m1.key, m2.key) == _META_KEYS:
+                    category, unified, token = m0.value, m1.value, m2.value
+                else:
+                    category, unified, token = _meta(md)
+            else:
+                category, unified, token = _meta(md)
+            eid = ent.id
+            c = id_code.get(eid)
+            if c is None:
+                c = id_code[eid] = len(id_code)
+            k = cat_code.get((category, unified))
+            if k is None:
+                k = cat_code[category, unified] = len(cat_code)
+            for cube in cubes:
+                pose, size = cube.pose, cube.size
+                p, q = pose.position, pose.orientation
+                add_nums((p.x, p.y, p.z, size.x, size.y, size.z, q.w, q.x, q.y, q.z))
+            if n == 1:
+                add_code(c)
+                add_cat(k)
+                add_token(token)
+            else:
+                codes += [c] * n
+                cats += [k] * n
+                tokens += [token] * n
+            n_boxes += n
+        self.ann_n.append(n_boxes)
+
+
+def _route(factory: Any, schema: Any, channel: Any, path: Path) -> tuple[str | None, Any]:
+    """A channel's kind and, for the kinds that are decoded, its protobuf decoder."""
+    kind = _kind(channel.topic)
+    if kind is None or kind == "img":
+        return kind, None
+    dec = factory.decoder_for(channel.message_encoding, schema)
+    if dec is None:
+        raise HipadInputError(f"not a protobuf channel (encoding {channel.message_encoding!r})", file=str(path),
+                              field=channel.topic)
+    return kind, dec
+
+
+def _read(path: Path) -> _Log:
+    """One pass over the log in file order: every /tf and annotation message decoded and its fields taken, the
+    first camera_info of each camera kept (decoded later), images only located (topic and log time)."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
     from mcap_protobuf.decoder import DecoderFactory
 
-    by_kind: dict[str, list[tuple[str, int, Any]]] = {"tf": [], "ann": [], "info": [], "img": []}
+    log = _Log()
     factory = DecoderFactory()
-    decoders: dict[int, Any] = {}
-    first_info: dict[str, tuple[int, Any, bytes]] = {}
+    routes: dict[int, tuple[str | None, Any]] = {}  # per channel: the topic's kind and decoder, worked out once
+    add_lt, add_t, add_pose, calib = log.ego_lt.append, log.ego_t.append, log.ego_pose.extend, log.calib
+    n_tf = 0
+    first_info: dict[str, tuple[int, Any, bytes]] = {}  # camera_info topic -> its first message
     try:
         with open(path, "rb") as f:
             reader = make_reader(f, validate_crcs=True)
-            kinds: dict[int, str | None] = {}  # per channel: the topic's kind, worked out once
             for schema, channel, message in reader.iter_messages(log_time_order=False):
-                kind = kinds.get(channel.id, "")
-                if kind == "":
-                    kind = kinds[channel.id] = _kind(channel.topic)
-                if kind is None:
-                    continue
-                if kind == "img":
-                    by_kind["img"].append((channel.topic, message.log_time, None))
-                    continue
-                dec = decoders.get(channel.id)
-                if dec is None:
-                    dec = decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
-                    if dec is None:
-                        raise HipadInputError(f"not a protobuf channel (encoding {channel.message_encoding!r})",
-                                              file=str(path), field=channel.topic)
-                if kind == "info":
-                    old = first_info.get(channel.topic)
-                    if old is None or message.log_time < old[0]:
+                route = routes.get(channel.id)
+                if route is None:
+                    route = routes[channel.id] = _route(factory, schema, channel, path)
+                kind, dec = route
+                if kind == "tf":
+                    n_tf += 1
+                    tf = dec(message.data)
+                    parent, child = tf.parent_frame_id, tf.child_frame_id
+                    link = "ego" if parent == "map" and child == "base_link" else log.tf_link(parent, child)
+                    if not link:
+                        continue
+                    tr, r = tf.translation, tf.rotation
+                    if link == "ego":
+                        ts = tf.timestamp
+                        add_lt(message.log_time)
+                        add_t(ts.seconds * 1_000_000_000 + ts.nanos)
+                        add_pose((tr.x, tr.y, tr.z, r.w, r.x, r.y, r.z))
+                    else:  # the latest in log time (file order within a tie) wins
+                        old = calib.get(child)
+                        if old is None or message.log_time >= old[0]:
+                            calib[child] = (message.log_time, (tr.x, tr.y, tr.z, r.w, r.x, r.y, r.z))
+                elif kind == "ann":
+                    log.annotations(dec(message.data), message.log_time)
+                elif kind == "info":  # the first in log time (file order within a tie), decoded later
+                    old_info = first_info.get(channel.topic)
+                    if old_info is None or message.log_time < old_info[0]:
                         first_info[channel.topic] = (message.log_time, dec, message.data)
-                    continue
-                by_kind[kind].append((channel.topic, message.log_time, dec(message.data)))
-            for topic, (lt, dec, data) in first_info.items():
-                by_kind["info"].append((topic, lt, dec(data)))
+                elif kind == "img":
+                    log.img.append((channel.topic, message.log_time))
+            log.info = [(topic, lt, dec(data)) for topic, (lt, dec, data) in first_info.items()]
     except (McapError, OSError, ValueError, EOFError) as e:
         raise HipadInputError(f"unreadable MCAP ({type(e).__name__}: {e})", file=str(path)) from e
-    for key, topic in (("tf", "/tf"), ("ann", "/markers/annotations")):
-        if not by_kind[key]:
+    for n, topic in ((n_tf, "/tf"), (len(log.ann_lt), "/markers/annotations")):
+        if not n:
             raise HipadInputError(f"missing topic {topic}", file=str(path), field=topic)
-    for msgs in by_kind.values():
-        msgs.sort(key=lambda m: m[1])  # stable: file order within equal log times
-    return by_kind
+    return log
+
+
+def _log_time_order(log_time: list[int]) -> np.ndarray | None:
+    """Stable order by log time (file order within a tie), or None where the file is in that order already."""
+    lt = np.asarray(log_time, np.int64)
+    if len(lt) < 2 or (np.diff(lt) >= 0).all():
+        return None
+    return np.argsort(lt, kind="stable")
 
 
 @gc_paused
 def convert_log(u: McapUnit) -> Clip | Converted:
     path = Path(u.path)
-    msgs = _read(path)
-    ego_t: list[int] = []
-    ego_pose: list[tuple[float, ...]] = []
-    calib: dict[str, np.ndarray] = {}
-    link: dict[tuple[str, str], str] = {}  # (parent, child) -> "ego" | "camera" | ""
-    for _, _, tf in msgs["tf"]:
-        pair = (tf.parent_frame_id, tf.child_frame_id)
-        kind = link.get(pair)
-        if kind is None:
-            low = (pair[0].lower(), pair[1].lower())
-            kind = link[pair] = "ego" if low == ("map", "base_link") else "camera" if low[0] == "base_link" else ""
-        if not kind:
-            continue
-        tr, r, ts = tf.translation, tf.rotation, tf.timestamp
-        if kind == "ego":
-            ego_t.append(ts.seconds * 1_000_000_000 + ts.nanos)
-            ego_pose.append((tr.x, tr.y, tr.z, r.w, r.x, r.y, r.z))
-        else:
-            calib[pair[1]] = matrix_from_pose(np.array([tr.x, tr.y, tr.z]), np.array([r.w, r.x, r.y, r.z]))
-    if not ego_t:
+    log = _read(path)
+    if not log.ego_t:
         raise HipadInputError("no map -> base_link transform", file=str(path), field="/tf")
-    order = np.argsort(ego_t, kind="stable")
-    t_ns = np.asarray(ego_t, np.int64)[order]
-    if len(t_ns) > 1 and (np.diff(t_ns) <= 0).any():
-        i = int(np.argmax(np.diff(t_ns) <= 0))
-        raise HipadInputError("ego poses are not strictly increasing in time", file=str(path),
-                              record=str(int(t_ns[i + 1])), field="/tf")
-    pose = np.asarray(ego_pose, np.float64)[order]
+    ego_t = np.asarray(log.ego_t, np.int64)
+    pose = np.frombuffer(log.ego_pose, np.float64).reshape(-1, 7)
+    by_lt = _log_time_order(log.ego_lt)
+    if by_lt is not None:
+        ego_t, pose = ego_t[by_lt], pose[by_lt]
+    if len(ego_t) > 1 and not (np.diff(ego_t) > 0).all():  # put them in time order, then check
+        order = np.argsort(ego_t, kind="stable")
+        ego_t, pose = ego_t[order], pose[order]
+        if (np.diff(ego_t) <= 0).any():
+            i = int(np.argmax(np.diff(ego_t) <= 0))
+            raise HipadInputError("ego poses are not strictly increasing in time", file=str(path),
+                                  record=str(int(ego_t[i + 1])), field="/tf")
+    t_ns = ego_t
     pos = np.ascontiguousarray(pose[:, :3])
     quat = quat_normalize(pose[:, 3:])
     ego = ego_track(t_ns, pos, quat, "tf")
-    # Keyframes: the annotation messages, each at its own timestamp, with the ego pose interpolated there.
-    kf_t = np.array([_ns(m.entities[0].timestamp) if len(m.entities) else lt for _, lt, m in msgs["ann"]], np.int64)
+    # Keyframes: the annotation messages in log-time order, each at its own timestamp (its first entity's), with
+    # the ego pose interpolated there.
+    msg_order = _log_time_order(log.ann_lt)
+    kf_t = np.asarray(log.ann_t, np.int64)
+    if msg_order is not None:
+        kf_t = kf_t[msg_order]
     if len(kf_t) > 1 and (np.diff(kf_t) <= 0).any():
         i = int(np.argmax(np.diff(kf_t) <= 0))
         raise HipadInputError("annotation messages are not strictly increasing in time", file=str(path),
                               record=str(int(kf_t[i + 1])), field="/markers/annotations")
     kf_pos, kf_q = poses_at(t_ns, pos, quat, kf_t)
-    keyframes = Keyframes(kf_t, strings([f"{path.name}@{t}" for t in kf_t]), kf_pos, kf_q)
-    agents = _agents(msgs["ann"], kf_t)
-    rig = _cameras(msgs, calib, kf_t, path, t_ns, pos, quat)
+    keyframes = Keyframes(kf_t, strings([f"{path.name}@{t}" for t in kf_t.tolist()]), kf_pos, kf_q)
+    agents = _agents(log, msg_order, kf_t)
+    calib = {child: matrix_from_pose(np.array(p[:3]), np.array(p[3:])) for child, (_, p) in log.calib.items()}
+    rig = _cameras(log, calib, kf_t, path, t_ns, pos, quat)
     prov = Provenance("mcap", "nuscenes2mcap", path.stem, "", __version__, attributes={"file": str(path)})
     clip = Clip(u.clip_id, prov, keyframes, ego, agents, MapElements.empty(), rig, None)
     return plan_image_extraction(clip, u.extract_images, "protobuf") if u.extract_images else clip
@@ -208,68 +327,83 @@ def _assign(base: str, centers: list[Center], t: float, last: dict[str, dict[str
     return out
 
 
-def _track_names(ids: np.ndarray, frame: np.ndarray, center: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Track id per box. An entity id seen at most once per message, each step within the gate, is one track;
-    the ids that repeat (or jump) are resolved message by message with ``_assign``."""
-    names = ids.astype(object)
-    uniq, inv = np.unique(ids, return_inverse=True)
-    order = np.argsort(inv, kind="stable")  # rows grouped by id, in message order within a group
-    bounds = np.searchsorted(inv[order], np.arange(len(uniq) + 1))
-    for g in range(len(uniq)):
-        idx = order[bounds[g]:bounds[g + 1]]
-        f, c = frame[idx], center[idx]
-        step = np.linalg.norm(np.diff(c, axis=0), axis=1)
-        if (np.diff(f) > 0).all() and (step <= 2.0 + 20.0 * np.diff(t[f])).all():
-            continue
-        base = str(uniq[g])
-        last: dict[str, dict[str, tuple[float, Center]]] = {}
-        counter: dict[str, int] = {}
-        for fi in np.unique(f):
-            rows = idx[f == fi]
-            got = _assign(base, [tuple(x) for x in center[rows].tolist()], float(t[fi]), last, counter)
-            names[rows] = got
-    return strings(names.tolist())
+def _resolve(base: str, rows: np.ndarray, frame: np.ndarray, center: np.ndarray, t: np.ndarray) -> list[str]:
+    """Track names for the rows of entity id ``base`` (in message order), message by message with ``_assign``."""
+    last: dict[str, dict[str, tuple[float, Center]]] = {}
+    counter: dict[str, int] = {}
+    f = frame[rows]
+    names: list[str] = []
+    for chunk in np.split(rows, np.flatnonzero(np.diff(f)) + 1):  # one message each (rows are in message order)
+        names += _assign(base, [tuple(x) for x in center[chunk].tolist()], float(t[frame[chunk[0]]]), last, counter)
+    return names
 
 
-def _agents(ann: list[tuple[str, int, Any]], kf_t: np.ndarray) -> Agents:
-    frames: list[int] = []
-    ids: list[str] = []
-    tokens: list[str] = []
-    cats: list[tuple[str, str]] = []
-    nums: list[tuple[float, ...]] = []
-    add_frame, add_id, add_token, add_cat, add_num = frames.append, ids.append, tokens.append, cats.append, nums.append
-    for fi, (_, _, upd) in enumerate(ann):
-        for ent in upd.entities:
-            meta = {kv.key: kv.value for kv in ent.metadata}
-            key = (meta.get("category", ""), meta.get("unified_category", ""))
-            eid, token = ent.id, meta.get("token", "")
-            for cube in ent.cubes:
-                pose, size = cube.pose, cube.size
-                p, q = pose.position, pose.orientation
-                add_frame(fi)
-                add_id(eid)
-                add_token(token)
-                add_cat(key)
-                add_num((p.x, p.y, p.z, size.x, size.y, size.z, q.w, q.x, q.y, q.z))
-    m = len(frames)
+def _track_names(ids: list[str], code: np.ndarray, frame: np.ndarray, center: np.ndarray,
+                 t: np.ndarray) -> tuple[list[str], np.ndarray]:
+    """Track per box, as (names, index per box into names). ``code`` indexes ``ids`` (distinct entity ids).
+
+    An entity id seen at most once per message, each step within the gate (2 m + 20 m/s x elapsed time), is one
+    track named after the id; the ids that repeat in a message (or jump) are resolved message by message with
+    ``_assign``. The check is one pass over all boxes grouped by id; only the ids that need it are looped over."""
+    order = np.argsort(code, kind="stable")  # rows grouped by id, in message order within a group
+    c, f = code[order], frame[order]
+    same = c[1:] == c[:-1]
+    step = np.linalg.norm(np.diff(center[order], axis=0), axis=1)
+    ok = (np.diff(f) > 0) & (step <= 2.0 + 20.0 * np.diff(t[f]))
+    bad = np.unique(c[1:][same & ~ok])
+    if not len(bad):
+        return ids, code
+    names = list(ids)
+    index = {nm: i for i, nm in enumerate(names)}
+    track = code.copy()
+    bounds = np.searchsorted(c, np.stack([bad, bad + 1]))
+    for g, lo, hi in zip(bad.tolist(), bounds[0].tolist(), bounds[1].tolist(), strict=True):
+        rows = order[lo:hi]
+        got = _resolve(ids[g], rows, frame, center, t)
+        for r, nm in zip(rows.tolist(), got, strict=True):
+            k = index.get(nm)
+            if k is None:
+                k = index[nm] = len(names)
+                names.append(nm)
+            track[r] = k
+    return names, track
+
+
+def _agents(log: _Log, msg_order: np.ndarray | None, kf_t: np.ndarray) -> Agents:
+    counts = np.asarray(log.ann_n, np.intp)
+    m = int(counts.sum())
     if m == 0:
         return Agents.empty()
-    frame = np.array(frames, np.int32)
-    arr = np.array(nums, np.float64)
+    frame = np.repeat(np.arange(len(counts), dtype=np.int32), counts if msg_order is None else counts[msg_order])
+    code, cat = np.asarray(log.box_id, np.intp), np.asarray(log.box_cat, np.intp)
+    arr = np.frombuffer(log.box_num, np.float64).reshape(m, 10)
+    tokens = strings(log.box_token)
+    if msg_order is not None:  # the boxes of each message, the messages in log-time order
+        start = np.cumsum(counts) - counts
+        n = counts[msg_order]
+        rows = np.repeat(start[msg_order] - (np.cumsum(n) - n), n) + np.arange(m)
+        code, cat, arr, tokens = code[rows], cat[rows], arr[rows], tokens[rows]
     center, quat = arr[:, :3], quat_normalize(arr[:, 6:])
     t = (kf_t - kf_t[0]) * 1e-9
-    track = _track_names(strings(ids), frame, center, t)
-    unified = {k: _unified(*k) for k in set(cats)}
+    ids = list(log.id_code)
+    if any(i.endswith("\0") for i in ids):  # numpy strings drop trailing NULs: ids equal after that are one id
+        merged: dict[str, int] = {}
+        code = np.array([merged.setdefault(i.rstrip("\0"), len(merged)) for i in ids], np.intp)[code]
+        ids = list(merged)
+    names, track = _track_names(ids, code, frame, center, t)
     vel = track_velocities(track, frame, center, t)
-    return Agents(frame, track, strings(tokens), strings([unified[k] for k in cats]), strings([k[0] for k in cats]),
-                  np.ascontiguousarray(center), np.ascontiguousarray(arr[:, 3:6]), yaw_from_quat(quat), quat, vel,
-                  np.full(m, -1, np.int32), np.full(m, -1, np.int32), strings([""] * m), strings([""] * m))
+    keys = list(log.cat_code)
+    empty = np.zeros(m, "<U1")
+    return Agents(frame, strings(names)[track], tokens, strings([_unified(*key) for key in keys])[cat],
+                  strings([key[0] for key in keys])[cat], np.ascontiguousarray(center),
+                  np.ascontiguousarray(arr[:, 3:6]), yaw_from_quat(quat), quat, vel, np.full(m, -1, np.int32),
+                  np.full(m, -1, np.int32), empty, empty.copy())
 
 
-def _cameras(msgs: dict[str, list[tuple[str, int, Any]]], calib: dict[str, np.ndarray], kf_t: np.ndarray,
-             path: Path, t_ns: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> CameraRig:
+def _cameras(log: _Log, calib: dict[str, np.ndarray], kf_t: np.ndarray, path: Path, t_ns: np.ndarray,
+             pos: np.ndarray, quat: np.ndarray) -> CameraRig:
     infos: dict[str, Any] = {}
-    for topic, _, info in msgs["info"]:
+    for topic, _, info in sorted(log.info, key=lambda m: m[1]):  # the earliest of a camera name wins
         infos.setdefault(topic.rsplit("/", 1)[0].strip("/"), info)
     names = sorted(infos)
     c = len(names)
@@ -277,7 +411,7 @@ def _cameras(msgs: dict[str, list[tuple[str, int, Any]]], calib: dict[str, np.nd
     ego_from_cam = np.array([calib.get(infos[nm].frame_id, np.eye(4)) for nm in names]).reshape(c, 4, 4)
     size = np.array([[infos[nm].width, infos[nm].height] for nm in names], np.int32).reshape(c, 2)
     images: dict[str, list[tuple[int, str]]] = {}
-    for topic, lt, _ in msgs["img"]:
+    for topic, lt in log.img:
         name = topic.rsplit("/", 2)[-2] if topic.count("/") >= 2 else topic
         images.setdefault(name, []).append((lt, f"{path}#{topic}@{lt}"))
     return camera_rig(names, k, ego_from_cam, size, images, kf_t, t_ns, pos, quat)
