@@ -28,7 +28,7 @@ from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIE
 from hipad_data.clip import Agents, CameraRig, Clip, Keyframes, MapElements, Provenance
 from hipad_data.converters.gc_pause import gc_paused
 from hipad_data.converters.mcap.images import plan_image_extraction
-from hipad_data.converters.mcap.timeline import camera_rig, ego_track, poses_at, track_velocities
+from hipad_data.converters.mcap.timeline import camera_rig, ego_track, group_order, poses_at, track_velocities
 from hipad_data.converters.mcap.units import files_fingerprint, log_clip_id
 from hipad_data.converters.side_files import Converted
 from hipad_data.errors import HipadInputError
@@ -345,7 +345,7 @@ def _track_names(ids: list[str], code: np.ndarray, frame: np.ndarray, center: np
     An entity id seen at most once per message, each step within the gate (2 m + 20 m/s x elapsed time), is one
     track named after the id; the ids that repeat in a message (or jump) are resolved message by message with
     ``_assign``. The check is one pass over all boxes grouped by id; only the ids that need it are looped over."""
-    order = np.argsort(code, kind="stable")  # rows grouped by id, in message order within a group
+    order = group_order(code, len(ids))  # rows grouped by id, in message order within a group
     c, f = code[order], frame[order]
     same = c[1:] == c[:-1]
     step = np.linalg.norm(np.diff(center[order], axis=0), axis=1)

@@ -29,6 +29,12 @@ def ego_track(t_ns: np.ndarray, pos: np.ndarray, quat: np.ndarray, token_prefix:
                     centred_difference(vel, ts), centred_difference(np.unwrap(yaw_from_quat(quat)), ts))
 
 
+def group_order(code: np.ndarray, n_groups: int) -> np.ndarray:
+    """Rows grouped by ``code`` (integers in [0, n_groups)), in row order within a group: a stable argsort, by
+    radix sort where the codes fit 16 bits."""
+    return np.argsort(code.astype(np.uint16) if n_groups <= 1 << 16 else code, kind="stable")
+
+
 def track_velocities(track: np.ndarray, frame: np.ndarray, center: np.ndarray, t_s: np.ndarray) -> np.ndarray:
     """World (vx, vy) by centred differences along each track over its keyframes; NaN for single boxes.
 
@@ -38,17 +44,21 @@ def track_velocities(track: np.ndarray, frame: np.ndarray, center: np.ndarray, t
     vel = np.full((m, 2), np.nan)
     if m < 2:
         return vel
-    _, inv = np.unique(track, return_inverse=True)
-    order = np.argsort(inv.reshape(-1), kind="stable")  # rows grouped by track, in row order within a track
-    g = inv.reshape(-1)[order]
+    uniq, inv = np.unique(track, return_inverse=True)
+    inv = inv.reshape(-1)
+    order = group_order(inv, len(uniq))
+    g = inv[order]
     first = np.r_[True, g[1:] != g[:-1]]
     last = np.r_[first[1:], True]
     j = np.arange(m)
-    lo, hi = order[np.where(first, j, j - 1)], order[np.where(last, j, j + 1)]
     multi = ~(first & last)
-    lo, hi, rows = lo[multi], hi[multi], order[multi]
-    dt = t_s[frame[hi]] - t_s[frame[lo]]
-    vel[rows] = (center[hi, :2] - center[lo, :2]) / dt[:, None]
+    lo, hi = np.where(first, j, j - 1)[multi], np.where(last, j, j + 1)[multi]
+    ts = t_s[frame[order]]  # in grouped order
+    dt = ts[hi] - ts[lo]
+    rows = order[multi]
+    for axis in (0, 1):  # one coordinate at a time: 1-d gathers are the fast ones
+        x = center[:, axis][order]
+        vel[rows, axis] = (x[hi] - x[lo]) / dt
     return vel
 
 
