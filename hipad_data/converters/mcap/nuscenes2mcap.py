@@ -16,7 +16,6 @@ order within a tie), so the result is that of reading the messages in log-time o
 from __future__ import annotations
 
 import math
-from array import array
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -83,9 +82,9 @@ def _kind(topic: str) -> str | None:
 _META_KEYS = ("category", "unified_category", "token")
 
 
-def _meta(metadata: Any) -> tuple[str, str, str]:
-    """category, unified_category and token of an entity's metadata ('' where absent; the last of a repeated key
-    wins, as in a dict)."""
+def _meta(entity_id: str, metadata: Any) -> tuple[tuple[str, str, str], str]:
+    """((entity id, category, unified_category), token) of an entity ('' where absent; the last of a repeated
+    key wins, as in a dict)."""
     category = unified = token = ""
     for kv in metadata:
         key = kv.key
@@ -95,7 +94,7 @@ def _meta(metadata: Any) -> tuple[str, str, str]:
             unified = kv.value
         elif key == "token":
             token = kv.value
-    return category, unified, token
+    return (entity_id, category, unified), token
 
 
 class _Log:
@@ -103,23 +102,21 @@ class _Log:
 
     The fields are taken from each message as soon as it is decoded: the decoded messages are not kept, which
     saves holding tens of thousands of them (and walking them again, cold, afterwards). Per box only a few
-    appends: entity ids and categories are interned to integers, numbers go to one flat float buffer."""
+    appends: (entity id, category) pairs are interned to integers, numbers go to one flat list."""
 
     def __init__(self) -> None:
         self.ego_lt: list[int] = []  # per map -> base_link transform: log time, header stamp (ns), pose
         self.ego_t: list[int] = []
-        self.ego_pose = array("d")  # x, y, z, qw, qx, qy, qz
+        self.ego_pose: list[float] = []  # x, y, z, qw, qx, qy, qz per pose, flat
         self.link: dict[tuple[str, str], str] = {}  # (parent, child) -> "ego" | "camera" | ""
         self.calib: dict[str, tuple[int, tuple[float, ...]]] = {}  # camera frame -> (log time, pose), latest
         self.ann_lt: list[int] = []  # per annotation message: log time, keyframe stamp, number of boxes
         self.ann_t: list[int] = []
         self.ann_n: list[int] = []
-        self.id_code: dict[str, int] = {}
-        self.cat_code: dict[tuple[str, str], int] = {}  # (category, unified_category) -> code
-        self.box_id: list[int] = []  # per box: entity id code, category code, token, numbers
-        self.box_cat: list[int] = []
+        self.key_code: dict[tuple[str, str, str], int] = {}  # (entity id, category, unified_category) -> code
+        self.box_key: list[int] = []  # per box: key code, token, numbers
         self.box_token: list[str] = []
-        self.box_num = array("d")  # x, y, z, l, w, h, qw, qx, qy, qz
+        self.box_num: list[float] = []  # x, y, z, l, w, h, qw, qx, qy, qz per box, flat
         self.info: list[tuple[str, int, Any]] = []  # (topic, log time, decoded): the first camera_info of each
         self.img: list[tuple[str, int]] = []  # (topic, log time) of each image
 
@@ -135,9 +132,8 @@ class _Log:
         ents = upd.entities
         self.ann_t.append(_ns(ents[0].timestamp) if len(ents) else log_time)  # the keyframe's stamp
         self.ann_lt.append(log_time)
-        id_code, cat_code, add_nums = self.id_code, self.cat_code, self.box_num.extend
-        codes, cats, tokens = self.box_id, self.box_cat, self.box_token
-        add_code, add_cat, add_token = codes.append, cats.append, tokens.append
+        key_code, keys, tokens, nums = self.key_code, self.box_key, self.box_token, self.box_num
+        add_key, add_token = keys.append, tokens.append
         n_boxes = 0
         for ent in ents:
             cubes = ent.cubes
@@ -145,32 +141,26 @@ class _Log:
             if not n:
                 continue
             md = ent.metadata
-            if len(md) == 3:  # the layout's own order, read without a loop
+            if len(md) == 3:  # in the layout's own order, read without a loop
                 m0, m1, m2 = md
                 if (m0.key, m1.key, m2.key) == _META_KEYS:
-                    category, unified, token = m0.value, m1.value, m2.value
+                    key, token = (ent.id, m0.value, m1.value), m2.value
                 else:
-                    category, unified, token = _meta(md)
+                    key, token = _meta(ent.id, md)
             else:
-                category, unified, token = _meta(md)
-            eid = ent.id
-            c = id_code.get(eid)
-            if c is None:
-                c = id_code[eid] = len(id_code)
-            k = cat_code.get((category, unified))
+                key, token = _meta(ent.id, md)
+            k = key_code.get(key)
             if k is None:
-                k = cat_code[category, unified] = len(cat_code)
+                k = key_code[key] = len(key_code)
             for cube in cubes:
                 pose, size = cube.pose, cube.size
                 p, q = pose.position, pose.orientation
-                add_nums((p.x, p.y, p.z, size.x, size.y, size.z, q.w, q.x, q.y, q.z))
+                nums += (p.x, p.y, p.z, size.x, size.y, size.z, q.w, q.x, q.y, q.z)  # list += tuple: the cheapest
             if n == 1:
-                add_code(c)
-                add_cat(k)
+                add_key(k)
                 add_token(token)
             else:
-                codes += [c] * n
-                cats += [k] * n
+                keys += [k] * n
                 tokens += [token] * n
             n_boxes += n
         self.ann_n.append(n_boxes)
@@ -198,7 +188,7 @@ def _read(path: Path) -> _Log:
     log = _Log()
     factory = DecoderFactory()
     routes: dict[int, tuple[str | None, Any]] = {}  # per channel: the topic's kind and decoder, worked out once
-    add_lt, add_t, add_pose, calib = log.ego_lt.append, log.ego_t.append, log.ego_pose.extend, log.calib
+    add_lt, add_t, ego_pose, calib = log.ego_lt.append, log.ego_t.append, log.ego_pose, log.calib
     n_tf = 0
     first_info: dict[str, tuple[int, Any, bytes]] = {}  # camera_info topic -> its first message
     try:
@@ -221,7 +211,7 @@ def _read(path: Path) -> _Log:
                         ts = tf.timestamp
                         add_lt(message.log_time)
                         add_t(ts.seconds * 1_000_000_000 + ts.nanos)
-                        add_pose((tr.x, tr.y, tr.z, r.w, r.x, r.y, r.z))
+                        ego_pose += (tr.x, tr.y, tr.z, r.w, r.x, r.y, r.z)
                     else:  # the latest in log time (file order within a tie) wins
                         old = calib.get(child)
                         if old is None or message.log_time >= old[0]:
@@ -258,7 +248,7 @@ def convert_log(u: McapUnit) -> Clip | Converted:
     if not log.ego_t:
         raise HipadInputError("no map -> base_link transform", file=str(path), field="/tf")
     ego_t = np.asarray(log.ego_t, np.int64)
-    pose = np.frombuffer(log.ego_pose, np.float64).reshape(-1, 7)
+    pose = np.fromiter(log.ego_pose, np.float64, len(log.ego_pose)).reshape(-1, 7)
     by_lt = _log_time_order(log.ego_lt)
     if by_lt is not None:
         ego_t, pose = ego_t[by_lt], pose[by_lt]
@@ -375,8 +365,14 @@ def _agents(log: _Log, msg_order: np.ndarray | None, kf_t: np.ndarray) -> Agents
     if m == 0:
         return Agents.empty()
     frame = np.repeat(np.arange(len(counts), dtype=np.int32), counts if msg_order is None else counts[msg_order])
-    code, cat = np.asarray(log.box_id, np.intp), np.asarray(log.box_cat, np.intp)
-    arr = np.frombuffer(log.box_num, np.float64).reshape(m, 10)
+    # Entity id and category of each interned key, then of each box.
+    id_code: dict[str, int] = {}
+    cat_code: dict[tuple[str, str], int] = {}  # (category, unified_category) -> code
+    key_id = np.array([id_code.setdefault(key[0], len(id_code)) for key in log.key_code], np.intp)
+    key_cat = np.array([cat_code.setdefault(key[1:], len(cat_code)) for key in log.key_code], np.intp)
+    box_key = np.asarray(log.box_key, np.intp)
+    code, cat = key_id[box_key], key_cat[box_key]
+    arr = np.fromiter(log.box_num, np.float64, len(log.box_num)).reshape(m, 10)
     tokens = strings(log.box_token)
     if msg_order is not None:  # the boxes of each message, the messages in log-time order
         start = np.cumsum(counts) - counts
@@ -385,14 +381,14 @@ def _agents(log: _Log, msg_order: np.ndarray | None, kf_t: np.ndarray) -> Agents
         code, cat, arr, tokens = code[rows], cat[rows], arr[rows], tokens[rows]
     center, quat = arr[:, :3], quat_normalize(arr[:, 6:])
     t = (kf_t - kf_t[0]) * 1e-9
-    ids = list(log.id_code)
+    ids = list(id_code)
     if any(i.endswith("\0") for i in ids):  # numpy strings drop trailing NULs: ids equal after that are one id
         merged: dict[str, int] = {}
         code = np.array([merged.setdefault(i.rstrip("\0"), len(merged)) for i in ids], np.intp)[code]
         ids = list(merged)
     names, track = _track_names(ids, code, frame, center, t)
     vel = track_velocities(track, frame, center, t)
-    keys = list(log.cat_code)
+    keys = list(cat_code)
     empty = np.zeros(m, "<U1")
     return Agents(frame, strings(names)[track], tokens, strings([_unified(*key) for key in keys])[cat],
                   strings([key[0] for key in keys])[cat], np.ascontiguousarray(center),
