@@ -16,6 +16,7 @@ order within a tie), so the result is that of reading the messages in log-time o
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -102,7 +103,7 @@ class _Log:
 
     The fields are taken from each message as soon as it is decoded: the decoded messages are not kept, which
     saves holding tens of thousands of them (and walking them again, cold, afterwards). Per box only a few
-    appends: (entity id, category) pairs are interned to integers, numbers go to one flat list."""
+    appends: (entity id, category) keys are interned to integers, numbers go to one flat float buffer."""
 
     def __init__(self) -> None:
         self.ego_lt: list[int] = []  # per map -> base_link transform: log time, header stamp (ns), pose
@@ -116,7 +117,7 @@ class _Log:
         self.key_code: dict[tuple[str, str, str], int] = {}  # (entity id, category, unified_category) -> code
         self.box_key: list[int] = []  # per box: key code, token, numbers
         self.box_token: list[str] = []
-        self.box_num: list[float] = []  # x, y, z, l, w, h, qw, qx, qy, qz per box, flat
+        self.box_num = array("d")  # x, y, z, l, w, h, qw, qx, qy, qz per box, flat
         self.info: list[tuple[str, int, Any]] = []  # (topic, log time, decoded): the first camera_info of each
         self.img: list[tuple[str, int]] = []  # (topic, log time) of each image
 
@@ -132,7 +133,8 @@ class _Log:
         ents = upd.entities
         self.ann_t.append(_ns(ents[0].timestamp) if len(ents) else log_time)  # the keyframe's stamp
         self.ann_lt.append(log_time)
-        key_code, keys, tokens, nums = self.key_code, self.box_key, self.box_token, self.box_num
+        key_code, keys, tokens = self.key_code, self.box_key, self.box_token
+        nums: list[float] = []  # this message's numbers: list += tuple is the cheapest way to collect them
         add_key, add_token = keys.append, tokens.append
         n_boxes = 0
         for ent in ents:
@@ -155,7 +157,7 @@ class _Log:
             for cube in cubes:
                 pose, size = cube.pose, cube.size
                 p, q = pose.position, pose.orientation
-                nums += (p.x, p.y, p.z, size.x, size.y, size.z, q.w, q.x, q.y, q.z)  # list += tuple: the cheapest
+                nums += (p.x, p.y, p.z, size.x, size.y, size.z, q.w, q.x, q.y, q.z)
             if n == 1:
                 add_key(k)
                 add_token(token)
@@ -164,6 +166,7 @@ class _Log:
                 tokens += [token] * n
             n_boxes += n
         self.ann_n.append(n_boxes)
+        self.box_num.fromlist(nums)  # compact: 8 bytes a number, not a float object
 
 
 def _route(factory: Any, schema: Any, channel: Any, path: Path) -> tuple[str | None, Any]:
@@ -372,7 +375,7 @@ def _agents(log: _Log, msg_order: np.ndarray | None, kf_t: np.ndarray) -> Agents
     key_cat = np.array([cat_code.setdefault(key[1:], len(cat_code)) for key in log.key_code], np.intp)
     box_key = np.asarray(log.box_key, np.intp)
     code, cat = key_id[box_key], key_cat[box_key]
-    arr = np.fromiter(log.box_num, np.float64, len(log.box_num)).reshape(m, 10)
+    arr = np.frombuffer(log.box_num, np.float64).reshape(m, 10)
     tokens = strings(log.box_token)
     if msg_order is not None:  # the boxes of each message, the messages in log-time order
         start = np.cumsum(counts) - counts
