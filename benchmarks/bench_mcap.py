@@ -5,8 +5,8 @@
 Synthesises one long nuScenes-format scene (no images), converts it, exports it with ``export-mcap`` (about
 50k messages: /tf ego poses, /markers/annotations SceneUpdates, camera_info) and times, in one process, best of
 ``--repeat``:
-  (a) the floor, like for like: ``make_reader(f).iter_messages(log_time_order=False)`` (file order, as the
-      converter reads) and protobuf decoding of exactly the messages the converter decodes (every /tf and
+  (a) the floor, like for like: ``make_reader(f, validate_crcs=True).iter_messages(log_time_order=False)``
+      (file order and chunk CRC checks, as the converter reads) and protobuf decoding of exactly the messages the converter decodes (every /tf and
       /markers/annotations message, one camera_info per camera; images are located, not decoded), with the same
       ``mcap_protobuf`` decoders, and nothing else;
   (b) ``convert_log`` on the file (reading, decoding, interpolation, collision handling, Clip validation).
@@ -40,7 +40,7 @@ def decode_floor(log: Path) -> tuple[int, int]:
     info_seen: set[str] = set()
     n = decoded = 0
     with open(log, "rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+        for schema, channel, message in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
             n += 1
             topic = channel.topic.lower()
             if topic.endswith("/camera_info"):
@@ -77,7 +77,7 @@ def main() -> int:
             for key, ordered in (("file_order", False), ("log_time", True)):
                 t0 = time.perf_counter()
                 with open(log, "rb") as f:
-                    sum(1 for _ in make_reader(f).iter_messages(log_time_order=ordered))
+                    sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages(log_time_order=ordered))
                 best[key] = min(best[key], time.perf_counter() - t0)
             t0 = time.perf_counter()
             clip = convert_log(unit)

@@ -102,3 +102,20 @@ def test_empty_parts_are_valid() -> None:
     assert len(MapElements.empty()) == 0
     clip = make_clip(5, agents_per_frame=0, n_cameras=0, with_map=False, with_lidar=False)
     assert isinstance(clip, Clip) and clip.ego_from_lidar is None
+
+
+def test_a_clip_of_unchecked_parts_validates_them() -> None:
+    """Construction trusts only parts that validated themselves; a part built with unchecked() is checked again
+    (and Clip.problems(), what `hipad-data validate` runs, checks every part)."""
+    clip = make_clip(1)
+    a = clip.agents
+    values = {f.name: getattr(a, f.name) for f in dataclasses.fields(a)}
+    bad = Agents.unchecked(**{**values, "size_m": -a.size_m})
+    parts = {f.name: getattr(clip, f.name) for f in dataclasses.fields(clip)}
+    with pytest.raises(ClipValidationError, match="sizes must be >= 0") as e:
+        Clip(**{**parts, "agents": bad})
+    assert e.value.field == "agents.size_m" and e.value.record == clip.clip_id
+    unchecked = Clip.unchecked(**{**parts, "agents": bad})
+    assert [p.field for p in unchecked.problems()] == ["agents.size_m"]
+    assert [p.field for p in unchecked.problems(trust_validated_parts=True)] == ["agents.size_m"]
+    assert Clip(**parts).problems(trust_validated_parts=True) == []  # the validated parts pass as they are

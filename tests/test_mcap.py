@@ -348,3 +348,35 @@ def test_colliding_ids_hand_worked(tmp_path: Path) -> None:
     assert [vx[t] for t in ("g0", "g1", "g4")] == pytest.approx([2.0, 13.125, 20 / 1.1])
     assert [vx[f"e{k}"] for k in range(6)] == pytest.approx([2.0, 2.0, 2.0, 2 / 0.6, 2 / 0.6, 2.0])
     assert all(np.isnan(vx[t]) for t in ("c3", "h0", "h5", "f0", "q3", "q4"))
+
+
+def test_undecodable_message_is_one_line(good_log, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """A payload that is not the protobuf message of its channel's schema names the file, the topic and the
+    message's log time (it was a DecodeError traceback)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    path, orig = good_log
+    bad = tmp_path / "bad" / "undecodable.mcap"
+    bad.parent.mkdir()
+    target = int(orig.keyframes.timestamp_ns[3])
+    hit = None
+    with open(path, "rb") as f, open(bad, "wb") as g:
+        w = Writer(g)
+        w.start()
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in make_reader(f).iter_messages():
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                          schemas.get(channel.schema_id, 0))
+            data = message.data
+            if channel.topic == "/markers/annotations" and hit is None and message.log_time >= target:
+                data, hit = b"\xff\xff\xff\xff", message.log_time  # a truncated varint: not a SceneUpdate
+            w.add_message(channels[channel.id], message.log_time, data, message.publish_time)
+        w.finish()
+    assert hit is not None
+    assert_convert_mcap_fails(tmp_path / "d", bad, "undecodable protobuf message",
+                              f"record /markers/annotations@{hit}", "field /markers/annotations")

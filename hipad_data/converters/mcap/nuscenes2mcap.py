@@ -184,6 +184,7 @@ def _route(factory: Any, schema: Any, channel: Any, path: Path) -> tuple[str | N
 def _read(path: Path) -> _Log:
     """One pass over the log in file order: every /tf and annotation message decoded and its fields taken, the
     first camera_info of each camera kept (decoded later), images only located (topic and log time)."""
+    from google.protobuf.message import DecodeError
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
     from mcap_protobuf.decoder import DecoderFactory
@@ -194,6 +195,7 @@ def _read(path: Path) -> _Log:
     add_lt, add_t, ego_pose, calib = log.ego_lt.append, log.ego_t.append, log.ego_pose, log.calib
     n_tf = 0
     first_info: dict[str, tuple[int, Any, bytes]] = {}  # camera_info topic -> its first message
+    channel = message = None  # the message being read, named by a decoding error
     try:
         with open(path, "rb") as f:
             reader = make_reader(f, validate_crcs=True)
@@ -228,6 +230,10 @@ def _read(path: Path) -> _Log:
                 elif kind == "img":
                     log.img.append((channel.topic, message.log_time))
             log.info = [(topic, lt, dec(data)) for topic, (lt, dec, data) in first_info.items()]
+    except DecodeError as e:  # a payload that is not the protobuf message its channel's schema says
+        where = f"{channel.topic}@{message.log_time}" if channel is not None and message is not None else ""
+        raise HipadInputError(f"undecodable protobuf message ({e})", file=str(path), record=where,
+                              field=channel.topic if channel is not None else "") from e
     except (McapError, OSError, ValueError, EOFError) as e:
         raise HipadInputError(f"unreadable MCAP ({type(e).__name__}: {e})", file=str(path)) from e
     for n, topic in ((n_tf, "/tf"), (len(log.ann_lt), "/markers/annotations")):
