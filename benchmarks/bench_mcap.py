@@ -6,9 +6,9 @@ Synthesises one long nuScenes-format scene (no images), converts it, exports it 
 50k messages: /tf ego poses, /markers/annotations SceneUpdates, camera_info) and times, in one process, best of
 ``--repeat``:
   (a) the floor, like for like: ``make_reader(f, validate_crcs=True).iter_messages(log_time_order=False)``
-      (file order and chunk CRC checks, as the converter reads) and protobuf decoding of exactly the messages the converter decodes (every /tf and
-      /markers/annotations message, one camera_info per camera; images are located, not decoded), with the same
-      ``mcap_protobuf`` decoders, and nothing else;
+      (file order and chunk CRC checks, as the converter reads) and protobuf decoding of exactly the messages
+      the converter decodes (every /tf and /markers/annotations message, one camera_info per camera; images are
+      located, not decoded), with the same ``mcap_protobuf`` decoders, and nothing else;
   (b) ``convert_log`` on the file (reading, decoding, interpolation, collision handling, Clip validation).
 Also shown, not used in the ratio: file-order reading without decoding, and the old floor (log-time-order
 reading without decoding, which the converter does not do).
