@@ -15,8 +15,9 @@ rm -rf mutants
 if [ -z "$sample" ]; then
   .venv/bin/mutmut run --max-children 2
 else
-  # Generate the mutants and the per-test statistics without running any mutant, then run the sample.
-  .venv/bin/mutmut run --max-children 2 "no-such-mutant" >/dev/null
+  # Generate the mutants and the per-test statistics (mutmut needs a filter that matches: one mutant of a one-line
+  # function), then run the sample.
+  .venv/bin/mutmut run --max-children 2 "hipad_data.gt.writer.x_agents_path__mutmut_1" >/dev/null
   .venv/bin/python scripts/mutation_sample.py pick "$sample" > mutants/sample.txt
   xargs -a mutants/sample.txt .venv/bin/mutmut run --max-children 2
 fi
