@@ -41,8 +41,8 @@ def main() -> int:
     fast = sparsedrive_collisions(traj, boxes)
     t_fast = time.perf_counter() - t0
     t0 = time.perf_counter()  # the loop's own input: Python tuples (boxes are ordered by sample, then step)
-    box_rows = list(zip(center[:, 0].tolist(), center[:, 1].tolist(), boxes.length.tolist(), boxes.width.tolist(),
-                        boxes.yaw.tolist(), strict=True))
+    box_rows = list(zip(center[:, 0].tolist(), center[:, 1].tolist(), boxes.length_m.tolist(),
+                        boxes.width_m.tolist(), boxes.yaw_rad.tolist(), strict=True))
     plans = traj.tolist()
     disagree = 0
     for i in range(s):

@@ -18,11 +18,11 @@ from hipad_data.metrics.planning import (
     Protocol,
     Raster,
     StepBoxes,
-    _uniad_footprint,
     aggregate,
     raster_collisions,
     sparsedrive_collisions,
     trajectory_yaw,
+    unrotated_footprint,
 )
 
 E = np.array([[0.1, 0.2, 0.3, 0.4, 0.5, 0.6]])
@@ -91,7 +91,7 @@ def test_touching_counts_as_collision() -> None:
 
 
 def test_raster_footprint_and_full_grid() -> None:
-    foot = _uniad_footprint(0.5, 50.0)
+    foot = unrotated_footprint(0.5, 50.0)
     assert len(foot) == 32 and sorted(set(foot[:, 0].tolist())) == list(range(97, 105))
     traj = np.array([[[2.0 * (k + 1), 0.0] for k in range(6)]])
     box = StepBoxes(np.array([0]), np.array([2]), np.array([[6.5, 0.0]]), np.array([2.0]), np.array([2.0]),
@@ -331,13 +331,12 @@ HEADING_CASES = {  # forward-left plan -> (official, corrected) yaw per step, wo
 
 @pytest.mark.parametrize("case", list(HEADING_CASES))
 def test_sparsedrive_heading_quirk_hand_worked(case: str) -> None:
-    from hipad_data.metrics.open_loop import _forward_left
-    from hipad_data.metrics.planning import Heading
+    from hipad_data.metrics.planning import Heading, forward_left
 
     plan, official, corrected = HEADING_CASES[case]
     fl = np.array([plan])
     lidar = np.array([[(0.0 - y, x) for x, y in plan]])  # the same plan as SparseDrive receives it
-    for traj in (fl, _forward_left(lidar, "lidar")):  # --pred-frame ego and lidar
+    for traj in (fl, forward_left(lidar, "lidar")):  # --pred-frame ego and lidar
         for heading, want in ((Heading.OFFICIAL, official), (Heading.CORRECTED, corrected)):
             got = trajectory_yaw(traj, heading)[0]
             np.testing.assert_allclose(np.cos(got), np.cos(want), atol=1e-12, err_msg=f"{case} {heading.value}")

@@ -291,7 +291,7 @@ def test_interpolated_obstacles() -> None:
     from hipad_data._arrays import strings
     from hipad_data.clip import Agents
     from hipad_data.geometry import quat_from_yaw
-    from hipad_data.metrics.obstacles import FROM_KEYFRAME, INTERPOLATED, future_obstacles
+    from hipad_data.metrics.planning.obstacles import FROM_KEYFRAME, INTERPOLATED, future_obstacles
 
     base = make_scripted_clip((), drop_keyframes_s=(0.5,))
     frame = np.array([0, 0, 1, 1, 3], np.int32)

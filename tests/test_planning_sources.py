@@ -15,8 +15,8 @@ from hipad_data.cache import ClipStore
 from hipad_data.clip import Clip
 from hipad_data.geometry import invert_rigid, matrix_from_pose
 from hipad_data.gt import clip_ground_truth, load_config
-from hipad_data.metrics.obstacles import FROM_KEYFRAME, PAST_END, future_obstacles
 from hipad_data.metrics.open_loop import OpenLoopOptions, evaluate_open_loop
+from hipad_data.metrics.planning.obstacles import FROM_KEYFRAME, PAST_END, future_obstacles
 
 PROTOCOLS = ("sparsedrive", "stp3", "uniad", "bevplanner")
 

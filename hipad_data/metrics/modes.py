@@ -7,6 +7,9 @@ from hipad_data._enums import ModeEnum
 
 
 class Protocol(ModeEnum):
+    """The open-loop planning protocol (conventions of one published implementation); each one's conventions are
+    ``hipad_data.metrics.planning.PROTOCOLS[protocol]``."""
+
     SPARSEDRIVE = "sparsedrive"
     STP3 = "stp3"
     UNIAD = "uniad"
@@ -32,5 +35,7 @@ class Heading(ModeEnum):
 
 
 class OpenLoopMetric(ModeEnum):
+    """What ``hipad-eval --pred`` scores: the planning metrics, the detection metrics (or both)."""
+
     PLANNING = "planning"
     DETECTION = "detection"

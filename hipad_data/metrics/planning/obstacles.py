@@ -21,13 +21,12 @@ from numpy.typing import NDArray
 
 from hipad_data.clip import Clip
 from hipad_data.gt.waypoints import KEYFRAME_TOLERANCE_S, keyframe_at
+from hipad_data.metrics.planning.constants import STEP_S
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 B = NDArray[np.bool_]
 
-#: Seconds between plan steps (the protocols' 2 Hz).
-STEP_S = 0.5
 #: A track is interpolated only between two of its observations at most this far apart (the GT agent futures'
 #: default ``agent_max_gap_s``): across a longer gap its position is unknown.
 TRACK_MAX_GAP_S = 1.0
@@ -37,15 +36,16 @@ FROM_KEYFRAME, INTERPOLATED, PAST_END = 0, 1, 2
 
 @dataclass(frozen=True)
 class FutureObstacles:
-    """Boxes per (sample, step), world frame: flat arrays with ``sample`` and ``step`` indices.
+    """Boxes per (sample, step) in the world frame: flat arrays over N boxes with ``sample`` and ``step`` indices.
 
-    ``num_lidar_pts`` is -1 where unknown; an interpolated box takes the smaller count of its two observations
-    (-1 when either is unknown). ``step_source`` (S, T): :data:`FROM_KEYFRAME`, :data:`INTERPOLATED` or
-    :data:`PAST_END` for each step."""
+    ``sample``, ``step`` (N,) int64; ``center_m`` (N, 3) world metres; ``length_m``, ``width_m`` (N,) full sizes in
+    metres; ``yaw_rad`` (N,) world yaw; ``category`` (N,) unified class; ``num_lidar_pts`` (N,) int64, -1 where
+    unknown (an interpolated box takes the smaller count of its two observations, -1 when either is unknown).
+    ``step_source`` (S, T) int8: :data:`FROM_KEYFRAME`, :data:`INTERPOLATED` or :data:`PAST_END` for each step."""
 
     sample: I64
     step: I64
-    center_m: F64  # (N, 3)
+    center_m: F64
     length_m: F64
     width_m: F64
     yaw_rad: F64
@@ -55,11 +55,13 @@ class FutureObstacles:
 
     @property
     def beyond_end(self) -> B:
+        """(S, T) bool: the steps later than the clip's last keyframe (plus the tolerance)."""
         return np.asarray(self.step_source == PAST_END)
 
 
 def expand_ranges(lo: I64, hi: I64) -> tuple[I64, I64]:
-    """For ranges [lo_i, hi_i): (owner i, index) of every element, in order."""
+    """For ranges [lo_i, hi_i) given as (R,) int64 bounds: (owner i, index), each (sum of lengths,) int64, of
+    every element, in order."""
     count = np.maximum(hi - lo, 0)
     owner = np.repeat(np.arange(len(lo)), count)
     start = np.cumsum(count) - count
@@ -69,7 +71,9 @@ def expand_ranges(lo: I64, hi: I64) -> tuple[I64, I64]:
 def future_obstacles(clips: Sequence[Clip], clip_of_sample: I64, keyframe_of_sample: I64, n_steps: int,
                      step_s: float = STEP_S, tolerance_s: float = KEYFRAME_TOLERANCE_S,
                      max_gap_s: float = TRACK_MAX_GAP_S) -> FutureObstacles:
-    """The obstacles of ``n_steps`` steps for each sample (clip index, clip-local keyframe index)."""
+    """The obstacles of ``n_steps`` steps for each of S samples, given as (S,) int64 clip indices into ``clips``
+    and (S,) int64 clip-local keyframe indices; step j lies ``step_s * (j + 1)`` seconds after the sample's
+    keyframe, matched to a keyframe within ``tolerance_s`` or interpolated across gaps up to ``max_gap_s``."""
     n_kf = np.array([c.n_frames for c in clips], np.int64)
     kf_start = np.concatenate([[0], np.cumsum(n_kf)]).astype(np.int64)
     kf_t = np.concatenate([c.keyframes.timestamp_ns for c in clips]).astype(np.int64)
