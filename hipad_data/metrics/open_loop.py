@@ -158,7 +158,11 @@ def _planning(clips: list[Clip], tokens: list[str], preds: Predictions, pred_pat
 def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopOptions) -> tuple[dict[str, Any],
                                                                                                  dict[str, Any]]:
     """The report and the per-sample tables for --csv, by name (``planning_per_sample``; with ``opts.tables``
-    also ``detection_boxes`` and ``detection_per_sample``), each a dict of columns."""
+    also ``detection_boxes`` and ``detection_per_sample``), each a dict of columns.
+
+    A thin wrapper: it reads the cache, the predictions file and ``--gt``; the planning numbers are
+    :func:`~hipad_data.metrics.planning.planning_inputs` + :func:`~hipad_data.metrics.planning.evaluate_planning`
+    on those arrays (the same result in memory, without files)."""
     store = ClipStore(cache)
     ids = [c for c, r in store.rows().items() if opts.source is None or r.source == opts.source]
     if not ids:
