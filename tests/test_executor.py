@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 from hipad_data.cache.store import ClipStore
 from hipad_data.cli.data_app import app
 from hipad_data.converters.driver import run_conversion
-from hipad_data.converters.executors import ExecutorKind, ProcessExecutor, SerialExecutor, make_executor
 from hipad_data.errors import HipadInputError
+from hipad_data.parallel import ExecutorKind, ProcessExecutor, SerialExecutor, make_executor
 from hipad_data.testing.clips import make_clip
 
 runner = CliRunner()

@@ -399,10 +399,10 @@ def test_gt_frame_mismatch_names_both_frames(nuscenes_cache, eval_setup) -> None
 
 
 def test_modes_print_as_their_values() -> None:
-    from hipad_data.converters.executors import ExecutorKind
     from hipad_data.gt.config import Frame
     from hipad_data.metrics.closed_loop.modes import ComfortMode
     from hipad_data.metrics.modes import Heading, OpenLoopMetric, PredFrame
+    from hipad_data.parallel import ExecutorKind
 
     for mode in (Protocol.STP3, PredFrame.LIDAR, Heading.CORRECTED, OpenLoopMetric.DETECTION, Frame.LIDAR,
                  ComfortMode.CORRECTED, ExecutorKind.SERIAL):

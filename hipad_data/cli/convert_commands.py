@@ -10,8 +10,8 @@ import typer
 
 from hipad_data.cli.common import check_input_dir, check_output_dir, err, handle_errors, out, writing
 from hipad_data.converters.driver import ConversionReport, run_conversion
-from hipad_data.converters.executors import ExecutorKind, check_executor
 from hipad_data.errors import HipadInputError
+from hipad_data.parallel import ExecutorKind, check_executor
 
 app = typer.Typer(no_args_is_help=True, help="Convert a dataset into a clip cache (resumable, parallel).")
 

@@ -9,8 +9,8 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from hipad_data.cli.common import check_input_file, check_output_file, err, handle_errors, out, writing
-from hipad_data.converters.executors import ExecutorKind
 from hipad_data.gt.config import Frame, Preset, SpatialMode
+from hipad_data.parallel import ExecutorKind
 
 
 @handle_errors
@@ -35,9 +35,9 @@ def gen_gt(
     """Temporal (2 Hz, 5 Hz), spatial (2 m, 5 m) and driving-style ground truth, driving command, ego state and
     agent futures; one row per keyframe, in the keyframe's frame."""
     from hipad_data.cache.store import ClipStore
-    from hipad_data.converters.executors import check_executor
     from hipad_data.gt import generate_gt, load_config
     from hipad_data.gt.writer import agents_path
+    from hipad_data.parallel import check_executor
 
     check_executor(executor)
     check_input_file(config, "--config")

@@ -22,9 +22,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from hipad_data.cache.store import ClipStore, IndexRow
 from hipad_data.clip import Clip
-from hipad_data.converters.executors import Executor, ExecutorKind, check_executor, make_executor
 from hipad_data.converters.side_files import Converted, remove_created, write_side_files
 from hipad_data.errors import OUTPUT_ERRNOS, ClipValidationError, ConversionError, HipadInputError
+from hipad_data.parallel import Executor, ExecutorKind, check_executor, make_executor
 
 #: Commit the index at least this often (seconds) while a run is going, so that a crash loses little.
 INDEX_COMMIT_INTERVAL_S = 5.0

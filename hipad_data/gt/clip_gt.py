@@ -26,7 +26,6 @@ from hipad_data.gt.config import GTConfig
 from hipad_data.gt.waypoints import (
     KEYFRAME_TOLERANCE_S,
     driving_command,
-    interpolate,
     keyframe_at,
     official_nearest_offsets,
     spatial_waypoints_arc,
@@ -35,6 +34,7 @@ from hipad_data.gt.waypoints import (
     style_speed,
     temporal_waypoints,
 )
+from hipad_data.kinematics import interpolate
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]

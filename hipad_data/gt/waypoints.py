@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data.kinematics import interpolate, segment_of
+
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 B = NDArray[np.bool_]
@@ -22,12 +24,6 @@ B = NDArray[np.bool_]
 #: as in the reference converters. A step with no keyframe this close (a dropped keyframe, a 5 Hz or 3 Hz log)
 #: is interpolated instead of taking a keyframe up to 0.1 s or more away.
 KEYFRAME_TOLERANCE_S = 0.05
-
-
-def _segment_of(t: I64, x: I64, side: str) -> I64:
-    """Index j of the track segment [t[j], t[j+1]] holding x (clipped to [0, T - 2])."""
-    j = np.searchsorted(t, x, side=side) - 1  # type: ignore[call-overload]
-    return np.asarray(np.clip(j, 0, max(len(t) - 2, 0)), dtype=np.int64)
 
 
 def keyframe_at(kf_t: I64, q: I64, tolerance_ns: int) -> I64:
@@ -47,30 +43,9 @@ def gaps_between(t: I64, start: I64, stop: I64, max_gap_ns: int) -> B:
         return np.zeros(np.broadcast(start, stop).shape, bool)
     big = np.diff(t) > max_gap_ns
     cum = np.concatenate([[0], np.cumsum(big)])
-    s0 = _segment_of(t, start, "right")
-    s1 = _segment_of(t, stop, "left")
+    s0 = segment_of(t, start, "right")
+    s1 = segment_of(t, stop, "left")
     return np.asarray(cum[np.maximum(s1, s0) + 1] - cum[s0] > 0)
-
-
-def interpolate(t: I64, values: F64, q: I64) -> F64:
-    """Linear interpolation of (T, ...) ``values`` at times q (...) (clamped at the ends)."""
-    if len(t) == 1:
-        return np.broadcast_to(values[0], (*q.shape, *values.shape[1:])).copy()
-    j = _segment_of(t, q, "right")
-    t0, t1 = t[j], t[j + 1]
-    frac = np.clip((q - t0).astype(np.float64) / (t1 - t0).astype(np.float64), 0.0, 1.0)
-    frac = frac.reshape(*frac.shape, *([1] * (values.ndim - 1)))
-    return np.asarray(values[j] + frac * (values[j + 1] - values[j]))
-
-
-def interpolate_angle(t: I64, angle: F64, q: I64) -> F64:
-    """Shortest-arc interpolation of angles."""
-    if len(t) == 1:
-        return np.broadcast_to(angle[0], q.shape).copy()
-    j = _segment_of(t, q, "right")
-    frac = np.clip((q - t[j]).astype(np.float64) / (t[j + 1] - t[j]).astype(np.float64), 0.0, 1.0)
-    d = (angle[j + 1] - angle[j] + np.pi) % (2 * np.pi) - np.pi
-    return np.asarray((angle[j] + frac * d + np.pi) % (2 * np.pi) - np.pi)
 
 
 def temporal_waypoints(t: I64, xy: F64, origins: I64, offsets_s: F64, max_gap_s: float) -> tuple[F64, B]:
@@ -107,7 +82,7 @@ def spatial_waypoints_arc(t: I64, xy: F64, heading: F64, origins: I64, spacing_m
     # first bad segment at or after j (len(bad) when none)
     idx = np.where(bad, np.arange(len(bad)), len(bad))
     next_bad = np.minimum.accumulate(idx[::-1])[::-1]
-    s0 = _segment_of(t, origins, "right")
+    s0 = segment_of(t, origins, "right")
     inside = (origins >= t[0]) & (origins <= t[-1])
     frac0 = np.clip((origins - t[s0]) / (t[s0 + 1] - t[s0]).astype(np.float64), 0.0, 1.0)
     arc0 = cum[s0] + frac0 * seg_len[s0]

@@ -22,10 +22,10 @@ import pyarrow.parquet as pq
 from hipad_data._atomic import atomic_paths, check_folder
 from hipad_data.cache.clip_file import read_columns
 from hipad_data.cache.store import ClipStore
-from hipad_data.converters.executors import ExecutorKind, check_executor, make_executor
 from hipad_data.errors import HipadInputError
 from hipad_data.gt.clip_gt import GTBatch, GTInput, batch_ground_truth
 from hipad_data.gt.config import GTConfig
+from hipad_data.parallel import ExecutorKind, check_executor, make_executor
 from hipad_data.version import __version__
 
 

@@ -31,11 +31,12 @@ from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIE
 from hipad_data.clip import Agents, Clip, Keyframes, MapElements, Provenance
 from hipad_data.converters.mcap.images import plan_image_extraction
 from hipad_data.converters.mcap.ros_profile import RosProfile
-from hipad_data.converters.mcap.timeline import camera_rig, ego_track, poses_at, track_velocities
+from hipad_data.converters.mcap.timeline import camera_rig, ego_track, track_velocities
 from hipad_data.converters.mcap.units import files_fingerprint, log_clip_id
 from hipad_data.converters.side_files import Converted
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import matrix_from_pose, quat_multiply, quat_normalize, quat_rotate, yaw_from_quat
+from hipad_data.kinematics import poses_at
 from hipad_data.version import __version__
 
 # vision_msgs (ROS 2 Humble, v4) interface definitions: not in rosbags' stores; used when a log embeds none

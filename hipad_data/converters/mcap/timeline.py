@@ -1,4 +1,4 @@
-"""Shared by the log profiles: poses at query times, the ego track, per-track velocities."""
+"""Shared by the log profiles (nuscenes2mcap and ROS): the ego track, per-track velocities, the camera rig."""
 
 from __future__ import annotations
 
@@ -6,20 +6,8 @@ import numpy as np
 
 from hipad_data._arrays import strings
 from hipad_data.clip import CameraRig, EgoTrack
-from hipad_data.geometry import quat_slerp, yaw_from_quat
-from hipad_data.gt.waypoints import interpolate
-from hipad_data.kinematics import centred_difference
-
-
-def poses_at(t_ns: np.ndarray, pos: np.ndarray, quat: np.ndarray, query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position (linear) and rotation (slerp) at ``query`` ns, held constant outside the track."""
-    q = np.asarray(query, np.int64).reshape(-1)
-    p = interpolate(t_ns, pos, q)
-    last = len(t_ns) - 1
-    j = np.clip(np.searchsorted(t_ns, q, side="right") - 1, 0, max(last - 1, 0))
-    k = np.minimum(j + 1, last)
-    frac = np.clip((q - t_ns[j]) / np.maximum(t_ns[k] - t_ns[j], 1), 0, 1)
-    return p, quat_slerp(quat[j], quat[k], frac)
+from hipad_data.geometry import yaw_from_quat
+from hipad_data.kinematics import centred_difference, poses_at
 
 
 def ego_track(t_ns: np.ndarray, pos: np.ndarray, quat: np.ndarray, token_prefix: str) -> EgoTrack:

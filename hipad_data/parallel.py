@@ -1,7 +1,9 @@
-"""Executors run a picklable function over picklable items and yield results as they complete.
+"""A generic parallel map: executors run a picklable function over picklable items and yield results as they
+complete.
 
-The conversion driver only needs :class:`Executor`; a Ray backend implements the same two methods
-(``map_unordered`` over ``ray.remote`` tasks, ``close``) without any change to converters or the driver.
+The lowest layer (DESIGN.md): it knows nothing of clips, converters or ground truth. The conversion driver
+(``converters.driver``) and ``gen-gt`` (``gt.writer``) only need :class:`Executor`; a Ray backend implements the
+same two methods (``map_unordered`` over ``ray.remote`` tasks, ``close``) without any change to either.
 """
 
 from __future__ import annotations
@@ -22,19 +24,25 @@ R = TypeVar("R")
 class Executor(Protocol):
     """Runs ``fn(item)`` for each item; yields ``(position, result)`` in completion order."""
 
-    def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]: ...
+    def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
+        """``(i, fn(items[i]))`` for every ``i``, each exactly once, in completion order."""
+        ...
 
-    def close(self, cancel: bool = False) -> None: ...
+    def close(self, cancel: bool = False) -> None:
+        """Release the workers; ``cancel`` drops the items not started yet (after a failure)."""
+        ...
 
 
 class SerialExecutor:
     """In-process, in order: for ``--workers 1`` and for debugging."""
 
     def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
+        """``(i, fn(items[i]))`` in item order, computed lazily in this process."""
         for i, item in enumerate(items):
             yield i, fn(item)
 
     def close(self, cancel: bool = False) -> None:
+        """Nothing to release."""
         return None
 
 
@@ -46,6 +54,7 @@ class ProcessExecutor:
     """
 
     def __init__(self, workers: int, max_tasks_per_child: int | None = 64) -> None:
+        """``workers`` processes (>= 1), each replaced after ``max_tasks_per_child`` items (None: never)."""
         ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
         kwargs: dict[str, Any] = {"max_workers": workers, "mp_context": ctx}
         if sys.version_info >= (3, 11) and max_tasks_per_child:
@@ -54,6 +63,8 @@ class ProcessExecutor:
         self._window = 2 * workers
 
     def map_unordered(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
+        """``(i, fn(items[i]))`` in completion order; a worker's exception is re-raised here when its item
+        completes."""
         pending: dict[Future[R], int] = {}
         next_i = 0
         while next_i < len(items) or pending:
@@ -65,6 +76,7 @@ class ProcessExecutor:
                 yield pending.pop(fut), fut.result()
 
     def close(self, cancel: bool = False) -> None:
+        """Wait for the items in flight (dropping the queued ones when ``cancel``) and stop the workers."""
         self._pool.shutdown(wait=True, cancel_futures=cancel)
 
 
@@ -95,7 +107,8 @@ def check_executor(kind: ExecutorKind | str) -> ExecutorKind:
 
 
 def make_executor(kind: ExecutorKind | str, workers: int) -> Executor:
-    """``process`` (default; serial when workers == 1) or ``serial``; see :func:`check_executor`."""
+    """An executor of ``kind`` with ``workers`` processes: ``process`` (default; serial when workers <= 1) or
+    ``serial``; other kinds raise as in :func:`check_executor`."""
     k = check_executor(kind)
     if k is ExecutorKind.SERIAL or workers <= 1:
         return SerialExecutor()
