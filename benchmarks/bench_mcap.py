@@ -27,9 +27,9 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from hipad_data.converters.driver import run_conversion
-from hipad_data.converters.mcap.export import export_mcap
 from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
 from hipad_data.converters.nuscenes import convert_scene, plan_units
+from hipad_data.export.mcap import export_mcap
 from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
 

@@ -102,7 +102,7 @@ def test_every_writer_goes_through_the_atomic_writer(small_cache: ClipStore, tmp
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     """With the rename failing, no writer leaves its output or a temp file: none writes to the final name."""
     from hipad_data.baselines import make_baseline
-    from hipad_data.cache.export import export_table
+    from hipad_data.export.tables import export_table
 
     out = tmp_path / "out"
     out.mkdir()
@@ -116,7 +116,7 @@ def test_every_writer_goes_through_the_atomic_writer(small_cache: ClipStore, tmp
         "gen-gt": lambda: generate_gt(small_cache.root, out / "GT.parquet", GTConfig()),
     }
     pytest.importorskip("mcap_protobuf")
-    from hipad_data.converters.mcap.export import write_clip_mcap
+    from hipad_data.export.mcap import write_clip_mcap
 
     writers["export-mcap"] = lambda: write_clip_mcap(clip, out / "clip.mcap")
     for name, write in writers.items():

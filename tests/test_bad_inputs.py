@@ -115,10 +115,10 @@ DATA_CASES: dict[str, tuple[DataCase, str]] = {
          str(t / "GT.parquet")], t / "GT.parquet", "--gt", "no such"), "hipad_data.baselines.make_baseline"),
     "export-mcap-out-is-a-file": (lambda c, t: (
         ["export-mcap", str(c), "--out", str(c / "index.parquet")], c / "index.parquet", "--out",
-        "not a folder"), "hipad_data.converters.mcap.export.export_mcap"),
+        "not a folder"), "hipad_data.export.mcap.export_mcap"),
     "export-mcap-gt-missing": (lambda c, t: (
         ["export-mcap", str(c), "--out", str(t / "logs"), "--gt", str(t / "GT.parquet")], t / "GT.parquet",
-        "--gt", "no such"), "hipad_data.converters.mcap.export.export_mcap"),
+        "--gt", "no such"), "hipad_data.export.mcap.export_mcap"),
     "convert-out-is-a-file": (lambda c, t: (
         ["convert", "bench2drive", "--root", str(t), "--out", str(c / "index.parquet")], c / "index.parquet",
         "--out", "not a folder"), "hipad_data.converters.bench2drive.convert.list_units"),

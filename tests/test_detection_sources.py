@@ -48,9 +48,9 @@ def nuscenes_and_mcap(tmp_path_factory: pytest.TempPathFactory) -> Path:
     Every annotation gets at least one lidar point, so that both sources score the same GT boxes (the MCAP
     layout carries no point counts; a nuScenes box without points is dropped, its MCAP twin kept)."""
     pytest.importorskip("mcap_protobuf")
-    from hipad_data.converters.mcap.export import write_clip_mcap
     from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
     from hipad_data.converters.nuscenes import convert_scene, plan_units
+    from hipad_data.export.mcap import write_clip_mcap
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
     root = tmp_path_factory.mktemp("det-sources")

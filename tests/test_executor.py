@@ -30,7 +30,7 @@ def inputs(tmp_path: Path, synth_nuscenes) -> dict[str, list[str]]:  # type: ign
     from hipad_data.testing.bench2drive import generate as b2d
 
     pytest.importorskip("mcap_protobuf")
-    from hipad_data.converters.mcap.export import write_clip_mcap
+    from hipad_data.export.mcap import write_clip_mcap
 
     b2d(tmp_path / "b2d", tmp_path / "maps", n_frames=4, images=False)
     write_clip_mcap(make_clip(0), tmp_path / "log.mcap")

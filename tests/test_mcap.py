@@ -20,10 +20,10 @@ from hipad_data.cache.store import ClipStore
 from hipad_data.cli.data_app import app
 from hipad_data.clip import Clip
 from hipad_data.converters.driver import run_conversion
-from hipad_data.converters.mcap.export import export_mcap, write_clip_mcap
 from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
 from hipad_data.converters.nuscenes import convert_scene, plan_units
 from hipad_data.errors import HipadInputError
+from hipad_data.export.mcap import export_mcap, write_clip_mcap
 from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
 pytest.importorskip("mcap_protobuf")

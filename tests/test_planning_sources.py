@@ -97,8 +97,8 @@ def nuscenes_and_mcap(synth_nuscenes, nuscenes_cache, tmp_path_factory):  # type
     """One synthetic scene through its nuScenes clip and through export-mcap + convert mcap."""
     pytest.importorskip("mcap_protobuf")
     from hipad_data.converters.driver import run_conversion
-    from hipad_data.converters.mcap.export import write_clip_mcap
     from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
+    from hipad_data.export.mcap import write_clip_mcap
 
     data, _ = synth_nuscenes
     tmp = tmp_path_factory.mktemp("mcap")

@@ -10,10 +10,10 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from hipad_data.cache.export import TABLES, export_table
 from hipad_data.cache.store import ClipStore
 from hipad_data.cache.validate import validate_cache
 from hipad_data.cli.common import EXIT_CHECK_FAILED, check_output_file, err, handle_errors, out, writing
+from hipad_data.export.tables import TABLES, export_table
 
 CacheArg = Annotated[Path, typer.Argument(help="Cache directory (holds index.parquet).", show_default=False)]
 

@@ -32,13 +32,13 @@ def demo(
 
 
 def _run_demo(out_dir: Path, scenes: int, samples_per_scene: int, with_images: bool, workers: int) -> None:
-    from hipad_data.cache.export import export_table
     from hipad_data.cache.store import ClipStore
     from hipad_data.cache.validate import validate_cache
     from hipad_data.cli.cache_commands import info_tables
     from hipad_data.converters.bench2drive.convert import convert_clip, list_units
     from hipad_data.converters.driver import run_conversion
     from hipad_data.converters.nuscenes import convert_scene, plan_units
+    from hipad_data.export.tables import export_table
     from hipad_data.gt import generate_gt, load_config
     from hipad_data.gt.writer import agents_path
     from hipad_data.testing.bench2drive import generate as generate_b2d
@@ -57,9 +57,9 @@ def _run_demo(out_dir: Path, scenes: int, samples_per_scene: int, with_images: b
     b2d = run_conversion(convert_clip, list_units(b2d_data, maps=b2d_data / "maps"), cache, workers=1)
     mcap_note = ""
     try:  # the [mcap] extra: one nuScenes clip through export-mcap and back through convert mcap
-        from hipad_data.converters.mcap.export import write_clip_mcap
         from hipad_data.converters.mcap.nuscenes2mcap import convert_log
         from hipad_data.converters.mcap.nuscenes2mcap import list_units as mcap_units
+        from hipad_data.export.mcap import write_clip_mcap
 
         log = out_dir / "mcap" / f"{units[0].clip_id}.mcap"
         log.parent.mkdir(parents=True, exist_ok=True)

@@ -31,7 +31,7 @@ def export_mcap(
         help="Dataset root the cache's image paths are relative to (to embed the images).")] = None,
 ) -> None:
     """One MCAP per clip in the nuscenes2mcap layout (foxglove schemas): /tf, /markers/annotations, cameras."""
-    from hipad_data.converters.mcap.export import export_mcap as run
+    from hipad_data.export.mcap import export_mcap as run
 
     check_output_dir(out_dir, "--out")
     check_parquet(gt, "--gt")

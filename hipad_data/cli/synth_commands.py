@@ -90,8 +90,8 @@ def mcap(
 
     from hipad_data.cache.store import ClipStore
     from hipad_data.converters.driver import run_conversion
-    from hipad_data.converters.mcap.export import export_mcap
     from hipad_data.converters.nuscenes import convert_scene, plan_units
+    from hipad_data.export.mcap import export_mcap
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
     from hipad_data.testing.ros_logs import matching_profile
 

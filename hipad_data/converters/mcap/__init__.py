@@ -1,1 +1,2 @@
-"""Log converters: MCAP (foxglove protobuf, nuscenes2mcap layout) and ROS 1 / ROS 2 logs; MCAP export."""
+"""Log converters: MCAP (foxglove protobuf, nuscenes2mcap layout) and ROS 1 / ROS 2 logs (the MCAP export is
+``hipad_data.export.mcap``)."""

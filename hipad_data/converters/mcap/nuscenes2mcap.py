@@ -28,11 +28,12 @@ from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIE
 from hipad_data.clip import Agents, CameraRig, Clip, Keyframes, MapElements, Provenance
 from hipad_data.converters.gc_pause import gc_paused
 from hipad_data.converters.mcap.images import plan_image_extraction
-from hipad_data.converters.mcap.timeline import camera_rig, ego_track, group_order, poses_at, track_velocities
+from hipad_data.converters.mcap.timeline import camera_rig, ego_track, group_order, track_velocities
 from hipad_data.converters.mcap.units import files_fingerprint, log_clip_id
 from hipad_data.converters.side_files import Converted
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import matrix_from_pose, quat_normalize, yaw_from_quat
+from hipad_data.kinematics import poses_at
 from hipad_data.version import __version__
 
 

@@ -1,4 +1,8 @@
-"""``hipad-data export``: flat parquet tables of a cache, in the world frame (metres, radians, nanoseconds)."""
+"""``hipad-data export``: flat parquet tables of a cache, in the world frame (metres, radians, nanoseconds).
+
+Every table has an explicit Arrow schema (:data:`SCHEMAS`), so a cache with no rows for a table (no agents, no
+map) still exports a file with the same columns and types as a full one.
+"""
 
 from __future__ import annotations
 
@@ -17,11 +21,45 @@ from hipad_data.geometry import yaw_from_quat
 Columns = dict[str, "pa.Array | np.ndarray"]
 
 
+def _fields(kind: pa.DataType, *names: str) -> list[pa.Field]:
+    return [pa.field(n, kind) for n in names]
+
+
+_STR, _F64, _I32, _I64 = pa.string(), pa.float64(), pa.int32(), pa.int64()
+_EGO_POSE = ("ego_x_m", "ego_y_m", "ego_z_m", "ego_qw", "ego_qx", "ego_qy", "ego_qz")
+
+#: One row per keyframe: the ego pose (world_from_ego, metres; quaternion w, x, y, z) and its yaw (radians).
+FRAMES_SCHEMA = pa.schema([pa.field("clip_id", _STR), pa.field("frame_index", _I32), pa.field("timestamp_ns", _I64),
+                           pa.field("token", _STR), *_fields(_F64, *_EGO_POSE, "ego_yaw_rad")])
+#: One row per ego pose of the full-rate track: pose, yaw, world-frame velocity (m/s) and planar speed.
+EGO_SCHEMA = pa.schema([pa.field("clip_id", _STR), pa.field("timestamp_ns", _I64),
+                        *_fields(_F64, "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz", "yaw_rad", "vx_mps", "vy_mps",
+                                 "speed_mps"), pa.field("token", _STR)])
+#: One row per box per keyframe: centre (world, metres), full sizes, yaw and quaternion, world velocity.
+AGENTS_SCHEMA = pa.schema([pa.field("clip_id", _STR), pa.field("frame_index", _I32),
+                           *_fields(_STR, "token", "track_id", "category", "source_category"),
+                           *_fields(_F64, "x_m", "y_m", "z_m", "length_m", "width_m", "height_m", "yaw_rad", "qw",
+                                    "qx", "qy", "qz", "vx_mps", "vy_mps"),
+                           *_fields(_I32, "num_lidar_pts", "num_radar_pts"),
+                           *_fields(_STR, "attribute", "visibility", "box_token")])
+#: One row per valid image: pinhole intrinsics (pixels; ``intrinsics`` row-major 3 x 3), ``ego_from_camera``
+#: (row-major 4 x 4, metres), image size (pixels) and the ego pose at the image's time (world, metres).
+CAMERAS_SCHEMA = pa.schema([pa.field("clip_id", _STR), pa.field("frame_index", _I32), pa.field("camera", _STR),
+                            pa.field("image_path", _STR), pa.field("timestamp_ns", _I64),
+                            *_fields(_F64, "fx", "fy", "cx", "cy"),
+                            pa.field("intrinsics", pa.list_(_F64, 9)), pa.field("ego_from_camera", pa.list_(_F64, 16)),
+                            *_fields(_I32, "width_px", "height_px"), *_fields(_F64, *_EGO_POSE)])
+#: One row per map element: its polyline or polygon ring as (x, y, z) world points in metres.
+MAP_SCHEMA = pa.schema([*_fields(_STR, "clip_id", "element_id", "kind"),
+                        pa.field("points", pa.list_(pa.list_(_F64, 3))), pa.field("subtype", _STR),
+                        pa.field("is_polygon", pa.bool_())])
+
 def _ids(clip: Clip, n: int) -> pa.Array:
     return pa.array(np.full(n, clip.clip_id), pa.string())
 
 
 def frames_table(clip: Clip) -> Columns:
+    """The columns of :data:`FRAMES_SCHEMA` for one clip (K rows: one per keyframe)."""
     k = clip.keyframes
     t, q = k.ego_translation_m, k.ego_rotation_wxyz
     return {"clip_id": _ids(clip, len(k)), "frame_index": np.arange(len(k), dtype=np.int32),
@@ -31,6 +69,7 @@ def frames_table(clip: Clip) -> Columns:
 
 
 def ego_table(clip: Clip) -> Columns:
+    """The columns of :data:`EGO_SCHEMA` for one clip (T rows: one per ego pose)."""
     e = clip.ego
     t, q, v = e.translation_m, e.rotation_wxyz, e.velocity_mps
     return {"clip_id": _ids(clip, len(e)), "timestamp_ns": e.timestamp_ns, "x_m": t[:, 0], "y_m": t[:, 1],
@@ -40,6 +79,7 @@ def ego_table(clip: Clip) -> Columns:
 
 
 def agents_table(clip: Clip) -> Columns:
+    """The columns of :data:`AGENTS_SCHEMA` for one clip (M rows: one per box)."""
     a = clip.agents
     c, s, q, v = a.center_m, a.size_m, a.rotation_wxyz, a.velocity_mps
     return {"clip_id": _ids(clip, len(a)), "frame_index": a.frame_index,
@@ -54,6 +94,7 @@ def agents_table(clip: Clip) -> Columns:
 
 
 def cameras_table(clip: Clip) -> Columns:
+    """The columns of :data:`CAMERAS_SCHEMA` for one clip (one row per valid (keyframe, camera) image)."""
     r = clip.cameras
     fi, ci = np.nonzero(r.image_valid)
     k = r.intrinsics[ci]
@@ -70,6 +111,7 @@ def cameras_table(clip: Clip) -> Columns:
 
 
 def map_table(clip: Clip) -> Columns:
+    """The columns of :data:`MAP_SCHEMA` for one clip (one row per map element)."""
     m = clip.map
     points = pa.FixedSizeListArray.from_arrays(pa.array(m.points_m.reshape(-1)), 3)
     return {"clip_id": _ids(clip, len(m)), "element_id": pa.array(m.element_id, pa.string()),
@@ -78,33 +120,35 @@ def map_table(clip: Clip) -> Columns:
             "subtype": pa.array(m.subtype, pa.string()), "is_polygon": m.is_polygon}
 
 
+#: ``--table`` name -> the function building that table's columns for one clip.
 TABLES: dict[str, Callable[[Clip], Columns]] = {
     "frames": frames_table, "ego": ego_table, "agents": agents_table, "cameras": cameras_table, "map": map_table,
 }
+#: ``--table`` name -> its Arrow schema (the same for every source and for an empty cache).
+SCHEMAS: dict[str, pa.Schema] = {
+    "frames": FRAMES_SCHEMA, "ego": EGO_SCHEMA, "agents": AGENTS_SCHEMA, "cameras": CAMERAS_SCHEMA, "map": MAP_SCHEMA,
+}
+
+
+def clip_table(clip: Clip, table: str) -> pa.Table:
+    """Table ``table`` (a key of :data:`TABLES`) of one clip, with the schema :data:`SCHEMAS` gives it."""
+    return pa.table(TABLES[table](clip), schema=SCHEMAS[table])
 
 
 def export_table(store: ClipStore, table: str, out: str | Path, clip_ids: list[str] | None = None) -> int:
-    """Write one flat table of every clip to ``out`` (parquet, atomically); return the number of rows."""
+    """Write table ``table`` of every clip (or of ``clip_ids``, in that order) to ``out`` as one parquet file,
+    atomically; return the number of rows. A cache without rows for the table still gets a file with the table's
+    schema."""
     if table not in TABLES:
         raise ValueError(f"unknown table {table!r}; choose from {', '.join(TABLES)}")
-    build = TABLES[table]
-    out = Path(out)
-    writer: pq.ParquetWriter | None = None
     n = 0
-    with atomic_paths([out]) as (tmp,):
+    with atomic_paths([Path(out)]) as (tmp,):
+        writer = pq.ParquetWriter(tmp, SCHEMAS[table])
         try:
             for clip_id in clip_ids if clip_ids is not None else store.clip_ids():
-                t = pa.table(build(store.read(clip_id)))
-                if writer is None:
-                    writer = pq.ParquetWriter(tmp, t.schema)
+                t = clip_table(store.read(clip_id), table)
                 writer.write_table(t)
                 n += t.num_rows
-            if writer is None:  # an empty cache still gets a file with the right columns
-                from hipad_data.testing.clips import make_clip
-
-                schema = pa.table(build(make_clip(0, n_frames=1))).schema
-                writer = pq.ParquetWriter(tmp, schema)
         finally:
-            if writer is not None:
-                writer.close()
+            writer.close()
     return n

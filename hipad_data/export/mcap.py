@@ -76,7 +76,9 @@ def _lines(pb: Any, ns: int, frame: str, eid: str, polylines: list[np.ndarray], 
 def write_clip_mcap(clip: Clip, path: Path, source_root: Path | None = None,
                     plans: dict[str, dict[str, np.ndarray]] | None = None, id_chars: int | None = None,
                     uppercase: bool = False) -> None:
-    """One clip to ``path`` (atomically). ``plans``: {"gt/<name>" or "pred/<name>": {token: (n, 2) ego-frame}}.
+    """One clip to ``path`` (atomically): poses and boxes in the world frame ``map`` (metres), waypoints in
+    ``base_link`` (the ego frame, x forward, y left). ``plans``: {"gt/<name>" or "pred/<name>": {keyframe token:
+    (n, 2) ego-frame waypoints, metres}}.
 
     ``id_chars`` truncates entity ids as foxglove's converter does (4), ``uppercase`` writes the older topic style
     (``/CAM_FRONT/...``, ``/MARKERS/ANNOTATIONS``); both exist to produce the real files' variants."""
@@ -152,6 +154,10 @@ def write_clip_mcap(clip: Clip, path: Path, source_root: Path | None = None,
 def export_mcap(cache: str | Path, out_dir: str | Path, source_root: str | Path | None = None,
                 plans: dict[str, dict[str, np.ndarray]] | None = None, id_chars: int | None = None,
                 uppercase: bool = False) -> list[Path]:
+    """Every clip of the cache at ``cache`` to ``out_dir/<clip_id>.mcap`` (see :func:`write_clip_mcap` for the
+    topics and options); images are read from ``source_root`` (the converted dataset's root) when given.
+    ``plans``: {"gt/<name>" or "pred/<name>": {keyframe token: (n, 2) waypoints, ego frame, metres}}.
+    Returns the paths written, in the cache's clip order."""
     store = ClipStore(cache)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
