@@ -6,7 +6,7 @@ Synthesises 3 clips (no images) and times, in one process and one core, best of 
   (a) the floor, like for like: reading every anno file as the converter reads it and nothing else: the bytes,
       ``gzip.decompress``, ``orjson.loads``, and ``json.loads`` where orjson refuses the file (the real files
       are written by Python's json, so a NaN theta is the literal NaN; the converter falls back the same way);
-  (b) ``convert_clip`` on every clip (reading, conversion to the right-handed world, validation of the Clip);
+  (b) ``bench2drive.convert`` on every clip (reading, conversion to the right-handed world, validation of the Clip);
   (c) the same plus writing the cache (``hipad-data convert``'s work).
 Also shown, not used in the ratio: the old floor with ``json.loads`` for every file (a slower parser than the
 converter's, which flattered the converter).
@@ -25,7 +25,7 @@ from pathlib import Path
 import orjson
 
 from hipad_data.cache import ClipStore
-from hipad_data.converters.bench2drive.convert import convert_clip, list_units
+from hipad_data.converters import bench2drive
 from hipad_data.testing.bench2drive import generate
 
 
@@ -50,7 +50,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as t:
         tmp = Path(t)
         generate(tmp / "data", tmp / "maps", n_frames=args.frames, images=False)
-        units = list_units(tmp / "data", maps=tmp / "maps")
+        units = bench2drive.list_units(tmp / "data", maps=tmp / "maps")
         files = sorted((tmp / "data").glob("*/anno/*.json.gz"))
         best = {"floor": 1e9, "json_floor": 1e9, "convert": 1e9, "write": 1e9}
         fallback = 0
@@ -63,11 +63,11 @@ def main() -> int:
                 json.loads(gzip.decompress(f.read_bytes()))
             best["json_floor"] = min(best["json_floor"], time.perf_counter() - t0)
             t0 = time.perf_counter()
-            clips = [convert_clip(u) for u in units]
+            clips = [bench2drive.convert(u) for u in units]
             best["convert"] = min(best["convert"], time.perf_counter() - t0)
             store = ClipStore(tmp / "cache", create=True)
             t0 = time.perf_counter()
-            store.commit([store.write_clip(convert_clip(u), u.fingerprint) for u in units])
+            store.commit([store.write_clip(bench2drive.convert(u), u.fingerprint) for u in units])
             best["write"] = min(best["write"], time.perf_counter() - t0)
         n = len(files)
         print(f"{len(units)} clips, {n} frames ({fallback} with a NaN, read by json), "

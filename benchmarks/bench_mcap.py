@@ -26,9 +26,9 @@ from typing import Any
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from hipad_data.converters import nuscenes
 from hipad_data.converters.driver import run_conversion
-from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
-from hipad_data.converters.nuscenes import convert_scene, plan_units
+from hipad_data.converters.mcap import nuscenes2mcap
 from hipad_data.export.mcap import export_mcap
 from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
@@ -65,9 +65,10 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as t:
         tmp = Path(t)
         generate(tmp / "data", SynthConfig(n_scenes=1, samples_per_scene=args.samples, seed=3))
-        run_conversion(convert_scene, plan_units(tmp / "data", "v1.0-mini"), tmp / "cache", executor="serial")
+        run_conversion(nuscenes.convert, nuscenes.list_units(tmp / "data", "v1.0-mini"), tmp / "cache",
+                       executor="serial")
         (log,) = export_mcap(tmp / "cache", tmp / "logs", id_chars=4)
-        (unit,) = list_units([log])
+        (unit,) = nuscenes2mcap.list_units([log])
         best = {"floor": 1e9, "file_order": 1e9, "log_time": 1e9, "convert": 1e9}
         n = decoded = 0
         for _ in range(args.repeat):
@@ -80,7 +81,7 @@ def main() -> int:
                     sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages(log_time_order=ordered))
                 best[key] = min(best[key], time.perf_counter() - t0)
             t0 = time.perf_counter()
-            clip = convert_log(unit)
+            clip = nuscenes2mcap.convert(unit)
             best["convert"] = min(best["convert"], time.perf_counter() - t0)
         print(f"{log.stat().st_size / 1e6:.1f} MB, {n} messages ({decoded} decoded); clip: {clip.n_frames} keyframes, "
               f"{len(clip.ego)} ego poses, {len(clip.agents)} boxes; best of {args.repeat}")

@@ -40,10 +40,10 @@ def synth_nuscenes(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no
 
 @pytest.fixture(scope="session")
 def nuscenes_cache(synth_nuscenes, tmp_path_factory: pytest.TempPathFactory) -> ClipStore:  # type: ignore[no-untyped-def]
+    from hipad_data.converters import nuscenes
     from hipad_data.converters.driver import run_conversion
-    from hipad_data.converters.nuscenes import convert_scene, plan_units
 
     root, _ = synth_nuscenes
     out = tmp_path_factory.mktemp("nuscenes-cache")
-    run_conversion(convert_scene, plan_units(root, "v1.0-mini"), out, executor="serial")
+    run_conversion(nuscenes.convert, nuscenes.list_units(root, "v1.0-mini"), out, executor="serial")
     return ClipStore(out)

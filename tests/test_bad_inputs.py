@@ -121,7 +121,7 @@ DATA_CASES: dict[str, tuple[DataCase, str]] = {
         "--gt", "no such"), "hipad_data.export.mcap.export_mcap"),
     "convert-out-is-a-file": (lambda c, t: (
         ["convert", "bench2drive", "--root", str(t), "--out", str(c / "index.parquet")], c / "index.parquet",
-        "--out", "not a folder"), "hipad_data.converters.bench2drive.convert.list_units"),
+        "--out", "not a folder"), "hipad_data.converters.registry.converter"),
     "demo-out-is-a-file": (lambda c, t: (["demo", "--out", str(c / "index.parquet")], c / "index.parquet", "--out",
                                          "not a folder"), "hipad_data.cli.demo_command._run_demo"),
 }

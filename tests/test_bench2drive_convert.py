@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from hipad_data.cli.data_app import app
-from hipad_data.converters.bench2drive.convert import convert_clip, list_units
+from hipad_data.converters import bench2drive
 from hipad_data.geometry import invert_rigid, matrix_from_pose, quat_to_matrix, yaw_from_quat
 from hipad_data.testing.bench2drive import generate
 
@@ -22,8 +22,8 @@ def b2d(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-de
     # 70 frames (6.9 s): the left turn (clip 1) turns from 2.7 s to 6.6 s; the stop-and-go clip (2) brakes from 4 s.
     root = tmp_path_factory.mktemp("b2d")
     specs = generate(root / "data", root / "maps", n_frames=70, seed=4, images=False)
-    units = {u.clip_id: u for u in list_units(root / "data", maps=root / "maps")}
-    return root, specs, {s.folder: convert_clip(units[f"b2d-{s.folder}"]) for s in specs}
+    units = {u.clip_id: u for u in bench2drive.list_units(root / "data", maps=root / "maps")}
+    return root, specs, {s.folder: bench2drive.convert(units[f"b2d-{s.folder}"]) for s in specs}
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -256,13 +256,13 @@ def test_malformed_box_names_its_frame_and_field(tmp_path: Path, case: str) -> N
 
     bad, key, reason = MALFORMED_BOXES[case]
     generate(tmp_path / "data", tmp_path / "maps", n_frames=12, seed=1, images=False, n_clips=1)
-    (unit,) = list_units(tmp_path / "data")
+    (unit,) = bench2drive.list_units(tmp_path / "data")
     f = Path(unit.clip_dir) / "anno" / "00007.json.gz"
     frame = json.loads(gzip.decompress(f.read_bytes()))
     frame["bounding_boxes"][2].update(bad)
     f.write_bytes(gzip.compress(json.dumps(frame).encode()))
     with pytest.raises(HipadInputError) as e:
-        convert_clip(unit)
+        bench2drive.convert(unit)
     assert (e.value.file, e.value.record) == (str(f), f"{Path(unit.clip_dir).name}/00007")
     assert (e.value.field, e.value.reason) == (f"bounding_boxes[2].{key}", reason)
 
@@ -272,22 +272,23 @@ def test_bulk_and_field_by_field_reads_agree(b2d, monkeypatch: pytest.MonkeyPatc
     good data (a NaN theta, a null speed, moving and static vehicles with world2vehicle, walkers, a light and a
     sign) both give the same clip, and the bulk readers really accept it."""
     from hipad_data.clip import clip_differences
-    from hipad_data.converters.bench2drive import boxes, convert
+    from hipad_data.converters.bench2drive import boxes, clip_folder
 
     root, specs, clips = b2d
-    units = {u.clip_id: u for u in list_units(root / "data", maps=root / "maps")}
+    units = {u.clip_id: u for u in bench2drive.list_units(root / "data", maps=root / "maps")}
     for s in specs:
-        frames = [f for _, f in convert._read_frames(root / "data" / s.folder)]
+        frames = [f for _, f in clip_folder._read_frames(root / "data" / s.folder)]
         bulk_boxes = boxes._plain_columns(frames)
-        assert convert._plain_frame_fields(frames) is not None and convert._plain_world2ego(frames)[1] is not None
+        assert clip_folder._plain_frame_fields(frames) is not None
+        assert clip_folder._plain_world2ego(frames)[1] is not None
         assert bulk_boxes is not None and bulk_boxes.static and len(bulk_boxes.frame) > 100
     assert any(c.keyframes.extra["theta_repaired"].any() for c in clips.values())
     assert any(c.keyframes.extra["speed_repaired"].any() for c in clips.values())
-    monkeypatch.setattr(convert, "_plain_frame_fields", lambda frames: None)
-    monkeypatch.setattr(convert, "_plain_world2ego", lambda frames: ([], None))
+    monkeypatch.setattr(clip_folder, "_plain_frame_fields", lambda frames: None)
+    monkeypatch.setattr(clip_folder, "_plain_world2ego", lambda frames: ([], None))
     monkeypatch.setattr(boxes, "_plain_columns", lambda frames: None)
     for s in specs:
-        assert clip_differences(convert_clip(units[f"b2d-{s.folder}"]), clips[s.folder]) == []
+        assert clip_differences(bench2drive.convert(units[f"b2d-{s.folder}"]), clips[s.folder]) == []
 
 
 def test_good_values_of_unplain_types_convert_the_same(tmp_path: Path) -> None:
@@ -299,7 +300,7 @@ def test_good_values_of_unplain_types_convert_the_same(tmp_path: Path) -> None:
     from hipad_data.clip import clip_differences
 
     generate(tmp_path / "data", tmp_path / "maps", n_frames=12, seed=1, images=False, n_clips=1)
-    (unit,) = list_units(tmp_path / "data")
+    (unit,) = bench2drive.list_units(tmp_path / "data")
     f = Path(unit.clip_dir) / "anno" / "00007.json.gz"
     frame = json.loads(gzip.decompress(f.read_bytes()))
     converted = []
@@ -307,7 +308,7 @@ def test_good_values_of_unplain_types_convert_the_same(tmp_path: Path) -> None:
         key, value = next(iter(change.items()))
         (frame["bounding_boxes"][2] if key == "num_points" else frame)[key] = value
         f.write_bytes(gzip.compress(json.dumps(frame).encode()))
-        converted.append(convert_clip(unit))
+        converted.append(bench2drive.convert(unit))
     row = np.nonzero((converted[0].agents.frame_index == 7)
                      & (converted[0].agents.track_id == str(frame["bounding_boxes"][2]["id"])))[0]
     assert converted[0].agents.num_lidar_pts[row].tolist() == [7]
@@ -315,4 +316,4 @@ def test_good_values_of_unplain_types_convert_the_same(tmp_path: Path) -> None:
     frame["command_near"] = 4
     f.write_bytes(gzip.compress(json.dumps(frame).encode()))
     assert clip_differences(converted[1], converted[0]) == []
-    assert clip_differences(converted[2], convert_clip(unit)) == []
+    assert clip_differences(converted[2], bench2drive.convert(unit)) == []

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from hipad_data.cache import ClipStore
+from hipad_data.converters import nuscenes
 from hipad_data.converters.driver import run_conversion
-from hipad_data.converters.nuscenes import convert_scene, plan_units
 from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 from hipad_data.testing.nuscenes.scenes import SceneSpec
 
@@ -17,7 +17,7 @@ from hipad_data.testing.nuscenes.scenes import SceneSpec
 def can(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, SceneSpec], dict[str, dict[str, np.ndarray]]]:
     root = tmp_path_factory.mktemp("can")
     specs = generate(root / "data", SynthConfig(n_scenes=5, samples_per_scene=40, seed=2, tracks_per_scene=4))
-    run_conversion(convert_scene, plan_units(root / "data", "v1.0-mini"), root / "cache", executor="serial")
+    run_conversion(nuscenes.convert, nuscenes.list_units(root / "data", "v1.0-mini"), root / "cache", executor="serial")
     store = ClipStore(root / "cache")
     clips = {store.read(c).provenance.scene_name: store.read(c) for c in store.clip_ids()}
     by_kind = {s.kind: s for s in specs}

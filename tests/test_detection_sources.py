@@ -48,8 +48,8 @@ def nuscenes_and_mcap(tmp_path_factory: pytest.TempPathFactory) -> Path:
     Every annotation gets at least one lidar point, so that both sources score the same GT boxes (the MCAP
     layout carries no point counts; a nuScenes box without points is dropped, its MCAP twin kept)."""
     pytest.importorskip("mcap_protobuf")
-    from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
-    from hipad_data.converters.nuscenes import convert_scene, plan_units
+    from hipad_data.converters import nuscenes
+    from hipad_data.converters.mcap import nuscenes2mcap
     from hipad_data.export.mcap import write_clip_mcap
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
@@ -61,7 +61,7 @@ def nuscenes_and_mcap(tmp_path_factory: pytest.TempPathFactory) -> Path:
         a["num_lidar_pts"] = max(1, a["num_lidar_pts"])
     ann_path.write_text(json.dumps(anns))
     cache = root / "cache"
-    run_conversion(convert_scene, plan_units(root / "data", "v1.0-mini"), cache, executor="serial")
+    run_conversion(nuscenes.convert, nuscenes.list_units(root / "data", "v1.0-mini"), cache, executor="serial")
     store = ClipStore(cache)
     logs = []
     for c in store.clip_ids():
@@ -69,7 +69,7 @@ def nuscenes_and_mcap(tmp_path_factory: pytest.TempPathFactory) -> Path:
         log.parent.mkdir(parents=True, exist_ok=True)
         write_clip_mcap(store.read(c), log)
         logs.append(log)
-    run_conversion(convert_log, list_units(logs), cache, executor="serial")
+    run_conversion(nuscenes2mcap.convert, nuscenes2mcap.list_units(logs), cache, executor="serial")
     return cache
 
 
@@ -77,7 +77,7 @@ def nuscenes_and_mcap(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def bench2drive_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One synthetic Bench2Drive clip; the walkers' boxes lose ``num_points`` (as real Bench2Drive props may),
     so that they have no point count at all (lidar unknown, and Bench2Drive has no radar)."""
-    from hipad_data.converters.bench2drive.convert import convert_clip, list_units
+    from hipad_data.converters import bench2drive
     from hipad_data.testing.bench2drive import generate
 
     root = tmp_path_factory.mktemp("det-b2d")
@@ -89,7 +89,8 @@ def bench2drive_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
                 b.pop("num_points", None)
         f.write_bytes(gzip.compress(json.dumps(frame).encode()))
     cache = root / "cache"
-    run_conversion(convert_clip, list_units(root / "data", maps=root / "data" / "maps"), cache, executor="serial")
+    run_conversion(bench2drive.convert, bench2drive.list_units(root / "data", maps=root / "data" / "maps"), cache,
+                   executor="serial")
     return cache
 
 

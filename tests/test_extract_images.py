@@ -13,9 +13,9 @@ from typer.testing import CliRunner
 from hipad_data.cache.store import ClipStore
 from hipad_data.cli.data_app import app
 from hipad_data.clip import Clip
+from hipad_data.converters import nuscenes
 from hipad_data.converters.driver import run_conversion
-from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
-from hipad_data.converters.nuscenes import convert_scene, plan_units
+from hipad_data.converters.mcap import nuscenes2mcap
 from hipad_data.converters.side_files import Converted
 from hipad_data.errors import ConversionError, HipadInputError
 from hipad_data.export.mcap import write_clip_mcap
@@ -29,7 +29,7 @@ runner = CliRunner()
 def source(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Clip]:
     root = tmp_path_factory.mktemp("extract")
     generate(root / "data", SynthConfig(n_scenes=1, samples_per_scene=6, seed=5, with_images=True))
-    run_conversion(convert_scene, plan_units(root / "data", "v1.0-mini"), root / "cache", executor="serial")
+    run_conversion(nuscenes.convert, nuscenes.list_units(root / "data", "v1.0-mini"), root / "cache", executor="serial")
     store = ClipStore(root / "cache")
     return root / "data", store.read(store.clip_ids()[0])
 
@@ -76,12 +76,13 @@ def test_convert_is_pure_and_the_driver_writes_the_images(source, tmp_path: Path
     data, orig = source
     log = _log(source, tmp_path / "scene.mcap")
     img = tmp_path / "img"
-    (u,) = list_units([log], extract_images=img)
-    res = convert_log(u)
+    (u,) = nuscenes2mcap.list_units([log], extract_images=img)
+    res = nuscenes2mcap.convert(u)
     assert isinstance(res, Converted) and not img.exists()  # convert() wrote nothing
-    plain = convert_log(list_units([log])[0])  # the same log without extraction: images referenced in the log
+    # the same log without extraction: images referenced in the log
+    plain = nuscenes2mcap.convert(nuscenes2mcap.list_units([log])[0])
     assert isinstance(plain, Clip)
-    report = run_conversion(convert_log, [u], tmp_path / "cache", executor="serial")
+    report = run_conversion(nuscenes2mcap.convert, [u], tmp_path / "cache", executor="serial")
     assert report.converted == [u.clip_id]
     clip = ClipStore(tmp_path / "cache").read(u.clip_id)
     # Identical to the clip without extraction except the image paths, and each path is the documented
@@ -133,7 +134,7 @@ def test_a_clip_file_that_cannot_be_written_takes_its_new_images_with_it(  # typ
         source, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     log = _log(source, tmp_path / "scene.mcap")
     img, cache = tmp_path / "img", tmp_path / "cache"
-    units = list_units([log], extract_images=img)
+    units = nuscenes2mcap.list_units([log], extract_images=img)
     real = ClipStore.write_clip
 
     def failing(self: ClipStore, clip: Clip, fingerprint: str = "") -> object:
@@ -142,16 +143,16 @@ def test_a_clip_file_that_cannot_be_written_takes_its_new_images_with_it(  # typ
 
     monkeypatch.setattr(ClipStore, "write_clip", failing)
     with pytest.raises(ConversionError, match="No space left"):
-        run_conversion(convert_log, units, cache, executor="serial")
+        run_conversion(nuscenes2mcap.convert, units, cache, executor="serial")
     assert _jpegs(img) == [] and not _temps(img, cache)
     monkeypatch.setattr(ClipStore, "write_clip", real)
-    assert run_conversion(convert_log, units, cache, executor="serial").converted == [units[0].clip_id]
+    assert run_conversion(nuscenes2mcap.convert, units, cache, executor="serial").converted == [units[0].clip_id]
     before = {p: p.read_bytes() for p in _jpegs(img)}
     assert before
     # --overwrite that fails: the images of the clip already in the cache existed before, so they stay.
     monkeypatch.setattr(ClipStore, "write_clip", failing)
     with pytest.raises(ConversionError):
-        run_conversion(convert_log, units, cache, executor="serial", overwrite=True)
+        run_conversion(nuscenes2mcap.convert, units, cache, executor="serial", overwrite=True)
     assert {p: p.read_bytes() for p in _jpegs(img)} == before
     clip = ClipStore(cache).read(units[0].clip_id)
     assert all(Path(str(p)).is_file() for p in clip.cameras.image_path[clip.cameras.image_valid])

@@ -210,15 +210,15 @@ def test_gt_collides_exactly_at_the_graze(nuscenes_cache, synth_nuscenes, tmp_pa
 def test_bench2drive_boxes_keep_clear_of_the_ego(tmp_path: Path) -> None:
     """Every Bench2Drive box (traffic, the parked car, the traffic light and the stop sign) keeps CLEARANCE_M from
     the ego's footprint in every 10 Hz frame, except the deliberate near miss (NEAR_MISS_M)."""
-    from hipad_data.converters.bench2drive.convert import convert_clip, list_units
+    from hipad_data.converters import bench2drive
     from hipad_data.geometry import yaw_from_quat
     from hipad_data.testing.bench2drive import generate as generate_b2d
 
     specs = generate_b2d(tmp_path / "data", tmp_path / "maps", n_frames=60, seed=2, images=False)
-    units = {u.clip_id: u for u in list_units(tmp_path / "data")}
+    units = {u.clip_id: u for u in bench2drive.list_units(tmp_path / "data")}
     near_misses = 0
     for cs in specs:
-        clip = convert_clip(units[f"b2d-{cs.folder}"])
+        clip = bench2drive.convert(units[f"b2d-{cs.folder}"])
         roles = {str(2000 + k): tr.role for k, (tr, _, _) in enumerate(cs.boxes)}
         k, a = clip.keyframes, clip.agents
         yaw = yaw_from_quat(k.ego_rotation_wxyz)

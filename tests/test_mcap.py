@@ -19,9 +19,9 @@ from typer.testing import CliRunner
 from hipad_data.cache.store import ClipStore
 from hipad_data.cli.data_app import app
 from hipad_data.clip import Clip
+from hipad_data.converters import nuscenes
 from hipad_data.converters.driver import run_conversion
-from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
-from hipad_data.converters.nuscenes import convert_scene, plan_units
+from hipad_data.converters.mcap import nuscenes2mcap
 from hipad_data.errors import HipadInputError
 from hipad_data.export.mcap import export_mcap, write_clip_mcap
 from hipad_data.testing.nuscenes.generator import SynthConfig, generate
@@ -34,14 +34,14 @@ runner = CliRunner()
 def source(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict[str, Clip]]:
     root = tmp_path_factory.mktemp("mcap")
     generate(root / "data", SynthConfig(n_scenes=2, samples_per_scene=12, seed=7, with_images=True))
-    run_conversion(convert_scene, plan_units(root / "data", "v1.0-mini"), root / "cache", executor="serial")
+    run_conversion(nuscenes.convert, nuscenes.list_units(root / "data", "v1.0-mini"), root / "cache", executor="serial")
     store = ClipStore(root / "cache")
     return root, root / "data", {c: store.read(c) for c in store.clip_ids()}
 
 
 def _convert(path: Path) -> Clip:
-    (u,) = list_units([path])
-    return convert_log(u)
+    (u,) = nuscenes2mcap.list_units([path])
+    return nuscenes2mcap.convert(u)
 
 
 def _same_rotation(a: np.ndarray, b: np.ndarray) -> None:
@@ -228,7 +228,7 @@ def test_export_mcap_draws_gt_and_predicted_waypoints(tmp_path: Path) -> None:
 
     data, cache = tmp_path / "data", tmp_path / "cache"
     generate(data, SynthConfig(n_scenes=1, samples_per_scene=12, seed=2))
-    run_conversion(convert_scene, plan_units(data, "v1.0-mini"), cache, executor="serial")
+    run_conversion(nuscenes.convert, nuscenes.list_units(data, "v1.0-mini"), cache, executor="serial")
     assert runner.invoke(app, ["gen-gt", "--cache", str(cache), "--out", str(tmp_path / "GT.parquet"),
                                "--no-agents"]).exit_code == 0
     gt = pq.read_table(tmp_path / "GT.parquet").to_pylist()

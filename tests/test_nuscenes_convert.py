@@ -205,8 +205,8 @@ def test_box_yaw_equals_devkit_quaternion_yaw(tmp_path: Path) -> None:
     venv, wrote tests/golden/quaternion_yaw_devkit.json). Checked through the converter (the golden quaternions
     written into a synthetic scene's sample_annotation.json: the clip's ``yaw_rad``) and through the detection
     metric's ``yaw_of`` (prediction boxes). Angles compare modulo 2 pi: yaw pi and -pi are the same heading."""
+    from hipad_data.converters import nuscenes
     from hipad_data.converters.driver import run_conversion
-    from hipad_data.converters.nuscenes import convert_scene, plan_units
     from hipad_data.metrics.detection.boxes import yaw_of
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
@@ -226,7 +226,8 @@ def test_box_yaw_equals_devkit_quaternion_yaw(tmp_path: Path) -> None:
     for a, rot in zip(anns, q, strict=False):
         a["rotation"] = rot.tolist()
     ann_path.write_text(json.dumps(anns))
-    run_conversion(convert_scene, plan_units(tmp_path / "data", "v1.0-mini"), tmp_path / "cache", executor="serial")
+    run_conversion(nuscenes.convert, nuscenes.list_units(tmp_path / "data", "v1.0-mini"), tmp_path / "cache",
+                   executor="serial")
     store = ClipStore(tmp_path / "cache")
     (clip,) = [store.read(c) for c in store.clip_ids()]
     row = {str(t): i for i, t in enumerate(clip.agents.token)}

@@ -227,12 +227,12 @@ def test_ros_log_clip(tmp_path: Path, protocol: str) -> None:
     [1.458, 5.542]) and the GT does not ([4.458, ...]): reported [0, 0, 1, 0, 1, 0] -> 1 s: 0, 2 s: 1/4, 3 s: 1/3."""
     pytest.importorskip("rosbags")
     from hipad_data.converters.driver import run_conversion
-    from hipad_data.converters.mcap.ros import convert_bag, list_ros_units
+    from hipad_data.converters.mcap import ros
     from hipad_data.converters.mcap.ros_profile import RosProfile
     from hipad_data.testing.ros_logs import write_ros_log
 
     log = write_ros_log(CLIPS["10hz"](), tmp_path / "log", "ros2", "mcap")
-    run_conversion(convert_bag, list_ros_units([log], RosProfile(name="ros2")), tmp_path / "cache",
+    run_conversion(ros.convert, ros.list_units([log], RosProfile(name="ros2")), tmp_path / "cache",
                    executor="serial")
     store = ClipStore(tmp_path / "cache")
     clip = store.read(store.clip_ids()[0])

@@ -43,13 +43,14 @@ def test_nuscenes_selection_equals_the_index_selection(nuscenes_cache) -> None: 
 
 @pytest.fixture(scope="module")
 def b2d_clip(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Clip]:
-    from hipad_data.converters.bench2drive.convert import convert_clip, list_units
+    from hipad_data.converters import bench2drive
     from hipad_data.converters.driver import run_conversion
     from hipad_data.testing.bench2drive import generate
 
     root = tmp_path_factory.mktemp("b2d")
     generate(root / "data", root / "maps", n_frames=40, n_clips=1, images=False)
-    run_conversion(convert_clip, list_units(root / "data", maps=root / "maps"), root / "cache", executor="serial")
+    run_conversion(bench2drive.convert, bench2drive.list_units(root / "data", maps=root / "maps"), root / "cache",
+                   executor="serial")
     store = ClipStore(root / "cache")
     return root / "cache", store.read(store.clip_ids()[0])
 
@@ -97,7 +98,7 @@ def nuscenes_and_mcap(synth_nuscenes, nuscenes_cache, tmp_path_factory):  # type
     """One synthetic scene through its nuScenes clip and through export-mcap + convert mcap."""
     pytest.importorskip("mcap_protobuf")
     from hipad_data.converters.driver import run_conversion
-    from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
+    from hipad_data.converters.mcap import nuscenes2mcap
     from hipad_data.export.mcap import write_clip_mcap
 
     data, _ = synth_nuscenes
@@ -105,7 +106,7 @@ def nuscenes_and_mcap(synth_nuscenes, nuscenes_cache, tmp_path_factory):  # type
     clip = nuscenes_cache.read(nuscenes_cache.clip_ids()[0])
     log = tmp / f"{clip.clip_id}.mcap"
     write_clip_mcap(clip, log, source_root=data, id_chars=4)
-    run_conversion(convert_log, list_units([log]), tmp / "mcap-cache", executor="serial")
+    run_conversion(nuscenes2mcap.convert, nuscenes2mcap.list_units([log]), tmp / "mcap-cache", executor="serial")
     mc = ClipStore(tmp / "mcap-cache")
     mcap_clip = mc.read(mc.clip_ids()[0])
     # The nuScenes clip with every count made known-positive: what "unknown, kept" must score like.

@@ -14,10 +14,10 @@ from typer.testing import CliRunner
 from hipad_data.cache.store import ClipStore
 from hipad_data.cli.data_app import app
 from hipad_data.clip import Clip
+from hipad_data.converters import nuscenes
 from hipad_data.converters.driver import run_conversion
-from hipad_data.converters.mcap.ros import convert_bag, list_ros_units
+from hipad_data.converters.mcap import ros
 from hipad_data.converters.mcap.ros_profile import RosProfile, load_profile
-from hipad_data.converters.nuscenes import convert_scene, plan_units
 from hipad_data.errors import HipadInputError
 from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 from hipad_data.testing.ros_logs import ROS1_LABELS, ros1_labels_profile, write_ros_log
@@ -30,7 +30,7 @@ runner = CliRunner()
 def source(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Clip]:
     root = tmp_path_factory.mktemp("ros")
     generate(root / "data", SynthConfig(n_scenes=1, samples_per_scene=10, seed=11, with_images=True))
-    run_conversion(convert_scene, plan_units(root / "data", "v1.0-mini"), root / "cache", executor="serial")
+    run_conversion(nuscenes.convert, nuscenes.list_units(root / "data", "v1.0-mini"), root / "cache", executor="serial")
     store = ClipStore(root / "cache")
     return root / "data", store.read(store.clip_ids()[0])
 
@@ -58,8 +58,8 @@ def test_round_trip(source, tmp_path: Path, flavour: str, storage: str, boxes: s
     if integer_labels:  # the class ids need the profile that maps them
         (tmp_path / "labels.toml").write_text(ros1_labels_profile(ego))
         prof = load_profile(str(tmp_path / "labels.toml"))
-    (unit,) = list_ros_units([log], prof)
-    back = convert_bag(unit)
+    (unit,) = ros.list_units([log], prof)
+    back = ros.convert(unit)
     np.testing.assert_array_equal(back.keyframes.timestamp_ns, orig.keyframes.timestamp_ns)
     np.testing.assert_allclose(back.keyframes.ego_translation_m, orig.keyframes.ego_translation_m, atol=1e-6)
     _rot_close(back.keyframes.ego_rotation_wxyz, orig.keyframes.ego_rotation_wxyz)
@@ -90,7 +90,7 @@ def test_round_trip(source, tmp_path: Path, flavour: str, storage: str, boxes: s
 def test_untracked_detections_are_their_own_tracks(source, tmp_path: Path, flavour: str) -> None:  # type: ignore[no-untyped-def]
     _, orig = source
     log = write_ros_log(orig, tmp_path / "log", flavour, "mcap" if flavour == "ros2" else "bag", tracked=False)
-    back = convert_bag(list_ros_units([log], RosProfile(name=flavour))[0])
+    back = ros.convert(ros.list_units([log], RosProfile(name=flavour))[0])
     assert len(back.agents) == len(orig.agents)
     assert len(np.unique(back.agents.track_id)) == len(back.agents)  # no association across messages
     assert np.isnan(back.agents.velocity_mps).all()  # so no velocity either
@@ -163,7 +163,7 @@ def test_toml_profile(tmp_path: Path, source) -> None:  # type: ignore[no-untype
     prof = load_profile(str(p))
     assert prof.ego_source == "tf" and prof.categories["human.pedestrian.adult"] == "ignore"
     log = write_ros_log(orig, tmp_path / "log", ego="tf")
-    back = convert_bag(list_ros_units([log], prof)[0])
+    back = ros.convert(ros.list_units([log], prof)[0])
     adult = back.agents.source_category == "human.pedestrian.adult"
     assert adult.any() and (back.agents.category[adult] == "ignore").all()
     bad = tmp_path / "typo.toml"

@@ -58,16 +58,18 @@ def nuscenes(
 ) -> None:
     """nuScenes JSON tables -> one clip per scene (keyframes, 20 Hz ego track, boxes, cameras, lidar, map, CAN)."""
     check_executor(executor)  # before reading the inputs or touching the cache
-    from hipad_data.converters.nuscenes import convert_scene, plan_units
+    from hipad_data.converters.registry import converter
 
     check_output_dir(out_dir, "--out")  # before reading the tables, which takes minutes on v1.0-trainval
+    source = converter("nuscenes")
     names = [s.strip() for s in scenes.split(",") if s.strip()] if scenes else None
     with err.status(f"reading {dataroot / version} ..."):
-        units = plan_units(dataroot, version, split=split, scenes=names, map_margin_m=map_margin, with_map=with_map)
+        units = source.list_units(dataroot, version, split=split, scenes=names, map_margin_m=map_margin,
+                                  with_map=with_map)
     if not units:
         raise HipadInputError("no scene matches the selection", file=str(dataroot / version / "scene.json"),
                               field="--split/--scenes")
-    run_and_report(convert_scene, units, out_dir, workers, overwrite, keep_going, executor)
+    run_and_report(source.convert, units, out_dir, workers, overwrite, keep_going, executor)
 
 
 @app.command("bench2drive")
@@ -85,14 +87,15 @@ def bench2drive(
 ) -> None:
     """Bench2Drive clips -> one clip each, a keyframe per 10 Hz frame, in the right-handed world."""
     check_executor(executor)  # before reading the inputs or touching the cache
-    from hipad_data.converters.bench2drive.convert import convert_clip, list_units
+    from hipad_data.converters.registry import converter
 
     check_output_dir(out_dir, "--out")
     check_input_dir(maps, "--maps")
-    units = list_units(root, clips, maps, map_margin)
+    source = converter("bench2drive")
+    units = source.list_units(root, clips, maps, map_margin)
     if not units:
         raise HipadInputError(f"no clip folder (with anno/) matches {clips!r}", file=str(root), field="--clips")
-    run_and_report(convert_clip, units, out_dir, workers, overwrite, keep_going, executor)
+    run_and_report(source.convert, units, out_dir, workers, overwrite, keep_going, executor)
 
 
 @app.command("mcap")
@@ -117,17 +120,18 @@ def mcap(
     check_output_dir(out_dir, "--out")
     check_output_dir(extract_images, "--extract-images")
     images = str(extract_images.resolve()) if extract_images else ""
-    if profile == "nuscenes2mcap":
-        from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
-
-        run_and_report(convert_log, list_units(list(input_paths), images), out_dir, workers, overwrite, keep_going,
-                       executor)
-        return
-    from hipad_data.converters.mcap.ros import convert_bag, list_ros_units
     from hipad_data.converters.mcap.ros_profile import BUILTIN, load_profile
+    from hipad_data.converters.registry import converter
+
+    if profile == "nuscenes2mcap":
+        source = converter("mcap")
+        run_and_report(source.convert, source.list_units(list(input_paths), images), out_dir, workers, overwrite,
+                       keep_going, executor)
+        return
 
     if profile not in BUILTIN and not Path(profile).is_file():
         raise typer.BadParameter(f"expected nuscenes2mcap, {', '.join(BUILTIN)} or a TOML file, got {profile!r}",
                                  param_hint="--profile")
-    units = list_ros_units(list(input_paths), load_profile(profile), images)
-    run_and_report(convert_bag, units, out_dir, workers, overwrite, keep_going, executor)
+    source = converter("ros")
+    units = source.list_units(list(input_paths), load_profile(profile), images)
+    run_and_report(source.convert, units, out_dir, workers, overwrite, keep_going, executor)

@@ -35,9 +35,8 @@ def _run_demo(out_dir: Path, scenes: int, samples_per_scene: int, with_images: b
     from hipad_data.cache.store import ClipStore
     from hipad_data.cache.validate import validate_cache
     from hipad_data.cli.cache_commands import info_tables
-    from hipad_data.converters.bench2drive.convert import convert_clip, list_units
     from hipad_data.converters.driver import run_conversion
-    from hipad_data.converters.nuscenes import convert_scene, plan_units
+    from hipad_data.converters.registry import CONVERTERS
     from hipad_data.export.tables import export_table
     from hipad_data.gt import generate_gt, load_config
     from hipad_data.gt.writer import agents_path
@@ -50,22 +49,23 @@ def _run_demo(out_dir: Path, scenes: int, samples_per_scene: int, with_images: b
                                        with_images=with_images))
     out.print(f"[1/6] synthesised {len(specs)} nuScenes-format scenes in {data} "
               f"({', '.join(s.kind for s in specs)}{'; camera JPEGs rendered' if with_images else ''})")
-    units = plan_units(data, "v1.0-mini")
-    report = run_conversion(convert_scene, units, cache, workers=workers)
+    nuscenes, bench2drive = CONVERTERS["nuscenes"], CONVERTERS["bench2drive"]
+    units = nuscenes.list_units(data, "v1.0-mini")
+    report = run_conversion(nuscenes.convert, units, cache, workers=workers)
     b2d_data = out_dir / "bench2drive"
     generate_b2d(b2d_data, b2d_data / "maps", n_frames=40, n_clips=1, images=with_images)
-    b2d = run_conversion(convert_clip, list_units(b2d_data, maps=b2d_data / "maps"), cache, workers=1)
+    b2d = run_conversion(bench2drive.convert, bench2drive.list_units(b2d_data, maps=b2d_data / "maps"), cache,
+                         workers=1)
     mcap_note = ""
     try:  # the [mcap] extra: one nuScenes clip through export-mcap and back through convert mcap
-        from hipad_data.converters.mcap.nuscenes2mcap import convert_log
-        from hipad_data.converters.mcap.nuscenes2mcap import list_units as mcap_units
         from hipad_data.export.mcap import write_clip_mcap
 
         log = out_dir / "mcap" / f"{units[0].clip_id}.mcap"
         log.parent.mkdir(parents=True, exist_ok=True)
         if not log.exists():
             write_clip_mcap(ClipStore(cache).read(units[0].clip_id), log, source_root=data, id_chars=4)
-        mc = run_conversion(convert_log, mcap_units([log]), cache, workers=1)
+        mcap = CONVERTERS["mcap"]
+        mc = run_conversion(mcap.convert, mcap.list_units([log]), cache, workers=1)
         mcap_note = f", {len(mc.converted) + len(mc.skipped)} MCAP clip (from {log})"
     except ImportError:
         mcap_note = " (no MCAP clip: install the \\[mcap] extra)"  # escaped: Rich would read [mcap] as markup

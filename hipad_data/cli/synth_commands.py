@@ -90,7 +90,7 @@ def mcap(
 
     from hipad_data.cache.store import ClipStore
     from hipad_data.converters.driver import run_conversion
-    from hipad_data.converters.nuscenes import convert_scene, plan_units
+    from hipad_data.converters.registry import CONVERTERS
     from hipad_data.export.mcap import export_mcap
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
     from hipad_data.testing.ros_logs import matching_profile
@@ -106,7 +106,8 @@ def mcap(
         data, cache = Path(tmp) / "data", Path(tmp) / "cache"
         generate(data, SynthConfig(n_scenes=scenes, samples_per_scene=samples_per_scene, seed=seed,
                                    with_images=images))
-        run_conversion(convert_scene, plan_units(data, "v1.0-mini"), cache, executor="serial")
+        nuscenes = CONVERTERS["nuscenes"]
+        run_conversion(nuscenes.convert, nuscenes.list_units(data, "v1.0-mini"), cache, executor="serial")
         if profile == "nuscenes2mcap":
             files = export_mcap(cache, out_dir, source_root=data, id_chars=4 if short_ids else None,
                                 uppercase=uppercase)

@@ -46,6 +46,8 @@ class McapUnit:
 
 
 def list_units(paths: list[str | Path], extract_images: str | Path = "") -> list[McapUnit]:
+    """One unit per ``.mcap`` file in ``paths`` (files, or folders of them); ``extract_images``: a folder for the
+    images as JPEGs ('' keeps them in the log, referenced as ``file#topic@time``)."""
     units = []
     for p in paths:
         path = Path(p)
@@ -252,7 +254,15 @@ def _log_time_order(log_time: list[int]) -> np.ndarray | None:
 
 
 @gc_paused
-def convert_log(u: McapUnit) -> Clip | Converted:
+def convert(u: McapUnit) -> Clip | Converted:
+    """One foxglove nuscenes2mcap log -> its clip (with the images to extract, if the unit asks); pure.
+
+    Ego track: the ``/tf`` map -> base_link poses (world frame ``map``: metres, quaternion w, x, y, z),
+    velocities by centred differences (m/s). One keyframe per ``/markers/annotations`` message, at its log time
+    (ns), the ego pose interpolated there by timestamp; boxes: world centres, sizes (l, w, h) in metres,
+    velocities by centred differences along each track (m/s). Cameras from ``camera_info`` and the
+    base_link -> camera transforms. See the module docstring for the entity-id quirk.
+    """
     path = Path(u.path)
     log = _read(path)
     if not log.ego_t:

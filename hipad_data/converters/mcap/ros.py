@@ -77,6 +77,8 @@ def typestore(ros1: bool) -> Any:
 
 @dataclass(frozen=True)
 class RosUnit:
+    """One ROS log to convert with a topic profile."""
+
     path: str
     clip_id: str
     fingerprint: str
@@ -84,8 +86,10 @@ class RosUnit:
     extract_images: str = ""  # folder for JPEGs ('' = keep the images in the log)
 
 
-def list_ros_units(paths: list[str | Path], profile: RosProfile, extract_images: str | Path = "") -> list[RosUnit]:
-    """Each input is one log: a rosbag2 directory, a .mcap file or a .bag file; a folder of such logs expands."""
+def list_units(paths: list[str | Path], profile: RosProfile, extract_images: str | Path = "") -> list[RosUnit]:
+    """One unit per log; each input is a log (a rosbag2 directory, a .mcap file or a .bag file) or a folder of
+    logs. ``profile`` maps the topics; ``extract_images``: a folder for the images as JPEGs ('' keeps them in the
+    log, referenced as ``file#topic@time``)."""
     logs: list[Path] = []
     for p in paths:
         path = Path(p)
@@ -127,7 +131,14 @@ def _messages(path: Path, prof: RosProfile) -> Iterator[tuple[str, str, int, Any
                 yield conn.topic, conn.msgtype, t, reader.deserialize(raw, conn.msgtype)
 
 
-def convert_bag(u: RosUnit) -> Clip | Converted:
+def convert(u: RosUnit) -> Clip | Converted:
+    """One ROS 1 / ROS 2 log -> its clip (with the images to extract, if the unit asks); pure.
+
+    Ego poses from the profile's odometry or tf source (world frame: the log's world / map frame, metres,
+    quaternion w, x, y, z), velocities, accelerations and yaw rate by centred differences (m/s, m/s^2, rad/s);
+    one keyframe per box message at its header stamp (ns), the ego pose interpolated there by timestamp; boxes
+    given in the ego frame are moved to the world frame; cameras from CameraInfo and ``/tf(_static)``.
+    """
     path, prof = Path(u.path), u.profile
     ego: list[tuple[int, tuple[float, ...]]] = []
     boxes: list[tuple[int, str, Any]] = []

@@ -113,8 +113,15 @@ def _lists(table: pa.Table, name: str, width: int, file: str) -> pa.Table:
     return table
 
 
-def plan_units(dataroot: str | Path, version: str, *, split: str | None = None, scenes: list[str] | None = None,
+def list_units(dataroot: str | Path, version: str, *, split: str | None = None, scenes: list[str] | None = None,
                map_margin_m: float = DEFAULT_MAP_MARGIN_M, with_map: bool = True) -> list[SceneUnit]:
+    """One picklable unit per selected scene of ``dataroot/version`` (the JSON tables, read once here).
+
+    ``split`` (an official split name or one from ``<version>/splits.json``) and ``scenes`` (scene names) select
+    scenes (all when both are None); ``map_margin_m``: map elements are cropped to the driven area plus this
+    margin (metres); ``with_map`` reads ``maps/expansion/<location>.json``. Each unit carries its scene's share of
+    the tables, so :func:`~hipad_data.converters.nuscenes.scene_clip.convert` reads no file but the CAN bus.
+    """
     root = Path(dataroot)
     table_root = root / version
     if not table_root.is_dir():

@@ -71,7 +71,17 @@ def _agents(u: SceneArrays) -> Agents:
         attribute=a["attribute"], visibility=a["visibility"])
 
 
-def convert_scene(unit: SceneUnit) -> Clip:
+def convert(unit: SceneUnit) -> Clip:
+    """One nuScenes scene (a unit of :func:`~hipad_data.converters.nuscenes.units.list_units`) -> its clip; pure.
+
+    Keyframes: one per sample (2 Hz), at the sample's LIDAR_TOP timestamp (ns), with that sweep's ego pose
+    (world_from_ego: metres, quaternion w, x, y, z; nuScenes' global frame is right-handed, z up) and the CAN bus
+    columns. Ego track: every LIDAR_TOP sweep's ego pose (about 20 Hz), velocities by centred differences (m/s).
+    Boxes: world-frame centres (m), sizes converted from nuScenes' (w, l, h) to (length, width, height),
+    velocities as nuscenes-devkit's ``box_velocity`` (m/s). Cameras: intrinsics (pixels), ego_from_camera, the
+    sample's keyframe image per camera and the ego pose at its timestamp. Map: the elements near the driven area
+    (world, metres). ``ego_from_lidar``: the LIDAR_TOP calibration (4 x 4, metres).
+    """
     u = assemble(unit)
     key = u.key_lidar
     extra, can_status = can_bus_columns(Path(unit.dataroot), unit.scene_name, u.sample_us)

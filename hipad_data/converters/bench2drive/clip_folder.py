@@ -65,6 +65,8 @@ DEFAULT_MAP_MARGIN_M = 60.0
 
 @dataclass(frozen=True)
 class ClipUnit:
+    """One clip folder to convert: its path, the dataset root (image paths are relative to it), its HD map."""
+
     clip_dir: str
     root: str
     map_path: str | None
@@ -79,7 +81,12 @@ class ClipUnit:
 
 def list_units(root: str | Path, clips: str = "*", maps: str | Path | None = None,
                map_margin_m: float = DEFAULT_MAP_MARGIN_M) -> list[ClipUnit]:
-    """One unit per clip folder under ``root`` (matched by ``clips``, a glob on the folder name)."""
+    """One unit per clip folder under ``root`` (matched by ``clips``, a glob on the folder name).
+
+    ``maps``: the folder of ``Town<NN>_HD_map.npz`` files (None: convert without maps); ``map_margin_m``: keep map
+    elements within this distance (metres) of the driven path. A folder name must read
+    ``<Scenario>_Town<NN>_Route<id>_Weather<id>``.
+    """
     r = Path(root)
     if not r.is_dir():
         raise HipadInputError("no such folder", file=str(r))
@@ -152,7 +159,16 @@ def _repair(values: list[float] | NDArray[np.float64],
 
 
 @gc_paused
-def convert_clip(u: ClipUnit) -> Clip:
+def convert(u: ClipUnit) -> Clip:
+    """One Bench2Drive clip folder (a unit of :func:`list_units`) -> its clip; pure.
+
+    One keyframe per 10 Hz annotation frame (timestamps ``frame * 0.1 s``, ns), the ego track at the same
+    frames. CARLA's left-handed world becomes right-handed (y -> -y, yaw -> -yaw, degrees -> radians, half
+    extents -> full sizes, metres). Ego velocity and acceleration by centred differences (m/s, m/s^2); boxes
+    (world centres, sizes, yaw; velocities from the annotation, else differenced along the track); the six
+    cameras (intrinsics in pixels, ego_from_camera); the HD map cropped to the driven area plus
+    ``map_margin_m`` when the unit names one; ``command_near`` and the other controls as keyframe extras.
+    """
     clip_dir = Path(u.clip_dir)
     m = FOLDER.match(clip_dir.name)
     if m is None:
