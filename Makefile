@@ -16,6 +16,7 @@ install: $(BIN)/.installed
 lint: install
 	$(BIN)/ruff check hipad_data tests benchmarks
 	$(BIN)/mypy hipad_data
+	$(BIN)/lint-imports --no-logo --no-cache  # the layer contract of DESIGN.md (pyproject.toml [tool.importlinter])
 
 test: lint
 	PATH="$(abspath $(BIN)):$$PATH" bash scripts/run-tests.sh
