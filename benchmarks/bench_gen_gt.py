@@ -67,14 +67,15 @@ def loop_peer(inputs: list[GTInput], cfg: GTConfig, mode: str) -> tuple[int, dic
     out: dict[str, list[Row]] = {s.name: [] for s in (*cfg.temporal, *cfg.spatial)}
     n = 0
     for x in inputs:
-        t = x.ego_t.tolist()
-        xyz = [tuple(p) for p in x.ego_trans.tolist()]
-        yaw = [math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2)) for q in x.ego_rot.tolist()]
+        t = x.ego_timestamp_ns.tolist()
+        xyz = [tuple(p) for p in x.ego_translation_m.tolist()]
+        yaw = [math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+               for q in x.ego_rotation_wxyz.tolist()]
         seg = [math.hypot(xyz[i + 1][0] - xyz[i][0], xyz[i + 1][1] - xyz[i][1]) for i in range(len(t) - 1)]
         last = len(t) - 2
-        for k, origin in enumerate(x.kf_t.tolist()):
+        for k, origin in enumerate(x.kf_timestamp_ns.tolist()):
             n += 1
-            r, o = _frame(x.kf_rot[k], x.kf_trans[k])
+            r, o = _frame(x.kf_rotation_wxyz[k], x.kf_translation_m[k])
             j0 = min(max(bisect.bisect_right(t, origin) - 1, 0), last)
             inside = t[0] <= origin <= t[-1]
             for spec in cfg.temporal:
@@ -142,7 +143,7 @@ def check_arc_peer(inputs: list[GTInput], cfg: GTConfig) -> int:
         if not np.array_equal(valid, want_valid):
             raise SystemExit(f"arc peer: {name} validity differs at {np.argwhere(valid != want_valid)[:5].tolist()}")
         got = np.array([[p if p is not None else (0.0, 0.0) for p in row] for row in rows])
-        want = np.where(want_valid[..., None], np.asarray(batch.points[name]), 0.0)
+        want = np.where(want_valid[..., None], np.asarray(batch.points_m[name]), 0.0)
         if not np.allclose(got, want, atol=1e-6, rtol=0):
             raise SystemExit(f"arc peer: {name} points differ by {np.abs(got - want).max():.3g} m")
         compared += int(valid.sum())
@@ -167,9 +168,10 @@ def main() -> int:
     names = list(GTInput.COLUMNS + GTInput.AGENT_COLUMNS)
     inputs = [GTInput.from_columns(*read_columns(store.root / rows[c].file, names))
               for c in store.clip_ids()]
-    n_kf = sum(len(x.kf_t) for x in inputs)
+    n_kf = sum(len(x.kf_timestamp_ns) for x in inputs)
     print(f"cache {args.cache}: {len(inputs)} clips, {n_kf} keyframes, "
-          f"{sum(len(x.ego_t) for x in inputs)} ego poses, {sum(len(x.agent_frame) for x in inputs)} boxes")
+          f"{sum(len(x.ego_timestamp_ns) for x in inputs)} ego poses, "
+          f"{sum(len(x.agent_frame_index) for x in inputs)} boxes")
 
     results = {}
     for mode in ("arc", "nearest"):

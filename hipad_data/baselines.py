@@ -46,8 +46,8 @@ def _gt_rows(cache: ClipStore, gt_path: str | None, cfg: GTConfig) -> dict[str, 
     for i, tok in enumerate(b.token.to_pylist()):
         row: dict[str, Any] = {"ego_speed_mps": float(b.ego_speed_mps[i]),
                                "ego_yaw_rate_radps": float(b.ego_yaw_rate_radps[i])}
-        for name in b.points:
-            row[name] = b.points[name][i].tolist()
+        for name in b.points_m:
+            row[name] = b.points_m[name][i].tolist()
             row[f"{name}_valid"] = b.valid[name][i].tolist()
         rows[tok] = row
     return rows

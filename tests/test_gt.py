@@ -47,11 +47,11 @@ def test_straight_constant_speed_exact_in_both_modes() -> None:
     t, xy, yaw = straight(5.0, 10.0, 20.0, yaw=0.7)  # 0.5 m between 10 Hz poses
     for mode in ("arc", "nearest"):
         _, gt = gt_of(t, xy, yaw, 5, GTConfig(spatial_mode=mode))
-        np.testing.assert_allclose(gt.points["spatial_2m"][0], [[2.0 * k, 0.0] for k in range(1, 7)], atol=1e-9)
-        np.testing.assert_allclose(gt.points["spatial_5m"][0], [[5.0 * k, 0.0] for k in range(1, 7)], atol=1e-9)
+        np.testing.assert_allclose(gt.points_m["spatial_2m"][0], [[2.0 * k, 0.0] for k in range(1, 7)], atol=1e-9)
+        np.testing.assert_allclose(gt.points_m["spatial_5m"][0], [[5.0 * k, 0.0] for k in range(1, 7)], atol=1e-9)
         assert gt.valid["spatial_2m"][0].all() and gt.valid["spatial_5m"][0].all()
-    np.testing.assert_allclose(gt.points["temporal_2hz"][0], [[2.5 * k, 0.0] for k in range(1, 7)], atol=1e-9)
-    np.testing.assert_allclose(gt.points["temporal_5hz"][0], [[1.0 * k, 0.0] for k in range(1, 7)], atol=1e-9)
+    np.testing.assert_allclose(gt.points_m["temporal_2hz"][0], [[2.5 * k, 0.0] for k in range(1, 7)], atol=1e-9)
+    np.testing.assert_allclose(gt.points_m["temporal_5hz"][0], [[1.0 * k, 0.0] for k in range(1, 7)], atol=1e-9)
     assert (gt.style_label[:-1] == 2).all() and gt.style_label[-1] == 0  # no future at the end: fallback
     assert (gt.command == "straight").all()
     np.testing.assert_allclose(gt.ego_speed_mps, 5.0, atol=1e-9)
@@ -61,7 +61,7 @@ def test_circular_arc_spacing_exact() -> None:
     t, xy, yaw = circle(7.0, 1000.0, 8.0)
     _, gt = gt_of(t, xy, yaw, 500)
     for name, d in (("spatial_2m", 2.0), ("spatial_5m", 5.0)):
-        p = gt.points[name][0]
+        p = gt.points_m[name][0]
         assert gt.valid[name][0].all()
         # In the ego frame at the start the circle's centre is (0, R): every point is on it, d / R apart in angle.
         r = np.hypot(p[:, 0], p[:, 1] - 15.0)
@@ -77,7 +77,7 @@ def test_nearest_mode_reproduces_the_reference_example() -> None:
     # hipad-gt.md: a 15 m radius turn at 7 m/s, 10 Hz poses -> radial distances 2.10 .. 12.23; at 0.3 m/s only
     # one 2 m point is valid. The future is 10 s long.
     _, gt = gt_of(*circle(7.0, 10.0, 10.0), 1000, GTConfig(spatial_mode="nearest"))
-    p, ok = gt.points["spatial_2m"][0], gt.valid["spatial_2m"][0]
+    p, ok = gt.points_m["spatial_2m"][0], gt.valid["spatial_2m"][0]
     assert ok.all()
     assert np.round(np.hypot(p[:, 0], p[:, 1]), 2).tolist() == [2.10, 4.19, 6.25, 8.29, 10.29, 12.23]
     _, slow = gt_of(*circle(0.3, 10.0, 10.0), 1000, GTConfig(spatial_mode="nearest"))
@@ -98,7 +98,7 @@ def test_nearest_mode_equals_the_loop_reference(seed: int, v: float, radius: flo
         for name, d in (("spatial_2m", 2.0), ("spatial_5m", 5.0)):
             offsets, mask = official_spatial([tuple(p) for p in local], d, 6)
             assert gt.valid[name][kf].astype(int).tolist() == mask
-            np.testing.assert_allclose(gt.points[name][kf], offsets, atol=1e-9)
+            np.testing.assert_allclose(gt.points_m[name][kf], offsets, atol=1e-9)
 
 
 def test_stop_and_go_labels() -> None:
@@ -114,9 +114,9 @@ def test_stop_and_go_labels() -> None:
     assert gt.style_speed_mps[0] == 0.0
     # While stopped the temporal points stay at the origin; the spatial ones follow the path driven after the
     # stop (the paper's "all future locations of the ego car"), and nothing is NaN.
-    np.testing.assert_allclose(gt.points["temporal_5hz"][0], 0.0, atol=1e-12)
-    np.testing.assert_allclose(gt.points["spatial_2m"][0], [[2.0 * k, 0.0] for k in range(1, 7)], atol=1e-9)
-    for arr in gt.points.values():
+    np.testing.assert_allclose(gt.points_m["temporal_5hz"][0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(gt.points_m["spatial_2m"][0], [[2.0 * k, 0.0] for k in range(1, 7)], atol=1e-9)
+    for arr in gt.points_m.values():
         assert np.isfinite(arr).all()
 
 
@@ -136,9 +136,9 @@ def test_stationary_ego_masks_spatial_no_nan(mode: str) -> None:
     gt = clip_ground_truth(clip, GTConfig(spatial_mode=mode))
     for name in ("spatial_2m", "spatial_5m"):
         assert not gt.valid[name].any()
-    for arr in (*gt.points.values(), gt.style_speed_mps, gt.ego_speed_mps):
+    for arr in (*gt.points_m.values(), gt.style_speed_mps, gt.ego_speed_mps):
         assert np.isfinite(arr).all()
-    np.testing.assert_allclose(gt.points["temporal_2hz"][:5], 0.0, atol=1e-12)
+    np.testing.assert_allclose(gt.points_m["temporal_2hz"][:5], 0.0, atol=1e-12)
     assert (gt.style_label == 0).all()
 
 
@@ -150,7 +150,7 @@ def test_end_of_clip_masks() -> None:
     for k in range(len(ok)):
         assert ok[k].tolist() == [k * 0.5 + 0.5 * (j + 1) <= 10.0 + 1e-9 for j in range(6)]
     assert gt.valid["spatial_5m"][-1].sum() == 0 and gt.valid["spatial_5m"][0].all()
-    assert (gt.points["temporal_2hz"][~ok] == 0.0).all()
+    assert (gt.points_m["temporal_2hz"][~ok] == 0.0).all()
 
 
 def test_jittered_timestamps_interpolate_exactly() -> None:
@@ -159,8 +159,8 @@ def test_jittered_timestamps_interpolate_exactly() -> None:
     for k in range(len(gt.token)):
         want = 6.0 * ((gt.timestamp_ns[k] + np.arange(1, 7) * NS // 5) - gt.timestamp_ns[k]) * 1e-9
         ok = gt.valid["temporal_5hz"][k]
-        np.testing.assert_allclose(gt.points["temporal_5hz"][k][ok, 0], want[ok], atol=1e-9)
-        np.testing.assert_allclose(gt.points["temporal_5hz"][k][:, 1], 0.0, atol=1e-9)
+        np.testing.assert_allclose(gt.points_m["temporal_5hz"][k][ok, 0], want[ok], atol=1e-9)
+        np.testing.assert_allclose(gt.points_m["temporal_5hz"][k][:, 1], 0.0, atol=1e-9)
 
 
 def test_gap_in_the_track_invalidates_later_points() -> None:
@@ -190,9 +190,9 @@ def test_rigid_transform_invariance(seed: int, ang: float, dx: float, dy: float)
     a = clip_ground_truth(make_ego_clip(t, xy, yaw, np.arange(0, n, 10)), GTConfig())
     xy2, yaw2 = _se2(xy, yaw, ang, (dx, dy))
     b = clip_ground_truth(make_ego_clip(t, xy2, yaw2, np.arange(0, n, 10)), GTConfig())
-    for name in a.points:
+    for name in a.points_m:
         np.testing.assert_array_equal(a.valid[name], b.valid[name])
-        np.testing.assert_allclose(a.points[name], b.points[name], atol=1e-6)
+        np.testing.assert_allclose(a.points_m[name], b.points_m[name], atol=1e-6)
     np.testing.assert_array_equal(a.style_label, b.style_label)
 
 
@@ -228,7 +228,7 @@ def test_sparsedrive_preset_equals_the_converter_reference(nuscenes_cache) -> No
                        @ clip.ego_from_lidar for k in range(clip.n_frames)]
         for k in range(clip.n_frames):
             offsets, mask = vad_ego_future(world_lidar, k)
-            np.testing.assert_allclose(gt.points["temporal_2hz"][k], offsets, atol=1e-9)
+            np.testing.assert_allclose(gt.points_m["temporal_2hz"][k], offsets, atol=1e-9)
             assert gt.valid["temporal_2hz"][k].tolist() == mask.astype(bool).tolist()
             final = np.cumsum(offsets, axis=0)[-1]
             want = "right" if final[0] >= 2 else "left" if final[0] <= -2 else "straight"
@@ -258,8 +258,8 @@ def test_lidar_frame_tracks_the_lidar_origin() -> None:
 
         rot = np.array([[c, s], [-s, c]])  # R(-phi0)
         e = (lid - p0) @ rot.T
-        np.testing.assert_allclose(ego.points["temporal_2hz"][k], (p - p0) @ rot.T, atol=1e-9)
-        np.testing.assert_allclose(lidar.points["temporal_2hz"][k], np.stack([-e[:, 1], e[:, 0] - 0.94], 1),
+        np.testing.assert_allclose(ego.points_m["temporal_2hz"][k], (p - p0) @ rot.T, atol=1e-9)
+        np.testing.assert_allclose(lidar.points_m["temporal_2hz"][k], np.stack([-e[:, 1], e[:, 0] - 0.94], 1),
                                    atol=1e-9)
         assert ego.valid["temporal_2hz"][k].all() and lidar.valid["temporal_2hz"][k].all()
 
@@ -278,13 +278,13 @@ def test_preset_takes_its_points_by_time_at_10hz() -> None:
     cfg = load_config(None, preset="sparsedrive")
     gt = clip_ground_truth(_scripted(keyframe_hz=10.0, speed_mps=6.0), cfg)
     want = np.array([[0.0, 3.0 * (j + 1)] for j in range(6)])
-    np.testing.assert_allclose(gt.points["temporal_2hz"][0], want, atol=1e-9)
+    np.testing.assert_allclose(gt.points_m["temporal_2hz"][0], want, atol=1e-9)
     assert gt.valid["temporal_2hz"][0].all()
-    np.testing.assert_allclose(gt.points["temporal_2hz"][30], [[0, 3], [0, 6], [0, 6], [0, 6], [0, 6], [0, 6]],
+    np.testing.assert_allclose(gt.points_m["temporal_2hz"][30], [[0, 3], [0, 6], [0, 6], [0, 6], [0, 6], [0, 6]],
                                atol=1e-9)
     assert gt.valid["temporal_2hz"][30].tolist() == [True, True, False, False, False, False]
     offsets = clip_ground_truth(_scripted(keyframe_hz=10.0, speed_mps=6.0), load_config(
-        None, preset="vad", as_offsets=True)).points["temporal_2hz"]
+        None, preset="vad", as_offsets=True)).points_m["temporal_2hz"]
     np.testing.assert_allclose(offsets[0], [[0.0, 3.0]] * 6, atol=1e-9)
 
 
@@ -293,10 +293,10 @@ def test_preset_interpolates_a_missing_keyframe() -> None:
     and takes the LIDAR_TOP origin interpolated on the 20 Hz ego track, (0, 4 x 1.5) = (0, 6); the others are
     keyframes. The last keyframe (4 s) has no valid point: the current origin (0, 0) repeats."""
     gt = clip_ground_truth(_scripted(drop_keyframes_s=(1.5,)), load_config(None, preset="sparsedrive"))
-    np.testing.assert_allclose(gt.points["temporal_2hz"][0], [[0.0, 2.0 * (j + 1)] for j in range(6)], atol=1e-9)
+    np.testing.assert_allclose(gt.points_m["temporal_2hz"][0], [[0.0, 2.0 * (j + 1)] for j in range(6)], atol=1e-9)
     assert gt.valid["temporal_2hz"][0].all()
     assert not gt.valid["temporal_2hz"][-1].any()
-    np.testing.assert_allclose(gt.points["temporal_2hz"][-1], 0.0, atol=1e-9)
+    np.testing.assert_allclose(gt.points_m["temporal_2hz"][-1], 0.0, atol=1e-9)
 
 
 @pytest.mark.parametrize(("v0", "accel"), [(0.0, 1.5), (10.0, -2.0)])
@@ -340,7 +340,7 @@ def test_agent_futures_follow_linear_tracks(nuscenes_cache, synth_nuscenes) -> N
                 assert bool(f["valid"][r, j]) == expect, (tr.role, k, j)
                 if expect:
                     want = inv[:3, :3] @ tr.position(spec.t_s(np.array([q_us])))[0] + inv[:3, 3]
-                    np.testing.assert_allclose(f["future"][r, j], want[:2], atol=1e-6)
+                    np.testing.assert_allclose(f["future_m"][r, j], want[:2], atol=1e-6)
                     checked += 1
                 else:
                     invalid += 1
@@ -363,11 +363,11 @@ def test_config_toml(tmp_path) -> None:  # type: ignore[no-untyped-def]
         ok = gt.valid[name]
         for k in range(20):  # point j at 5 (j + 1) dt m, valid while 0.5 k + (j + 1) dt <= 10 s
             assert ok[k].tolist() == [0.5 * k + (j + 1) * dt <= 10.0 + 1e-9 for j in range(n)], (name, k)
-            np.testing.assert_allclose(gt.points[name][k][ok[k]], [[5.0 * (j + 1) * dt, 0.0] for j in range(n)
+            np.testing.assert_allclose(gt.points_m[name][k][ok[k]], [[5.0 * (j + 1) * dt, 0.0] for j in range(n)
                                                                   if ok[k][j]], atol=1e-9)
     # nearest mode, 1 m apart: poses lie on every 0.25 m, so each point is exact while the future reaches it; at
     # 9.5 s (2.5 m of future) 3 m and 4 m are 0.5 / 1.5 m from the last pose: over 0.25 x 1 m, rejected.
-    np.testing.assert_allclose(gt.points["spatial_1m"][0], [[1.0, 0], [2.0, 0], [3.0, 0], [4.0, 0]], atol=1e-9)
+    np.testing.assert_allclose(gt.points_m["spatial_1m"][0], [[1.0, 0], [2.0, 0], [3.0, 0], [4.0, 0]], atol=1e-9)
     assert gt.valid["spatial_1m"][:19].all() and gt.valid["spatial_1m"][19].tolist() == [True, True, False, False]
     bad = tmp_path / "bad.toml"
     bad.write_text("spatial_modes = 'arc'\n")

@@ -71,7 +71,7 @@ def test_bench2drive_steps_are_every_fifth_frame(b2d_clip) -> None:  # type: ign
             assert bool(gt.valid["temporal_2hz"][k, j]) == (i < clip.n_frames)
             if i < clip.n_frames:
                 want = inv[:3, :3] @ world_lidar[i][:3, 3] + inv[:3, 3]
-                np.testing.assert_allclose(gt.points["temporal_2hz"][k, j], want[:2], atol=1e-9)
+                np.testing.assert_allclose(gt.points_m["temporal_2hz"][k, j], want[:2], atol=1e-9)
 
 
 def test_bench2drive_lights_and_signs_are_kept(b2d_clip, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -79,7 +79,7 @@ def test_bench2drive_lights_and_signs_are_kept(b2d_clip, tmp_path: Path) -> None
     them: one light and one sign per frame, at each step inside the clip of the scored samples."""
     cache, clip = b2d_clip
     gt = clip_ground_truth(clip, load_config(None))
-    results = {str(t): {"plan": {"temporal_2hz": gt.points["temporal_2hz"][i].tolist()}}
+    results = {str(t): {"plan": {"temporal_2hz": gt.points_m["temporal_2hz"][i].tolist()}}
                for i, t in enumerate(clip.keyframes.token)}
     pred = tmp_path / "pred.json"
     pred.write_text(json.dumps({"results": results}))
@@ -138,7 +138,7 @@ def test_nuscenes_and_mcap_clips_of_a_scene_score_alike(nuscenes_and_mcap, proto
     np.testing.assert_array_equal(mcap_clip.keyframes.timestamp_ns, clip.keyframes.timestamp_ns)
     assert (mcap_clip.agents.num_lidar_pts == -1).all() and len(mcap_clip.agents) == len(clip.agents)
     gt = clip_ground_truth(clip, load_config(None))
-    plans = gt.points["temporal_2hz"] + np.array([0.0, -3.0])
+    plans = gt.points_m["temporal_2hz"] + np.array([0.0, -3.0])
     reference = tmp / ("all-kept" if protocol == "sparsedrive" else "nuscenes-one")
     want, want_rows = _score(tmp, reference, clip, plans, protocol)
     got, got_rows = _score(tmp, tmp / "mcap-cache", mcap_clip, plans, protocol)

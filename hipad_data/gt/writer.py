@@ -23,8 +23,9 @@ from hipad_data._atomic import atomic_paths, check_folder
 from hipad_data.cache.clip_file import read_columns
 from hipad_data.cache.store import ClipStore
 from hipad_data.errors import HipadInputError
-from hipad_data.gt.clip_gt import GTBatch, GTInput, batch_ground_truth
+from hipad_data.gt.clip_gt import batch_ground_truth
 from hipad_data.gt.config import GTConfig
+from hipad_data.gt.inputs import GTBatch, GTInput
 from hipad_data.parallel import ExecutorKind, check_executor, make_executor
 from hipad_data.version import __version__
 
@@ -44,7 +45,7 @@ def frame_table(gt: GTBatch, cfg: GTConfig) -> pa.Table:
     cols: dict[str, Any] = {"clip_id": gt.clip_id, "frame_index": gt.frame_index,
                             "token": gt.token, "timestamp_ns": gt.timestamp_ns}
     for name in [s.name for s in cfg.temporal] + [s.name for s in cfg.spatial]:
-        cols[name] = _points(gt.points[name])
+        cols[name] = _points(gt.points_m[name])
         cols[f"{name}_valid"] = _bools(gt.valid[name])
     cols.update(style_label=gt.style_label.astype(np.int8), style_speed_mps=gt.style_speed_mps,
                 command=pa.array(gt.command, pa.string()), source_command=gt.source_command,
@@ -57,8 +58,8 @@ def frame_table(gt: GTBatch, cfg: GTConfig) -> pa.Table:
 def agents_table(gt: GTBatch) -> pa.Table:
     f = gt.agents
     return pa.table({"clip_id": f["clip_id"], "frame_index": f["frame_index"], "token": f["token"],
-                     "track_id": f["track_id"], "category": f["category"], "x_m": f["current"][:, 0],
-                     "y_m": f["current"][:, 1], "future": _points(f["future"]), "future_valid": _bools(f["valid"])})
+                     "track_id": f["track_id"], "category": f["category"], "x_m": f["current_m"][:, 0],
+                     "y_m": f["current_m"][:, 1], "future": _points(f["future_m"]), "future_valid": _bools(f["valid"])})
 
 
 META_RUN_ID = b"hipad.gt_run_id"

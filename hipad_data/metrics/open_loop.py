@@ -116,7 +116,7 @@ def _gt_trajectories(clips: list[Clip], opts: OpenLoopOptions) -> tuple[F64, NDA
         return gt, valid, None
     cfg = load_config(None, preset="sparsedrive") if opts.pred_frame == "lidar" else GTConfig()
     batch = batch_ground_truth([GTInput.from_clip(c) for c in clips], cfg, with_agents=False)  # positions only
-    return batch.points[opts.plan_key], batch.valid[opts.plan_key], batch
+    return batch.points_m[opts.plan_key], batch.valid[opts.plan_key], batch
 
 
 def _frames(clips: list[Clip], frame: str) -> list[F64]:
@@ -177,12 +177,12 @@ def _planning_inputs(clips: list[Clip], rows: NDArray[np.int64], pred: F64, gt: 
         bounds = np.array([[sl.start, sl.stop] for sl in slices], np.int64).reshape(-1, 2)
         owner, idx = expand_ranges(bounds[:, 0], bounds[:, 1])
         idx = idx + ag_start[s_clip[owner]]
-        cur = _forward_left(agent_gt["current"][idx], opts.pred_frame)
+        cur = _forward_left(agent_gt["current_m"][idx], opts.pred_frame)
         near = (np.abs(cur[:, 1]) < STP3_LATERAL_M) & (np.abs(cur[:, 0]) < STP3_LONGITUDINAL_M) & np.isin(
             category[idx], DETECTION_CLASSES)
         box, step = np.nonzero(near[:, None] & agent_gt["valid"][idx, :STEPS])
         ab = {"sample": [owner[box]], "step": [step], "length": [size[idx[box], 0]], "width": [size[idx[box], 1]],
-              "center": [_forward_left(agent_gt["future"][idx[box], step], opts.pred_frame)],
+              "center": [_forward_left(agent_gt["future_m"][idx[box], step], opts.pred_frame)],
               "yaw": [a_yaw[idx[box]] + yaw0[owner[box]] + rot_fl]}
     boundaries: list[list[F64]] = []
     if opts.boundary:
