@@ -74,3 +74,8 @@ def bench2drive_category(box_class: str, type_id: str) -> str:
     if "warning" in type_id or "barrier" in type_id or "construction" in type_id:
         return "barrier"
     return IGNORE
+
+
+#: Bench2Drive scenario names as its data folders spell them -> as the route XML (bench2drive220.xml) spells them
+#: (reference/bench2drive.md): the converter records the XML's name, the closed-loop scores group by it.
+SCENARIO_ALIASES: dict[str, str] = {"TJunction": "T_Junction", "LaneChange": "SequentialLaneChange"}

@@ -416,11 +416,6 @@ class Clip(_Part):
         _VALIDATED.add(self)
 
 
-def clips_equal(a: Clip, b: Clip) -> bool:
-    """Exact equality of two clips (NaN equal to NaN, dtypes and shapes included)."""
-    return not clip_differences(a, b)
-
-
 def clip_differences(a: Clip, b: Clip) -> list[str]:
     """Names of the fields that differ between two clips (empty when equal)."""
     diffs: list[str] = []

@@ -100,10 +100,6 @@ def quat_multiply(a: NDArray[np.floating], b: NDArray[np.floating]) -> F64:
     return out
 
 
-def quat_conjugate(q: NDArray[np.floating]) -> F64:
-    return np.asarray(np.asarray(q, dtype=np.float64) * np.array([1.0, -1.0, -1.0, -1.0]))
-
-
 def quat_rotate(q: NDArray[np.floating], v: NDArray[np.floating]) -> F64:
     """Rotate (..., 3) vectors by (..., 4) quaternions."""
     return np.asarray(np.einsum("...ij,...j->...i", quat_to_matrix(q), np.asarray(v, dtype=np.float64)))

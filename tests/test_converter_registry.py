@@ -22,7 +22,7 @@ def test_every_source_is_registered_with_its_own_functions() -> None:
 
 def test_register_refuses_a_taken_name() -> None:
     before = dict(CONVERTERS)
-    other = Source(ros.list_units, ros.convert, "another")
+    other = Source(ros.list_units, ros.convert)
     with pytest.raises(ValueError, match="'nuscenes' is already registered"):
         register("nuscenes", other)
     assert CONVERTERS == before and CONVERTERS["nuscenes"].convert is nuscenes.convert
@@ -32,7 +32,7 @@ def test_register_adds_a_new_name(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr("hipad_data.converters.registry.CONVERTERS", dict(CONVERTERS))
     from hipad_data.converters import registry
 
-    src = Source(ros.list_units, ros.convert, "ROS under another name")
+    src = Source(ros.list_units, ros.convert)
     registry.register("my-ros", src)
     assert registry.converter("my-ros") is src
     assert "my-ros" not in CONVERTERS  # the module's dict was a copy for this test

@@ -25,7 +25,6 @@ class Source:
 
     list_units: Callable[..., Sequence[Any]]
     convert: Callable[[Any], Clip | Converted]
-    description: str
 
 
 #: Source name -> its converter. Add one with :func:`register`.
@@ -48,11 +47,7 @@ def converter(name: str) -> Source:
                               field="source") from None
 
 
-register("nuscenes", Source(nuscenes.list_units, nuscenes.convert,
-                            "nuScenes JSON tables -> one clip per scene"))
-register("bench2drive", Source(bench2drive.list_units, bench2drive.convert,
-                               "Bench2Drive clip folders -> one clip per folder"))
-register("mcap", Source(nuscenes2mcap.list_units, nuscenes2mcap.convert,
-                        "MCAP logs in foxglove's nuScenes layout -> one clip per log"))
-register("ros", Source(ros.list_units, ros.convert,
-                       "ROS 1 / ROS 2 logs (rosbag2, .mcap, .bag) with a topic profile -> one clip per log"))
+register("nuscenes", Source(nuscenes.list_units, nuscenes.convert))  # JSON tables: one clip per scene
+register("bench2drive", Source(bench2drive.list_units, bench2drive.convert))  # one clip per clip folder
+register("mcap", Source(nuscenes2mcap.list_units, nuscenes2mcap.convert))  # foxglove's nuScenes layout, per log
+register("ros", Source(ros.list_units, ros.convert))  # ROS 1 / ROS 2 logs with a topic profile, per log

@@ -33,7 +33,7 @@ import orjson
 from numpy.typing import NDArray
 
 from hipad_data._arrays import strings
-from hipad_data.categories import bench2drive_category
+from hipad_data.categories import SCENARIO_ALIASES, bench2drive_category
 from hipad_data.clip import Agents, CameraRig, Clip, EgoTrack, Keyframes, MapElements, Provenance
 from hipad_data.converters.bench2drive.boxes import BoxColumns, read_boxes
 from hipad_data.converters.bench2drive.carla import (
@@ -57,7 +57,6 @@ GRAVITY_MPS2 = 9.81  # what CARLA's IMU adds to the accelerometer
 _NAN3 = (np.nan, np.nan, np.nan)
 _GYRO_DEFAULT = (0.0, 0.0, np.nan)
 FOLDER = re.compile(r"^(?P<scenario>.+)_Town(?P<town>\d+\w*?)_Route(?P<route>\d+)_Weather(?P<weather>\d+)$")
-SCENARIO_ALIASES = {"TJunction": "T_Junction", "LaneChange": "SequentialLaneChange"}
 CAMERAS = ("CAM_FRONT", "CAM_FRONT_LEFT", "CAM_FRONT_RIGHT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT")
 CAMERA_FOLDERS = {c: "rgb_" + c[4:].lower() for c in CAMERAS}
 DEFAULT_MAP_MARGIN_M = 60.0

@@ -16,8 +16,6 @@ from numpy.typing import NDArray
 from hipad_data._values import is_number
 from hipad_data.errors import HipadInputError
 
-CAN_COLUMNS = ("can_speed_mps", "can_accel_mps2", "can_yaw_rate_radps", "can_steering_rad")
-
 
 def _interp(t_us: NDArray[np.int64], src_us: NDArray[np.int64], values: NDArray[np.float64]) -> NDArray[np.float64]:
     if src_us.size == 0:

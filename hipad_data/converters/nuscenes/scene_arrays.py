@@ -65,7 +65,6 @@ def assemble(u: SceneUnit) -> SceneArrays:
     key = _np(sd.column("is_key_frame")).astype(bool)
     sidx = _np(sd.column("sample_index")).astype(np.int64)
     cs_tok = _strings(sd.column("calibrated_sensor_token"))
-    sd_tok = _strings(sd.column("token"))
     ego_t, ego_q = _numbers(sd.column("ego_translation"), 3), _numbers(sd.column("ego_rotation"), 4)
 
     lidar = np.nonzero(channel == "LIDAR_TOP")[0]
@@ -126,10 +125,10 @@ def assemble(u: SceneUnit) -> SceneArrays:
         lidar_us=ts[lidar], lidar_t=ego_t[lidar], lidar_q=ego_q[lidar], key_lidar=key_lidar,
         lidar_calib=lidar_calib, cam_names=cams, cam_calib_t=cam_t, cam_calib_q=cam_q, cam_k=cam_k,
         cam_size=cam_size, img_path=img_path.astype(str).reshape(n, nc), img_us=img_us, img_valid=valid,
-        img_t=img_t, img_q=img_q, ann=_annotation_columns(u.annotations, ann_file, sd_tok.size))
+        img_t=img_t, img_q=img_q, ann=_annotation_columns(u.annotations, ann_file))
 
 
-def _annotation_columns(ann: pa.Table, file: str, _n_sd: int) -> dict[str, NDArray[Any]]:
+def _annotation_columns(ann: pa.Table, file: str) -> dict[str, NDArray[Any]]:
     order = pc.sort_indices(ann, [("sample_index", "ascending")])  # stable: file order within a sample
     ann = ann.take(order)
     tokens = ann.column("token").combine_chunks()

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hipad_data.categories import SCENARIO_ALIASES
 from hipad_data.errors import HipadInputError
 from hipad_data.metrics.closed_loop.modes import Dedupe
 
@@ -21,8 +22,6 @@ STATUSES = ("Perfect", "Completed", "Failed")
 #: The leaderboard's score ranges: route completion and the composed score in percent, the penalty a factor.
 SCORE_RANGES = {"score_route": 100.0, "score_penalty": 1.0, "score_composed": 100.0}
 _ROUTE_NUMBER = re.compile(r"RouteScenario_(\d+)")
-#: Data-folder scenario names that differ from the route XML's (reference/bench2drive.md).
-SCENARIO_ALIASES = {"TJunction": "T_Junction", "LaneChange": "SequentialLaneChange"}
 
 
 @dataclass(frozen=True)

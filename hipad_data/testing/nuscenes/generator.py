@@ -10,7 +10,7 @@ the result and evaluates on it (checked by ``benchmarks/nuscenes_reference_check
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -310,11 +310,3 @@ def _write_can_bus(folder: Path, spec: SceneSpec) -> None:
     (folder / f"{spec.name}_pose.json").write_bytes(orjson.dumps(pose))
     steer = [{"utime": int(u), "value": float(np.arctan(2.588 * kappa[i]) * 15.0)} for i, u in enumerate(t_us)]
     (folder / f"{spec.name}_steeranglefeedback.json").write_bytes(orjson.dumps(steer))
-
-
-def iter_scene_truth(scenes: list[SceneSpec]) -> Iterator[tuple[SceneSpec, np.ndarray]]:
-    """(scene, (S, 4, 4) world_from_ego at every sample) for tests."""
-    for spec in scenes:
-        xy, h = spec.motion.pose(spec.t_s(spec.sample_us))
-        xyz = np.concatenate([xy, np.zeros((len(h), 1))], axis=1)
-        yield spec, matrix_from_pose(xyz, quat_from_yaw(h))
