@@ -95,6 +95,7 @@ class Keyframes(_Part):
         return int(self.timestamp_ns.shape[0])
 
     def problems(self) -> list[Problem]:
+        """Every violation of the data model in this part (dtype, shape, finiteness, ranges); empty when valid."""
         out: list[Problem] = []
         if not check_array(out, "timestamp_ns", self.timestamp_ns, "i8", (None,)):
             return out
@@ -129,6 +130,7 @@ class EgoTrack(_Part):
         return int(self.timestamp_ns.shape[0])
 
     def problems(self) -> list[Problem]:
+        """Every violation of the data model in this part (dtype, shape, finiteness, ranges); empty when valid."""
         out: list[Problem] = []
         if not check_array(out, "timestamp_ns", self.timestamp_ns, "i8", (None,)):
             return out
@@ -176,11 +178,13 @@ class Agents(_Part):
 
     @classmethod
     def empty(cls) -> Agents:
+        """No boxes (M = 0), every column with its dtype and trailing shape."""
         e = strings([])
         return cls(np.zeros(0, np.int32), e, e, e, e, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
                    np.zeros((0, 4)), np.zeros((0, 2)), np.zeros(0, np.int32), np.zeros(0, np.int32), e, e)
 
     def problems(self) -> list[Problem]:
+        """Every violation of the data model in this part (dtype, shape, finiteness, ranges); empty when valid."""
         out: list[Problem] = []
         if not check_array(out, "frame_index", self.frame_index, "i4", (None,)):
             return out
@@ -244,6 +248,7 @@ class MapElements(_Part):
 
     @classmethod
     def empty(cls) -> MapElements:
+        """No map elements (``point_offsets`` = [0])."""
         e = strings([])
         return cls(e, e, e, np.zeros(0, bool), np.zeros(1, np.int64), np.zeros((0, 3)))
 
@@ -252,6 +257,7 @@ class MapElements(_Part):
         return self.points_m[self.point_offsets[k]:self.point_offsets[k + 1]]
 
     def problems(self) -> list[Problem]:
+        """Every violation of the data model in this part (dtype, shape, finiteness, ranges); empty when valid."""
         out: list[Problem] = []
         if not check_array(out, "element_id", self.element_id, "U", (None,)):
             return out
@@ -293,15 +299,18 @@ class CameraRig(_Part):
 
     @property
     def n_cameras(self) -> int:
+        """C, the number of cameras."""
         return int(self.name.shape[0])
 
     @classmethod
     def empty(cls, n_frames: int) -> CameraRig:
+        """No cameras (C = 0) for a clip of ``n_frames`` keyframes: per-keyframe arrays are (n_frames, 0, ...)."""
         return cls(strings([]), np.zeros((0, 3, 3)), np.zeros((0, 4, 4)), np.zeros((0, 2), np.int32),
                    np.zeros((n_frames, 0), dtype="<U1"), np.zeros((n_frames, 0), np.int64),
                    np.zeros((n_frames, 0), bool), np.zeros((n_frames, 0, 3)), np.zeros((n_frames, 0, 4)))
 
     def problems(self) -> list[Problem]:
+        """Every violation of the data model in this part (dtype, shape, finiteness, ranges); empty when valid."""
         out: list[Problem] = []
         if not check_array(out, "name", self.name, "U", (None,)):
             return out
@@ -338,6 +347,7 @@ class Provenance(_Part):
     attributes: Mapping[str, str] = field(default_factory=dict)
 
     def problems(self) -> list[Problem]:
+        """Every violation of the data model in this part (dtype, shape, finiteness, ranges); empty when valid."""
         out: list[Problem] = []
         for f in ("source", "source_version", "scene_name", "location", "converter_version", "split"):
             if not isinstance(getattr(self, f), str):
@@ -368,6 +378,7 @@ class Clip(_Part):
 
     @property
     def n_frames(self) -> int:
+        """K, the number of keyframes."""
         return len(self.keyframes)
 
     def agents_at(self, frame_index: int) -> slice:

@@ -19,6 +19,7 @@ def wrap_angle(angle_rad: NDArray[np.floating] | float) -> F64:
 
 
 def quat_normalize(q: NDArray[np.floating]) -> F64:
+    """(..., 4) quaternions (w, x, y, z) scaled to unit norm."""
     q = np.asarray(q, dtype=np.float64)
     return np.asarray(q / np.linalg.norm(q, axis=-1, keepdims=True))
 

@@ -65,6 +65,8 @@ def _column(name: str, arr: NDArray[Any]) -> tuple[pa.Field, pa.Array]:
 
 
 def clip_to_arrow(clip: Clip, fingerprint: str = "") -> pa.RecordBatch:
+    """One record batch of one row: every array of the clip as a flat list column named ``<part>.<field>``
+    (its shape in the field metadata), and the header (provenance, summary, ``fingerprint``) in the schema."""
     cols: list[tuple[pa.Field, pa.Array]] = []
     for part_name, cls in _PARTS:
         part = getattr(clip, part_name)
@@ -83,6 +85,7 @@ def clip_to_arrow(clip: Clip, fingerprint: str = "") -> pa.RecordBatch:
 
 
 def clip_to_bytes(clip: Clip, fingerprint: str = "") -> bytes:
+    """The clip file's bytes: :func:`clip_to_arrow` as an Arrow IPC file."""
     batch = clip_to_arrow(clip, fingerprint)
     sink = pa.BufferOutputStream()
     with pa.ipc.new_file(sink, batch.schema) as writer:

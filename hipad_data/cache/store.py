@@ -84,6 +84,7 @@ def _row_from_header(header: dict[str, Any], file: str, sha256: str, size: int) 
 
 
 def sha256_file(path: Path) -> str:
+    """The hex SHA-256 of the file at ``path`` (read in 1 MiB blocks)."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -109,6 +110,7 @@ class ClipStore:
     # ---- index -------------------------------------------------------------------------------------------
     @property
     def index_path(self) -> Path:
+        """``<root>/index.parquet``."""
         return self.root / INDEX_FILE
 
     def rows(self) -> dict[str, IndexRow]:
@@ -135,6 +137,8 @@ class ClipStore:
         return {r["clip_id"]: IndexRow(**{k: r[k] for k in INDEX_SCHEMA.names}) for r in table.to_pylist()}
 
     def write_index(self, rows: dict[str, IndexRow]) -> None:
+        """Replace the index with ``rows`` (clip_id -> row), atomically, after making the clip files' names
+        durable."""
         ordered = [asdict(rows[k]) for k in sorted(rows)]
         table = pa.Table.from_pylist(ordered, schema=INDEX_SCHEMA)
         sink = pa.BufferOutputStream()
@@ -154,12 +158,17 @@ class ClipStore:
 
     # ---- clips -------------------------------------------------------------------------------------------
     def clip_path(self, clip_id: str) -> Path:
+        """Where the clip file of ``clip_id`` lives (whether or not it exists)."""
         return self.clips_dir / f"{clip_id}{CLIP_SUFFIX}"
 
     def clip_ids(self) -> list[str]:
+        """The indexed clip ids, sorted."""
         return sorted(self.rows())
 
     def read(self, clip_id: str, *, validate: bool = True) -> Clip:
+        """The clip ``clip_id``, memory-mapped from its Arrow IPC file (arrays in the clip's world frame, metres,
+        radians, int64 ns; see :class:`~hipad_data.clip.Clip`). ``validate`` checks the data model on the way
+        in (off: trust the file, for speed). Raises ``CacheError`` for an id the index lacks or a bad file."""
         row = self.rows().get(clip_id)
         if row is None:
             raise CacheError(f"no clip {clip_id!r} in the index", file=str(self.index_path), record=clip_id)
@@ -183,12 +192,14 @@ class ClipStore:
 
     # ---- crash recovery ----------------------------------------------------------------------------------
     def clip_files(self) -> list[Path]:
+        """Every complete clip file in the clips folder (temp files excluded), indexed or not, sorted."""
         if not self.clips_dir.is_dir():
             return []
         return sorted(p for p in self.clips_dir.iterdir() if p.name.endswith(CLIP_SUFFIX)
                       and TMP_MARKER not in p.name and not p.name.startswith("."))
 
     def temp_files(self) -> list[Path]:
+        """Temp files of interrupted writers in the cache root and the clips folder."""
         dirs = [self.root, self.clips_dir] if self.clips_dir.is_dir() else [self.root]
         return sorted(p for d in dirs for p in d.iterdir() if TMP_MARKER in p.name)
 

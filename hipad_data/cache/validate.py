@@ -19,6 +19,8 @@ from hipad_data.errors import CacheError
 
 @dataclass(frozen=True, slots=True)
 class Finding:
+    """One failed check of ``hipad-data validate``: the rule, where (file, record, field) and why."""
+
     rule: str
     file: str
     record: str

@@ -26,6 +26,8 @@ ExecutorOpt = Annotated[ExecutorKind, typer.Option(
 
 def run_and_report(convert: Callable[[Any], Any], units: Sequence[Any], out_dir: Path, workers: int,
                    overwrite: bool, keep_going: bool, executor: ExecutorKind) -> ConversionReport:
+    """Run one conversion into ``out_dir`` and print its one-line summary and each failure; exit 2 if any unit
+    failed."""
     with writing(out_dir, "--out"):
         report = run_conversion(convert, units, out_dir, workers=workers, overwrite=overwrite,
                                 keep_going=keep_going, executor=executor, console=err)

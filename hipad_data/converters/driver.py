@@ -38,10 +38,14 @@ class WorkUnit(Protocol):
     """
 
     @property
-    def clip_id(self) -> str: ...
+    def clip_id(self) -> str:
+        """The id of the clip this unit produces (unique within a run)."""
+        ...
 
     @property
-    def fingerprint(self) -> str: ...
+    def fingerprint(self) -> str:
+        """A digest of the unit's input files and options: a complete clip with the same one is skipped."""
+        ...
 
 
 U = TypeVar("U", bound=WorkUnit)
@@ -49,6 +53,8 @@ U = TypeVar("U", bound=WorkUnit)
 
 @dataclass(frozen=True, slots=True)
 class UnitFailure:
+    """A unit that failed: its clip id and the one-line message."""
+
     clip_id: str
     message: str
     is_input_error: bool  # False: an unexpected exception (a bug), the traceback is in ``detail``
@@ -57,6 +63,8 @@ class UnitFailure:
 
 @dataclass(slots=True)
 class ConversionReport:
+    """What a run did: clip ids converted, skipped (already complete), failed; temp files removed; seconds."""
+
     converted: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
     failed: list[UnitFailure] = field(default_factory=list)

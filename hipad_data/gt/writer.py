@@ -42,6 +42,8 @@ def _bools(arr: np.ndarray) -> pa.Array:
 
 
 def frame_table(gt: GTBatch, cfg: GTConfig) -> pa.Table:
+    """``GT.parquet``'s rows for a batch (K rows): ids, timestamp (ns), each granularity's (n, 2) points (metres,
+    keyframe frame) and mask, style, command, ego state."""
     cols: dict[str, Any] = {"clip_id": gt.clip_id, "frame_index": gt.frame_index,
                             "token": gt.token, "timestamp_ns": gt.timestamp_ns}
     for name in [s.name for s in cfg.temporal] + [s.name for s in cfg.spatial]:
@@ -56,6 +58,8 @@ def frame_table(gt: GTBatch, cfg: GTConfig) -> pa.Table:
 
 
 def agents_table(gt: GTBatch) -> pa.Table:
+    """``GT.agents.parquet``'s rows for a batch (M rows): the box now (``x_m``, ``y_m``) and its future points
+    with their mask, in the frame of its keyframe (metres)."""
     f = gt.agents
     return pa.table({"clip_id": f["clip_id"], "frame_index": f["frame_index"], "token": f["token"],
                      "track_id": f["track_id"], "category": f["category"], "x_m": f["current_m"][:, 0],
@@ -91,6 +95,7 @@ def _run(job: _Job) -> tuple[bytes, bytes | None]:
 
 
 def column_notes(cfg: GTConfig) -> dict[str, str]:
+    """Column -> its frame, units and meaning under ``cfg`` (written as ``hipad.gt_columns``)."""
     frame = cfg.effective_frame
     axes = "x forward, y left" if frame == "ego" else "LIDAR_TOP origin, x right, y forward"
     kind = "per-step offsets (first from the origin)" if cfg.as_offsets else "positions"
@@ -121,6 +126,7 @@ def _table(tables: Sequence[pa.Table], meta: dict[bytes, bytes], empty: pa.Schem
 
 
 def agents_path(out: Path) -> Path:
+    """``GT.agents.parquet`` beside ``GT.parquet`` (any stem)."""
     return out.with_name(out.name.removesuffix(".parquet") + ".agents.parquet")
 
 

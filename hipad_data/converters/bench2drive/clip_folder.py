@@ -75,6 +75,7 @@ class ClipUnit:
 
     @property
     def source(self) -> str:
+        """What error messages name as the clip's input: its folder."""
         return self.clip_dir
 
 

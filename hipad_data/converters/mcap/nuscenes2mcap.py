@@ -39,6 +39,8 @@ from hipad_data.version import __version__
 
 @dataclass(frozen=True)
 class McapUnit:
+    """One nuscenes2mcap log to convert."""
+
     path: str
     clip_id: str
     fingerprint: str

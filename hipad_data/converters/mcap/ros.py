@@ -64,6 +64,8 @@ MARKERS = "visualization_msgs/msg/MarkerArray"
 
 
 def typestore(ros1: bool) -> Any:
+    """rosbags' ROS 1 Noetic or ROS 2 Humble type store, with the vision_msgs (and for ROS 1 tf2_msgs) types it
+    lacks."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)

@@ -11,6 +11,9 @@ from hipad_data.kinematics import centred_difference, poses_at
 
 
 def ego_track(t_ns: np.ndarray, pos: np.ndarray, quat: np.ndarray, token_prefix: str) -> EgoTrack:
+    """The ego track from (T,) int64 ns times, (T, 3) world positions (m) and (T, 4) quaternions (w, x, y, z):
+    velocity (m/s), acceleration (m/s^2) and yaw rate (rad/s) by centred differences; tokens
+    ``<token_prefix>@<ns>``."""
     ts = (t_ns - t_ns[0]) * 1e-9
     vel = centred_difference(pos, ts)
     return EgoTrack(t_ns, strings([f"{token_prefix}@{t}" for t in t_ns.tolist()]), pos, quat, vel,

@@ -19,6 +19,9 @@ CAMERA_ORDER = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_FRONT_LEFT", "CAM_BACK", "C
 
 @dataclass(frozen=True)
 class SceneArrays:
+    """One scene's tables as arrays (S samples, L LIDAR_TOP sweeps, C cameras): times in microseconds as
+    nuScenes stores them, poses in its global frame (metres, quaternions w, x, y, z)."""
+
     sample_token: NDArray[np.str_]  # (S,)
     sample_us: NDArray[np.int64]  # (S,)
     lidar_ego_token: NDArray[np.str_]  # (L,) ego_pose tokens of the LIDAR_TOP chain, by time

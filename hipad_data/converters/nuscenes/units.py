@@ -31,12 +31,16 @@ _LIDAR, _CAMERA, _OTHER = 0, 1, 2
 
 @dataclass(frozen=True)
 class SceneProblem:
+    """A bad record found while planning units, kept with its scene and raised when that scene converts (so
+    ``--keep-going`` skips only the scenes it affects)."""
+
     reason: str
     file: str
     record: str
     field: str
 
     def error(self) -> HipadInputError:
+        """The input error this problem raises."""
         return HipadInputError(self.reason, file=self.file, record=self.record, field=self.field)
 
 
@@ -71,6 +75,8 @@ class SceneUnit:
 
 def select_scenes(version: str, table_root: Path, scenes_table: list[dict[str, Any]], split: str | None,
                   names: list[str] | None) -> list[dict[str, Any]]:
+    """The scene records chosen by ``split`` and ``names`` (both None: all), in table order; a duplicate scene
+    name or an unknown requested name is an input error."""
     by_name: dict[str, dict[str, Any]] = {}
     for s in scenes_table:
         if s["name"] in by_name:  # two scenes would write the same clip: one would be lost silently

@@ -43,6 +43,9 @@ LIDAR_ROTATION = (0.7077955119163518, -0.006492242056004365, 0.01064621471399580
 
 @dataclass(frozen=True)
 class SynthConfig:
+    """What to synthesise: the table version, scene and sample counts, seed, tracks per scene, images, sensor
+    sweeps and CAN bus files."""
+
     version: str = "v1.0-mini"
     n_scenes: int = 4
     samples_per_scene: int = 40
@@ -107,6 +110,7 @@ def _camera_rotation(yaw: float) -> list[float]:
 
 
 def camera_intrinsic(channel: str) -> list[list[float]]:
+    """The 3 x 3 pinhole intrinsics (pixels) of a synthetic camera: nuScenes-like, CAM_BACK wider."""
     f = 800.0 if channel == "CAM_BACK" else 1266.4
     return [[f, 0.0, 816.27], [0.0, f, 491.51], [0.0, 0.0, 1.0]]
 
