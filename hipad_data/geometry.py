@@ -19,6 +19,7 @@ def wrap_angle(angle_rad: NDArray[np.floating] | float) -> F64:
 
 
 def quat_normalize(q: NDArray[np.floating]) -> F64:
+    """(..., 4) quaternions (w, x, y, z) scaled to unit norm."""
     q = np.asarray(q, dtype=np.float64)
     return np.asarray(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
@@ -98,10 +99,6 @@ def quat_multiply(a: NDArray[np.floating], b: NDArray[np.floating]) -> F64:
                          aw * by - ax * bz + ay * bw + az * bx,
                          aw * bz + ax * by - ay * bx + az * bw], axis=-1)
     return out
-
-
-def quat_conjugate(q: NDArray[np.floating]) -> F64:
-    return np.asarray(np.asarray(q, dtype=np.float64) * np.array([1.0, -1.0, -1.0, -1.0]))
 
 
 def quat_rotate(q: NDArray[np.floating], v: NDArray[np.floating]) -> F64:

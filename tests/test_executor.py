@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 from hipad_data.cache.store import ClipStore
 from hipad_data.cli.data_app import app
 from hipad_data.converters.driver import run_conversion
-from hipad_data.converters.executors import ExecutorKind, ProcessExecutor, SerialExecutor, make_executor
 from hipad_data.errors import HipadInputError
+from hipad_data.parallel import ExecutorKind, ProcessExecutor, SerialExecutor, make_executor
 from hipad_data.testing.clips import make_clip
 
 runner = CliRunner()
@@ -30,7 +30,7 @@ def inputs(tmp_path: Path, synth_nuscenes) -> dict[str, list[str]]:  # type: ign
     from hipad_data.testing.bench2drive import generate as b2d
 
     pytest.importorskip("mcap_protobuf")
-    from hipad_data.converters.mcap.export import write_clip_mcap
+    from hipad_data.export.mcap import write_clip_mcap
 
     b2d(tmp_path / "b2d", tmp_path / "maps", n_frames=4, images=False)
     write_clip_mcap(make_clip(0), tmp_path / "log.mcap")

@@ -43,13 +43,14 @@ def test_nuscenes_selection_equals_the_index_selection(nuscenes_cache) -> None: 
 
 @pytest.fixture(scope="module")
 def b2d_clip(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Clip]:
-    from hipad_data.converters.bench2drive.convert import convert_clip, list_units
+    from hipad_data.converters import bench2drive
     from hipad_data.converters.driver import run_conversion
     from hipad_data.testing.bench2drive import generate
 
     root = tmp_path_factory.mktemp("b2d")
     generate(root / "data", root / "maps", n_frames=40, n_clips=1, images=False)
-    run_conversion(convert_clip, list_units(root / "data", maps=root / "maps"), root / "cache", executor="serial")
+    run_conversion(bench2drive.convert, bench2drive.list_units(root / "data", maps=root / "maps"), root / "cache",
+                   executor="serial")
     store = ClipStore(root / "cache")
     return root / "cache", store.read(store.clip_ids()[0])
 
@@ -70,7 +71,7 @@ def test_bench2drive_steps_are_every_fifth_frame(b2d_clip) -> None:  # type: ign
             assert bool(gt.valid["temporal_2hz"][k, j]) == (i < clip.n_frames)
             if i < clip.n_frames:
                 want = inv[:3, :3] @ world_lidar[i][:3, 3] + inv[:3, 3]
-                np.testing.assert_allclose(gt.points["temporal_2hz"][k, j], want[:2], atol=1e-9)
+                np.testing.assert_allclose(gt.points_m["temporal_2hz"][k, j], want[:2], atol=1e-9)
 
 
 def test_bench2drive_lights_and_signs_are_kept(b2d_clip, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -78,7 +79,7 @@ def test_bench2drive_lights_and_signs_are_kept(b2d_clip, tmp_path: Path) -> None
     them: one light and one sign per frame, at each step inside the clip of the scored samples."""
     cache, clip = b2d_clip
     gt = clip_ground_truth(clip, load_config(None))
-    results = {str(t): {"plan": {"temporal_2hz": gt.points["temporal_2hz"][i].tolist()}}
+    results = {str(t): {"plan": {"temporal_2hz": gt.points_m["temporal_2hz"][i].tolist()}}
                for i, t in enumerate(clip.keyframes.token)}
     pred = tmp_path / "pred.json"
     pred.write_text(json.dumps({"results": results}))
@@ -97,15 +98,15 @@ def nuscenes_and_mcap(synth_nuscenes, nuscenes_cache, tmp_path_factory):  # type
     """One synthetic scene through its nuScenes clip and through export-mcap + convert mcap."""
     pytest.importorskip("mcap_protobuf")
     from hipad_data.converters.driver import run_conversion
-    from hipad_data.converters.mcap.export import write_clip_mcap
-    from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
+    from hipad_data.converters.mcap import nuscenes2mcap
+    from hipad_data.export.mcap import write_clip_mcap
 
     data, _ = synth_nuscenes
     tmp = tmp_path_factory.mktemp("mcap")
     clip = nuscenes_cache.read(nuscenes_cache.clip_ids()[0])
     log = tmp / f"{clip.clip_id}.mcap"
     write_clip_mcap(clip, log, source_root=data, id_chars=4)
-    run_conversion(convert_log, list_units([log]), tmp / "mcap-cache", executor="serial")
+    run_conversion(nuscenes2mcap.convert, nuscenes2mcap.list_units([log]), tmp / "mcap-cache", executor="serial")
     mc = ClipStore(tmp / "mcap-cache")
     mcap_clip = mc.read(mc.clip_ids()[0])
     # The nuScenes clip with every count made known-positive: what "unknown, kept" must score like.
@@ -137,7 +138,7 @@ def test_nuscenes_and_mcap_clips_of_a_scene_score_alike(nuscenes_and_mcap, proto
     np.testing.assert_array_equal(mcap_clip.keyframes.timestamp_ns, clip.keyframes.timestamp_ns)
     assert (mcap_clip.agents.num_lidar_pts == -1).all() and len(mcap_clip.agents) == len(clip.agents)
     gt = clip_ground_truth(clip, load_config(None))
-    plans = gt.points["temporal_2hz"] + np.array([0.0, -3.0])
+    plans = gt.points_m["temporal_2hz"] + np.array([0.0, -3.0])
     reference = tmp / ("all-kept" if protocol == "sparsedrive" else "nuscenes-one")
     want, want_rows = _score(tmp, reference, clip, plans, protocol)
     got, got_rows = _score(tmp, tmp / "mcap-cache", mcap_clip, plans, protocol)

@@ -22,9 +22,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from hipad_data.cache.store import ClipStore, IndexRow
 from hipad_data.clip import Clip
-from hipad_data.converters.executors import Executor, ExecutorKind, check_executor, make_executor
 from hipad_data.converters.side_files import Converted, remove_created, write_side_files
 from hipad_data.errors import OUTPUT_ERRNOS, ClipValidationError, ConversionError, HipadInputError
+from hipad_data.parallel import Executor, ExecutorKind, check_executor, make_executor
 
 #: Commit the index at least this often (seconds) while a run is going, so that a crash loses little.
 INDEX_COMMIT_INTERVAL_S = 5.0
@@ -38,10 +38,14 @@ class WorkUnit(Protocol):
     """
 
     @property
-    def clip_id(self) -> str: ...
+    def clip_id(self) -> str:
+        """The id of the clip this unit produces (unique within a run)."""
+        ...
 
     @property
-    def fingerprint(self) -> str: ...
+    def fingerprint(self) -> str:
+        """A digest of the unit's input files and options: a complete clip with the same one is skipped."""
+        ...
 
 
 U = TypeVar("U", bound=WorkUnit)
@@ -49,6 +53,8 @@ U = TypeVar("U", bound=WorkUnit)
 
 @dataclass(frozen=True, slots=True)
 class UnitFailure:
+    """A unit that failed: its clip id and the one-line message."""
+
     clip_id: str
     message: str
     is_input_error: bool  # False: an unexpected exception (a bug), the traceback is in ``detail``
@@ -57,6 +63,8 @@ class UnitFailure:
 
 @dataclass(slots=True)
 class ConversionReport:
+    """What a run did: clip ids converted, skipped (already complete), failed; temp files removed; seconds."""
+
     converted: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
     failed: list[UnitFailure] = field(default_factory=list)

@@ -22,10 +22,11 @@ import pyarrow.parquet as pq
 from hipad_data._atomic import atomic_paths, check_folder
 from hipad_data.cache.clip_file import read_columns
 from hipad_data.cache.store import ClipStore
-from hipad_data.converters.executors import ExecutorKind, check_executor, make_executor
 from hipad_data.errors import HipadInputError
-from hipad_data.gt.clip_gt import GTBatch, GTInput, batch_ground_truth
+from hipad_data.gt.clip_gt import batch_ground_truth
 from hipad_data.gt.config import GTConfig
+from hipad_data.gt.inputs import GTBatch, GTInput
+from hipad_data.parallel import ExecutorKind, check_executor, make_executor
 from hipad_data.version import __version__
 
 
@@ -41,10 +42,12 @@ def _bools(arr: np.ndarray) -> pa.Array:
 
 
 def frame_table(gt: GTBatch, cfg: GTConfig) -> pa.Table:
+    """``GT.parquet``'s rows for a batch (K rows): ids, timestamp (ns), each granularity's (n, 2) points (metres,
+    keyframe frame) and mask, style, command, ego state."""
     cols: dict[str, Any] = {"clip_id": gt.clip_id, "frame_index": gt.frame_index,
                             "token": gt.token, "timestamp_ns": gt.timestamp_ns}
     for name in [s.name for s in cfg.temporal] + [s.name for s in cfg.spatial]:
-        cols[name] = _points(gt.points[name])
+        cols[name] = _points(gt.points_m[name])
         cols[f"{name}_valid"] = _bools(gt.valid[name])
     cols.update(style_label=gt.style_label.astype(np.int8), style_speed_mps=gt.style_speed_mps,
                 command=pa.array(gt.command, pa.string()), source_command=gt.source_command,
@@ -55,10 +58,12 @@ def frame_table(gt: GTBatch, cfg: GTConfig) -> pa.Table:
 
 
 def agents_table(gt: GTBatch) -> pa.Table:
+    """``GT.agents.parquet``'s rows for a batch (M rows): the box now (``x_m``, ``y_m``) and its future points
+    with their mask, in the frame of its keyframe (metres)."""
     f = gt.agents
     return pa.table({"clip_id": f["clip_id"], "frame_index": f["frame_index"], "token": f["token"],
-                     "track_id": f["track_id"], "category": f["category"], "x_m": f["current"][:, 0],
-                     "y_m": f["current"][:, 1], "future": _points(f["future"]), "future_valid": _bools(f["valid"])})
+                     "track_id": f["track_id"], "category": f["category"], "x_m": f["current_m"][:, 0],
+                     "y_m": f["current_m"][:, 1], "future": _points(f["future_m"]), "future_valid": _bools(f["valid"])})
 
 
 META_RUN_ID = b"hipad.gt_run_id"
@@ -90,6 +95,7 @@ def _run(job: _Job) -> tuple[bytes, bytes | None]:
 
 
 def column_notes(cfg: GTConfig) -> dict[str, str]:
+    """Column -> its frame, units and meaning under ``cfg`` (written as ``hipad.gt_columns``)."""
     frame = cfg.effective_frame
     axes = "x forward, y left" if frame == "ego" else "LIDAR_TOP origin, x right, y forward"
     kind = "per-step offsets (first from the origin)" if cfg.as_offsets else "positions"
@@ -120,6 +126,7 @@ def _table(tables: Sequence[pa.Table], meta: dict[bytes, bytes], empty: pa.Schem
 
 
 def agents_path(out: Path) -> Path:
+    """``GT.agents.parquet`` beside ``GT.parquet`` (any stem)."""
     return out.with_name(out.name.removesuffix(".parquet") + ".agents.parquet")
 
 

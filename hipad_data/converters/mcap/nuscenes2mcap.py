@@ -28,16 +28,19 @@ from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIE
 from hipad_data.clip import Agents, CameraRig, Clip, Keyframes, MapElements, Provenance
 from hipad_data.converters.gc_pause import gc_paused
 from hipad_data.converters.mcap.images import plan_image_extraction
-from hipad_data.converters.mcap.timeline import camera_rig, ego_track, group_order, poses_at, track_velocities
+from hipad_data.converters.mcap.timeline import camera_rig, ego_track, group_order, track_velocities
 from hipad_data.converters.mcap.units import files_fingerprint, log_clip_id
 from hipad_data.converters.side_files import Converted
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import matrix_from_pose, quat_normalize, yaw_from_quat
+from hipad_data.kinematics import poses_at
 from hipad_data.version import __version__
 
 
 @dataclass(frozen=True)
 class McapUnit:
+    """One nuscenes2mcap log to convert."""
+
     path: str
     clip_id: str
     fingerprint: str
@@ -45,6 +48,8 @@ class McapUnit:
 
 
 def list_units(paths: list[str | Path], extract_images: str | Path = "") -> list[McapUnit]:
+    """One unit per ``.mcap`` file in ``paths`` (files, or folders of them); ``extract_images``: a folder for the
+    images as JPEGs ('' keeps them in the log, referenced as ``file#topic@time``)."""
     units = []
     for p in paths:
         path = Path(p)
@@ -251,7 +256,15 @@ def _log_time_order(log_time: list[int]) -> np.ndarray | None:
 
 
 @gc_paused
-def convert_log(u: McapUnit) -> Clip | Converted:
+def convert(u: McapUnit) -> Clip | Converted:
+    """One foxglove nuscenes2mcap log -> its clip (with the images to extract, if the unit asks); pure.
+
+    Ego track: the ``/tf`` map -> base_link poses (world frame ``map``: metres, quaternion w, x, y, z),
+    velocities by centred differences (m/s). One keyframe per ``/markers/annotations`` message, at its log time
+    (ns), the ego pose interpolated there by timestamp; boxes: world centres, sizes (l, w, h) in metres,
+    velocities by centred differences along each track (m/s). Cameras from ``camera_info`` and the
+    base_link -> camera transforms. See the module docstring for the entity-id quirk.
+    """
     path = Path(u.path)
     log = _read(path)
     if not log.ego_t:

@@ -31,11 +31,12 @@ from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIE
 from hipad_data.clip import Agents, Clip, Keyframes, MapElements, Provenance
 from hipad_data.converters.mcap.images import plan_image_extraction
 from hipad_data.converters.mcap.ros_profile import RosProfile
-from hipad_data.converters.mcap.timeline import camera_rig, ego_track, poses_at, track_velocities
+from hipad_data.converters.mcap.timeline import camera_rig, ego_track, track_velocities
 from hipad_data.converters.mcap.units import files_fingerprint, log_clip_id
 from hipad_data.converters.side_files import Converted
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import matrix_from_pose, quat_multiply, quat_normalize, quat_rotate, yaw_from_quat
+from hipad_data.kinematics import poses_at
 from hipad_data.version import __version__
 
 # vision_msgs (ROS 2 Humble, v4) interface definitions: not in rosbags' stores; used when a log embeds none
@@ -63,6 +64,8 @@ MARKERS = "visualization_msgs/msg/MarkerArray"
 
 
 def typestore(ros1: bool) -> Any:
+    """rosbags' ROS 1 Noetic or ROS 2 Humble type store, with the vision_msgs (and for ROS 1 tf2_msgs) types it
+    lacks."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
@@ -76,6 +79,8 @@ def typestore(ros1: bool) -> Any:
 
 @dataclass(frozen=True)
 class RosUnit:
+    """One ROS log to convert with a topic profile."""
+
     path: str
     clip_id: str
     fingerprint: str
@@ -83,8 +88,10 @@ class RosUnit:
     extract_images: str = ""  # folder for JPEGs ('' = keep the images in the log)
 
 
-def list_ros_units(paths: list[str | Path], profile: RosProfile, extract_images: str | Path = "") -> list[RosUnit]:
-    """Each input is one log: a rosbag2 directory, a .mcap file or a .bag file; a folder of such logs expands."""
+def list_units(paths: list[str | Path], profile: RosProfile, extract_images: str | Path = "") -> list[RosUnit]:
+    """One unit per log; each input is a log (a rosbag2 directory, a .mcap file or a .bag file) or a folder of
+    logs. ``profile`` maps the topics; ``extract_images``: a folder for the images as JPEGs ('' keeps them in the
+    log, referenced as ``file#topic@time``)."""
     logs: list[Path] = []
     for p in paths:
         path = Path(p)
@@ -126,7 +133,14 @@ def _messages(path: Path, prof: RosProfile) -> Iterator[tuple[str, str, int, Any
                 yield conn.topic, conn.msgtype, t, reader.deserialize(raw, conn.msgtype)
 
 
-def convert_bag(u: RosUnit) -> Clip | Converted:
+def convert(u: RosUnit) -> Clip | Converted:
+    """One ROS 1 / ROS 2 log -> its clip (with the images to extract, if the unit asks); pure.
+
+    Ego poses from the profile's odometry or tf source (world frame: the log's world / map frame, metres,
+    quaternion w, x, y, z), velocities, accelerations and yaw rate by centred differences (m/s, m/s^2, rad/s);
+    one keyframe per box message at its header stamp (ns), the ego pose interpolated there by timestamp; boxes
+    given in the ego frame are moved to the world frame; cameras from CameraInfo and ``/tf(_static)``.
+    """
     path, prof = Path(u.path), u.profile
     ego: list[tuple[int, tuple[float, ...]]] = []
     boxes: list[tuple[int, str, Any]] = []

@@ -31,12 +31,16 @@ _LIDAR, _CAMERA, _OTHER = 0, 1, 2
 
 @dataclass(frozen=True)
 class SceneProblem:
+    """A bad record found while planning units, kept with its scene and raised when that scene converts (so
+    ``--keep-going`` skips only the scenes it affects)."""
+
     reason: str
     file: str
     record: str
     field: str
 
     def error(self) -> HipadInputError:
+        """The input error this problem raises."""
         return HipadInputError(self.reason, file=self.file, record=self.record, field=self.field)
 
 
@@ -71,6 +75,8 @@ class SceneUnit:
 
 def select_scenes(version: str, table_root: Path, scenes_table: list[dict[str, Any]], split: str | None,
                   names: list[str] | None) -> list[dict[str, Any]]:
+    """The scene records chosen by ``split`` and ``names`` (both None: all), in table order; a duplicate scene
+    name or an unknown requested name is an input error."""
     by_name: dict[str, dict[str, Any]] = {}
     for s in scenes_table:
         if s["name"] in by_name:  # two scenes would write the same clip: one would be lost silently
@@ -113,8 +119,15 @@ def _lists(table: pa.Table, name: str, width: int, file: str) -> pa.Table:
     return table
 
 
-def plan_units(dataroot: str | Path, version: str, *, split: str | None = None, scenes: list[str] | None = None,
+def list_units(dataroot: str | Path, version: str, *, split: str | None = None, scenes: list[str] | None = None,
                map_margin_m: float = DEFAULT_MAP_MARGIN_M, with_map: bool = True) -> list[SceneUnit]:
+    """One picklable unit per selected scene of ``dataroot/version`` (the JSON tables, read once here).
+
+    ``split`` (an official split name or one from ``<version>/splits.json``) and ``scenes`` (scene names) select
+    scenes (all when both are None); ``map_margin_m``: map elements are cropped to the driven area plus this
+    margin (metres); ``with_map`` reads ``maps/expansion/<location>.json``. Each unit carries its scene's share of
+    the tables, so :func:`~hipad_data.converters.nuscenes.scene_clip.convert` reads no file but the CAN bus.
+    """
     root = Path(dataroot)
     table_root = root / version
     if not table_root.is_dir():

@@ -191,9 +191,9 @@ def planning_inputs(clips: Sequence[Clip], plans_m: F64, sample_clip: I64, sampl
         if gt_valid is not None:
             raise HipadInputError("gt_valid without gt_m", field="gt_valid")
         batch = batch_ground_truth([GTInput.from_clip(c) for c in clips], gt_config(frame), with_agents=need_agents)
-        if plan_key not in batch.points:
+        if plan_key not in batch.points_m:
             raise HipadInputError(f"the GT has no granularity {plan_key!r}", field="plan_key")
-        gt_m, gt_valid = batch.points[plan_key][rows], batch.valid[plan_key][rows]
+        gt_m, gt_valid = batch.points_m[plan_key][rows], batch.valid[plan_key][rows]
     elif gt_valid is None:
         raise HipadInputError("gt_m without gt_valid", field="gt_m")
     gt = np.asarray(gt_m, np.float64)
@@ -246,11 +246,11 @@ def _agent_boxes(clips: Sequence[Clip], s_clip: I64, s_kf: I64, batch: GTBatch, 
     bounds = np.array([[sl.start, sl.stop] for sl in slices], np.int64).reshape(-1, 2)
     owner, idx = expand_ranges(bounds[:, 0], bounds[:, 1])
     idx = idx + ag_start[s_clip[owner]]
-    cur = forward_left(agent_gt["current"][idx], frame)
+    cur = forward_left(agent_gt["current_m"][idx], frame)
     near = (np.abs(cur[:, 1]) < STP3_LATERAL_M) & (np.abs(cur[:, 0]) < STP3_LONGITUDINAL_M)
     box, step = np.nonzero(near[:, None] & agent_gt["valid"][idx, :N_STEPS])
     parts: dict[str, Any] = {
-        "sample": owner[box], "step": step, "center": forward_left(agent_gt["future"][idx[box], step], frame),
+        "sample": owner[box], "step": step, "center": forward_left(agent_gt["future_m"][idx[box], step], frame),
         "length": size[idx[box], 0], "width": size[idx[box], 1], "yaw": a_yaw[idx[box]] + yaw0[owner[box]] + rot_fl,
         "category": category[idx[box]]}
     return StepBoxes(parts["sample"].astype(np.int64), parts["step"].astype(np.int64),

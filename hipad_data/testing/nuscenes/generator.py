@@ -10,7 +10,7 @@ the result and evaluates on it (checked by ``benchmarks/nuscenes_reference_check
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +43,9 @@ LIDAR_ROTATION = (0.7077955119163518, -0.006492242056004365, 0.01064621471399580
 
 @dataclass(frozen=True)
 class SynthConfig:
+    """What to synthesise: the table version, scene and sample counts, seed, tracks per scene, images, sensor
+    sweeps and CAN bus files."""
+
     version: str = "v1.0-mini"
     n_scenes: int = 4
     samples_per_scene: int = 40
@@ -107,6 +110,7 @@ def _camera_rotation(yaw: float) -> list[float]:
 
 
 def camera_intrinsic(channel: str) -> list[list[float]]:
+    """The 3 x 3 pinhole intrinsics (pixels) of a synthetic camera: nuScenes-like, CAM_BACK wider."""
     f = 800.0 if channel == "CAM_BACK" else 1266.4
     return [[f, 0.0, 816.27], [0.0, f, 491.51], [0.0, 0.0, 1.0]]
 
@@ -310,11 +314,3 @@ def _write_can_bus(folder: Path, spec: SceneSpec) -> None:
     (folder / f"{spec.name}_pose.json").write_bytes(orjson.dumps(pose))
     steer = [{"utime": int(u), "value": float(np.arctan(2.588 * kappa[i]) * 15.0)} for i, u in enumerate(t_us)]
     (folder / f"{spec.name}_steeranglefeedback.json").write_bytes(orjson.dumps(steer))
-
-
-def iter_scene_truth(scenes: list[SceneSpec]) -> Iterator[tuple[SceneSpec, np.ndarray]]:
-    """(scene, (S, 4, 4) world_from_ego at every sample) for tests."""
-    for spec in scenes:
-        xy, h = spec.motion.pose(spec.t_s(spec.sample_us))
-        xyz = np.concatenate([xy, np.zeros((len(h), 1))], axis=1)
-        yield spec, matrix_from_pose(xyz, quat_from_yaw(h))

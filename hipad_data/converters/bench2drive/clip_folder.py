@@ -33,7 +33,7 @@ import orjson
 from numpy.typing import NDArray
 
 from hipad_data._arrays import strings
-from hipad_data.categories import bench2drive_category
+from hipad_data.categories import SCENARIO_ALIASES, bench2drive_category
 from hipad_data.clip import Agents, CameraRig, Clip, EgoTrack, Keyframes, MapElements, Provenance
 from hipad_data.converters.bench2drive.boxes import BoxColumns, read_boxes
 from hipad_data.converters.bench2drive.carla import (
@@ -57,7 +57,6 @@ GRAVITY_MPS2 = 9.81  # what CARLA's IMU adds to the accelerometer
 _NAN3 = (np.nan, np.nan, np.nan)
 _GYRO_DEFAULT = (0.0, 0.0, np.nan)
 FOLDER = re.compile(r"^(?P<scenario>.+)_Town(?P<town>\d+\w*?)_Route(?P<route>\d+)_Weather(?P<weather>\d+)$")
-SCENARIO_ALIASES = {"TJunction": "T_Junction", "LaneChange": "SequentialLaneChange"}
 CAMERAS = ("CAM_FRONT", "CAM_FRONT_LEFT", "CAM_FRONT_RIGHT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT")
 CAMERA_FOLDERS = {c: "rgb_" + c[4:].lower() for c in CAMERAS}
 DEFAULT_MAP_MARGIN_M = 60.0
@@ -65,6 +64,8 @@ DEFAULT_MAP_MARGIN_M = 60.0
 
 @dataclass(frozen=True)
 class ClipUnit:
+    """One clip folder to convert: its path, the dataset root (image paths are relative to it), its HD map."""
+
     clip_dir: str
     root: str
     map_path: str | None
@@ -74,12 +75,18 @@ class ClipUnit:
 
     @property
     def source(self) -> str:
+        """What error messages name as the clip's input: its folder."""
         return self.clip_dir
 
 
 def list_units(root: str | Path, clips: str = "*", maps: str | Path | None = None,
                map_margin_m: float = DEFAULT_MAP_MARGIN_M) -> list[ClipUnit]:
-    """One unit per clip folder under ``root`` (matched by ``clips``, a glob on the folder name)."""
+    """One unit per clip folder under ``root`` (matched by ``clips``, a glob on the folder name).
+
+    ``maps``: the folder of ``Town<NN>_HD_map.npz`` files (None: convert without maps); ``map_margin_m``: keep map
+    elements within this distance (metres) of the driven path. A folder name must read
+    ``<Scenario>_Town<NN>_Route<id>_Weather<id>``.
+    """
     r = Path(root)
     if not r.is_dir():
         raise HipadInputError("no such folder", file=str(r))
@@ -152,7 +159,16 @@ def _repair(values: list[float] | NDArray[np.float64],
 
 
 @gc_paused
-def convert_clip(u: ClipUnit) -> Clip:
+def convert(u: ClipUnit) -> Clip:
+    """One Bench2Drive clip folder (a unit of :func:`list_units`) -> its clip; pure.
+
+    One keyframe per 10 Hz annotation frame (timestamps ``frame * 0.1 s``, ns), the ego track at the same
+    frames. CARLA's left-handed world becomes right-handed (y -> -y, yaw -> -yaw, degrees -> radians, half
+    extents -> full sizes, metres). Ego velocity and acceleration by centred differences (m/s, m/s^2); boxes
+    (world centres, sizes, yaw; velocities from the annotation, else differenced along the track); the six
+    cameras (intrinsics in pixels, ego_from_camera); the HD map cropped to the driven area plus
+    ``map_margin_m`` when the unit names one; ``command_near`` and the other controls as keyframe extras.
+    """
     clip_dir = Path(u.clip_dir)
     m = FOLDER.match(clip_dir.name)
     if m is None:
