@@ -12,16 +12,18 @@ import numpy as np
 import pytest
 
 from hipad_data.geometry import quat_from_yaw, quat_to_matrix
-from hipad_data.metrics.detection.boxes import EvalScene, filter_mask, point_counts
-from hipad_data.metrics.detection.config import CLASS_INDEX, DetectionConfig
-from hipad_data.metrics.detection.evaluate import (
+from hipad_data.metrics.detection import (
+    CLASS_INDEX,
     DetBoxes,
+    DetectionConfig,
+    EvalScene,
     accumulate,
     calc_ap,
-    cummean,
-    evaluate_detection,
-    match_class,
+    class_metrics,
+    filter_mask,
+    point_counts,
 )
+from hipad_data.metrics.detection.evaluate import cummean, match_class
 from hipad_data.metrics.prediction_scan import scan_boxes
 
 GOLDEN = Path(__file__).parent / "golden" / "detection_devkit.json"
@@ -32,7 +34,8 @@ def boxes(xy, cls=0, score=None, sample=None):  # type: ignore[no-untyped-def]
     return DetBoxes(np.asarray(sample if sample is not None else np.zeros(n), np.int64), np.full(n, cls, np.int64),
                     np.concatenate([np.asarray(xy, float), np.zeros((n, 1))], 1), np.ones((n, 3)), np.zeros(n),
                     np.zeros((n, 2)), np.full(n, -1, np.int64),
-                    np.asarray(score if score is not None else np.ones(n), float), np.full(n, 1, np.int64))
+                    np.asarray(score if score is not None else np.ones(n), float), np.full(n, 1, np.int64),
+                    np.zeros(n, bool))
 
 
 @pytest.mark.parametrize(("pred_xy", "scores", "target_ap"), [
@@ -95,7 +98,7 @@ def test_cummean_nan_rules() -> None:
 def test_no_gt_and_undefined_tp_metrics() -> None:
     cfg = DetectionConfig()
     gt = boxes([[0, 0]], cls=cfg.class_names.index("traffic_cone"))
-    r = evaluate_detection(gt, boxes([[0, 0]], cls=cfg.class_names.index("traffic_cone")), 1, cfg)
+    r = class_metrics(gt, boxes([[0, 0]], cls=cfg.class_names.index("traffic_cone")), 1, cfg)
     assert math.isnan(r.label_tp["traffic_cone"]["vel_err"]) and math.isnan(r.label_tp["barrier"]["attr_err"])
     assert r.label_aps["car"][2.0] == 0.0 and r.label_tp["car"]["trans_err"] == 1.0
 
@@ -132,9 +135,9 @@ def _scene(ego_xy: list[list[float]], racks: Sequence[tuple[int, list[float], li
 
 def _classed(xy: list[list[float]], names: list[str], num_pts: list[int] | None = None) -> DetBoxes:
     b = boxes(xy)
-    return DetBoxes(b.sample, np.array([CLASS_INDEX[n] for n in names], np.int64), b.translation, b.size_wlh, b.yaw,
-                    b.velocity, b.attribute, b.score,
-                    np.asarray(num_pts if num_pts is not None else [1] * len(xy), np.int64))
+    return DetBoxes(b.sample, np.array([CLASS_INDEX[n] for n in names], np.int64), b.translation_m, b.size_wlh_m,
+                    b.yaw_rad, b.velocity_mps, b.attribute, b.score,
+                    np.asarray(num_pts if num_pts is not None else [1] * len(xy), np.int64), b.velocity_missing)
 
 
 def test_range_filter_is_strict_and_by_name() -> None:
@@ -158,8 +161,8 @@ def test_bike_rack_filter() -> None:
     scene = _scene([[0, 0], [0, 0]], [(0, [10.0, 0.0, 0.5], [2.0, 4.0, 1.0], np.pi / 2)])
     xy = [[10.0, 1.5], [10.5, -1.9], [11.0, 2.0], [11.5, 0.0], [10.0, 0.0], [10.0, 1.5]]
     b = _classed(xy, ["bicycle", "motorcycle", "bicycle", "bicycle", "car", "bicycle"])
-    b = DetBoxes(np.array([0, 0, 0, 0, 0, 1]), b.cls, b.translation + np.array([0, 0, 0.5]), b.size_wlh, b.yaw,
-                 b.velocity, b.attribute, b.score, b.num_pts)
+    b = DetBoxes(np.array([0, 0, 0, 0, 0, 1]), b.cls, b.translation_m + np.array([0, 0, 0.5]), b.size_wlh_m,
+                 b.yaw_rad, b.velocity_mps, b.attribute, b.score, b.num_pts, b.velocity_missing)
     # inside, inside, on the corner (inclusive), outside in x, a car inside, the same point in sample 1; the first
     # five give the same answers through nuscenes-devkit 1.2.0 points_in_box (Box([10, 0, 0.5], [2, 4, 1],
     # Quaternion(axis=[0, 0, 1], angle=pi / 2))): True, True, True, False, True.
@@ -205,10 +208,9 @@ def test_detection_tables_hand_computed() -> None:
     pred = boxes([[0.7, 0], [10, 0.3], [50, 0], [3, 3], [0, 0]], score=[0.9, 0.8, 0.5, 0.4, 0.95],
                  sample=[0, 0, 0, 1, 1])
     kept = np.array([True, True, True, True, False])
-    matches: dict = {}  # type: ignore[type-arg]
-    evaluate_detection(gt, pred.take(kept), 2, cfg, matches)
+    matches = class_metrics(gt, pred.take(kept), 2, cfg).matching
     assert sorted(matches) == [(0, th) for th in cfg.dist_ths]  # only car has GT
-    t = detection_tables(gt, pred, kept, matches, cfg, ["s0", "s1"], np.array([0, 1, 2, 0, 1]))
+    t = detection_tables(gt, pred, kept, matches, cfg, ["s0", "s1"])
     b = t["detection_boxes"]
     assert b["token"].tolist() == ["s0", "s0", "s0", "s1", "s1"] and b["box"].tolist() == [0, 1, 2, 0, 1]
     assert b["tp@0.5"].tolist() == [False, True, False, False, False]

@@ -24,8 +24,8 @@ from hipad_data.metrics.predictions import Predictions, _validate_slowly, load_p
 
 CLASSES = ["car", "pedestrian", "barrier", "bicycle"]
 ATTRS = ["", "vehicle.moving", "pedestrian.standing", "cycle.without_rider"]
-FIELDS = ("box_sample", "translation", "size_wlh", "rotation", "velocity", "velocity_missing", "cls", "score",
-          "attribute")
+FIELDS = ("box_sample", "translation_m", "size_wlh_m", "rotation_wxyz", "velocity_mps", "velocity_missing", "cls",
+          "score", "attribute")
 
 
 def _box(rng: np.random.Generator, token: str) -> dict[str, Any]:
@@ -180,12 +180,12 @@ def test_missing_velocity_is_nan(tmp_path: Path, reader: str) -> None:
     if reader == "fast":
         got: Any = scan_boxes(path, 500)
         assert got is not None
-        vel, missing = got["velocity"], got["velocity_missing"]
+        vel, missing = got["velocity_mps"], got["velocity_missing"]
     else:
         if reader == "load-declined":
             assert scan_boxes(path, 500) is None
         p = _reference(path) if reader == "slow" else load_predictions(path)
-        vel, missing = p.velocity, p.velocity_missing
+        vel, missing = p.velocity_mps, p.velocity_missing
     np.testing.assert_array_equal(vel, [[1.5, -2.0], [math.nan, math.nan], [math.nan, math.nan], [math.nan, 0.5]])
     assert missing.tolist() == [False, True, True, False]
 

@@ -19,8 +19,8 @@ from hipad_data.errors import HipadInputError
 from hipad_data.geometry import invert_rigid, matrix_from_pose
 from hipad_data.gt import GTConfig, GTInput, batch_ground_truth, load_config
 from hipad_data.gt.waypoints import KEYFRAME_TOLERANCE_S
+from hipad_data.metrics.detection import evaluate_detection, gt_boxes
 from hipad_data.metrics.detection.config import DetectionConfig
-from hipad_data.metrics.detection.report import detection_report
 from hipad_data.metrics.modes import OpenLoopMetric
 from hipad_data.metrics.notes import nan_notes
 from hipad_data.metrics.obstacles import FROM_KEYFRAME, INTERPOLATED, PAST_END, expand_ranges, future_obstacles
@@ -246,9 +246,12 @@ def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopO
     tables: dict[str, Any] = {}
     notes: list[str] = []
     if "detection" in opts.metrics:
-        report["detection"], det_tables = detection_report(clips, preds, tokens, opts.detection, opts.tables)
-        tables.update(det_tables)
-        notes += [f"detection: {n}" for n in report["detection"]["notes"]]
+        gt = gt_boxes(clips, opts.detection)
+        det = evaluate_detection(preds.det_boxes(gt.tokens), gt, opts.detection)
+        report["detection"] = det.to_report()
+        if opts.tables:
+            tables.update(det.tables())
+        notes += [f"detection: {n}" for n in det.notes]
     if "planning" in opts.metrics:
         if opts.protocol is not Protocol.SPARSEDRIVE:  # fail before the work, not after it
             opencv(f"the {opts.protocol.value} protocol (a BEV raster drawn with cv2.fillPoly)", field="--protocol")

@@ -201,7 +201,8 @@ def _velocities(table: pa.Table) -> tuple[NDArray[np.float64], NDArray[np.bool_]
 
 
 def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, Any] | None:
-    """The Predictions fields of a submission (boxes in file order), or None (see the module docstring).
+    """The :class:`~hipad_data.metrics.predictions.Predictions` fields of a submission, by name (boxes in file
+    order), or None (see the module docstring). At most ``max_boxes`` boxes per sample.
 
     ``source`` is a file or its bytes in a writable buffer, which is then rewritten."""
     b = read_writable(source) if isinstance(source, Path) else source
@@ -250,7 +251,6 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     attr = _codes(table.column("attribute_name"), {"": -1, **ATTRIBUTE_INDEX})
     if cls is None or attr is None:
         return None
-    return {"tokens": tokens, "box_sample": box_sample, "translation": tr, "size_wlh": sz, "rotation": rot,
-            "velocity": vel, "velocity_missing": no_vel, "cls": cls, "score": score, "attribute": attr,
-            "plans": plans, "meta": meta,
-            "has_boxes": n > 0}
+    return {"tokens": tokens, "box_sample": box_sample, "translation_m": tr, "size_wlh_m": sz, "rotation_wxyz": rot,
+            "velocity_mps": vel, "velocity_missing": no_vel, "cls": cls, "score": score, "attribute": attr,
+            "plans": plans, "meta": meta, "has_boxes": n > 0}

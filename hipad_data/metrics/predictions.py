@@ -21,44 +21,133 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import orjson
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from hipad_data._arrays import Problem
 from hipad_data._values import is_number
 from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.errors import HipadInputError
+from hipad_data.metrics.detection.boxes import UNKNOWN_POINTS, DetBoxes
 from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX
+from hipad_data.metrics.detection.ground_truth import yaw_of
 from hipad_data.metrics.prediction_scan import read_writable, scan_boxes
 
 SCHEMA_PATH = Path(__file__).resolve().parents[1] / "schemas" / "predictions.schema.json"
 MAX_BOXES_PER_SAMPLE = 500
 
 
-@dataclass
+@dataclass(frozen=True)
 class Predictions:
-    """Columnar boxes (in file order) and plans, keyed by sample token."""
+    """A model's predictions, keyed by sample token: columnar boxes (in file order) and plans.
 
-    tokens: list[str]  # samples in file order
-    box_sample: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))  # index into tokens
-    translation: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
-    size_wlh: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
-    rotation: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4)))
-    velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
-    velocity_missing: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, bool))  # no velocity given
+    - ``tokens``: (S,) the predicted samples, in file order;
+    - ``box_sample``: (N,) int64, each box's index into ``tokens`` (a file's boxes are grouped by sample);
+    - ``translation_m``: (N, 3) box centre, global frame (world, z up, metres);
+    - ``size_wlh_m``: (N, 3) width, length, height (the devkit's w, l, h order), > 0;
+    - ``rotation_wxyz``: (N, 4) global orientation quaternion (w, x, y, z), not necessarily normalised, not 0;
+    - ``velocity_mps``: (N, 2) global vx, vy; NaN for no velocity;
+    - ``velocity_missing``: (N,) bool, the box came without a velocity (the report counts these);
+    - ``cls``: (N,) int64 :data:`CLASS_INDEX`; ``score``: (N,) detection score; ``attribute``: (N,) int64
+      :data:`ATTRIBUTE_INDEX`, -1 for none;
+    - ``plans``: token -> granularity (e.g. ``temporal_2hz``) -> (n, 2) plan points in the prediction frame
+      (ego: x forward, y left; or lidar), metres;
+    - ``meta``: the file's ``meta`` object; ``has_boxes``: at least one box.
+
+    Build one from a file with :func:`load_predictions` or from arrays with :meth:`from_arrays`; both validate
+    with the same rules and name the token and the field of the first problem.
+    """
+
+    tokens: list[str]
+    box_sample: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    translation_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    size_wlh_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    rotation_wxyz: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4)))
+    velocity_mps: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+    velocity_missing: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, bool))
     cls: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     score: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     attribute: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
-    plans: dict[str, dict[str, NDArray[np.float64]]] = field(default_factory=dict)  # token -> granularity -> (n, 2)
+    plans: dict[str, dict[str, NDArray[np.float64]]] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
     has_boxes: bool = False
 
+    @staticmethod
+    def from_arrays(tokens: Sequence[str], *, box_sample: ArrayLike | None = None,
+                    translation_m: ArrayLike | None = None, size_wlh_m: ArrayLike | None = None,
+                    rotation_wxyz: ArrayLike | None = None, detection_name: ArrayLike | None = None,
+                    detection_score: ArrayLike | None = None, velocity_mps: ArrayLike | None = None,
+                    attribute_name: ArrayLike | None = None, plans: Mapping[str, ArrayLike] | None = None,
+                    meta: Mapping[str, Any] | None = None, max_boxes: int = MAX_BOXES_PER_SAMPLE) -> Predictions:
+        """A model's outputs as Predictions, scored without a file; validated with the file readers' rules, the
+        first problem raising :class:`HipadInputError` that names the token and the field as they do
+        (``record <token>: field boxes[2].size: sizes must be > 0``; ``boxes[k]`` counts the token's boxes).
 
-def _err(path: Path, token: str, fld: str, reason: str) -> HipadInputError:
+        ``tokens``: (S,) distinct sample tokens. Boxes (all of them, or none): ``box_sample`` (N,) index into
+        ``tokens``; ``translation_m`` (N, 3), ``size_wlh_m`` (N, 3) w, l, h > 0, ``rotation_wxyz`` (N, 4) non-zero,
+        all global frame, metres; ``detection_name`` (N,) class names or :data:`CLASS_INDEX` indices;
+        ``detection_score`` (N,) finite. Optional: ``velocity_mps`` (N, 2) global, NaN for none (default: none; a
+        row of NaN counts as without velocity, as a file's absent velocity does); ``attribute_name`` (N,) names
+        ('' for none) or :data:`ATTRIBUTE_INDEX` indices (-1 for none). ``plans``: granularity -> (S, n, 2)
+        points (prediction frame, metres), row ``i`` the plan of ``tokens[i]``. ``max_boxes``: per sample."""
+        from hipad_data.metrics.prediction_arrays import predictions_from_arrays
+
+        return predictions_from_arrays(tokens, box_sample=box_sample, translation_m=translation_m,
+                                       size_wlh_m=size_wlh_m, rotation_wxyz=rotation_wxyz,
+                                       detection_name=detection_name, detection_score=detection_score,
+                                       velocity_mps=velocity_mps, attribute_name=attribute_name, plans=plans,
+                                       meta=meta, max_boxes=max_boxes)
+
+    def problems(self) -> list[Problem]:
+        """Every violated structural rule (types, shapes, dtypes, ranges), each naming its field; [] when
+        valid. The readers check more (the token of a bad box, the JSON); this is what the metrics rely on."""
+        from hipad_data.metrics.prediction_arrays import prediction_problems
+
+        return prediction_problems(self)
+
+    def validate(self) -> None:
+        """Raise :class:`HipadInputError` naming the first violated field (see :meth:`problems`)."""
+        found = self.problems()
+        if found:
+            raise HipadInputError(found[0].message, field=f"Predictions.{found[0].field}")
+
+    def det_boxes(self, tokens: Sequence[str]) -> DetBoxes:
+        """The predicted boxes as :class:`DetBoxes` (file order) whose ``sample`` indexes ``tokens`` (the
+        evaluation's samples, e.g. ``gt_boxes(...).tokens``); a predicted token not among them is an error."""
+        index = {t: i for i, t in enumerate(tokens)}
+        unknown = next((t for t in self.tokens if t not in index), None)
+        if unknown is not None:
+            raise HipadInputError("unknown sample token (not a sample of the evaluation)", record=unknown,
+                                  field="results")
+        n = len(self.box_sample)
+        to_eval = np.array([index[t] for t in self.tokens], np.int64)
+        sample = to_eval[self.box_sample] if n else np.zeros(0, np.int64)
+        return DetBoxes(sample, self.cls, self.translation_m, self.size_wlh_m, yaw_of(self.rotation_wxyz),
+                        self.velocity_mps, self.attribute, self.score, np.full(n, UNKNOWN_POINTS, np.int64),
+                        self.velocity_missing)
+
+
+#: The readers' reasons, shared by the file readers and :meth:`Predictions.from_arrays`.
+SIZE_RULE = "sizes must be > 0"
+ZERO_QUATERNION = "zero quaternion"
+NON_FINITE = "NaN or infinite value"
+
+
+def too_many(n: int, max_boxes: int) -> str:
+    return f"{n} boxes; at most {max_boxes} per sample"
+
+
+def unknown_class(name: object) -> str:
+    return f"unknown class {name!r} (expected one of {', '.join(DETECTION_CLASSES)})"
+
+
+def _err(path: Path | str, token: str, fld: str, reason: str) -> HipadInputError:
     return HipadInputError(reason, file=str(path), record=token, field=fld)
 
 
@@ -74,7 +163,7 @@ def _vector(path: Path, token: str, fld: str, value: Any, n: int, allow_nan: boo
             raise _err(path, token, fld, f"expected numbers, got {v!r}")
         f = float(v)
         if not allow_nan and not math.isfinite(f):
-            raise _err(path, token, fld, "NaN or infinite value")
+            raise _err(path, token, fld, NON_FINITE)
         out.append(f)
     return out
 
@@ -110,9 +199,11 @@ def load_predictions(path: str | Path, max_boxes: int = MAX_BOXES_PER_SAMPLE) ->
 
 def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Predictions:
     """Record by record, so that the first problem is named precisely."""
-    preds = Predictions(tokens=list(doc["results"]), meta=dict(doc.get("meta") or {}))
+    tokens = list(doc["results"])
     tr, sz, rot, vel, cls, score, attr, btok = [], [], [], [], [], [], [], []
     no_vel: list[bool] = []
+    plans: dict[str, dict[str, NDArray[np.float64]]] = {}
+    has_boxes = False
     for token, entry in doc["results"].items():
         if isinstance(entry, list):
             boxes, plan = entry, None
@@ -126,9 +217,9 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
         if not isinstance(boxes, list):
             raise _err(p, token, "boxes", "expected a list")
         if boxes:
-            preds.has_boxes = True
+            has_boxes = True
         if len(boxes) > max_boxes:
-            raise _err(p, token, "boxes", f"{len(boxes)} boxes; at most {max_boxes} per sample")
+            raise _err(p, token, "boxes", too_many(len(boxes), max_boxes))
         for i, b in enumerate(boxes):
             f = f"boxes[{i}]"
             if not isinstance(b, dict):
@@ -141,19 +232,18 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
             tr.append(_vector(p, token, f"{f}.translation", b["translation"], 3))
             size = _vector(p, token, f"{f}.size", b["size"], 3)
             if min(size) <= 0:
-                raise _err(p, token, f"{f}.size", "sizes must be > 0")
+                raise _err(p, token, f"{f}.size", SIZE_RULE)
             sz.append(size)
             q = _vector(p, token, f"{f}.rotation", b["rotation"], 4)
             if sum(v * v for v in q) == 0:
-                raise _err(p, token, f"{f}.rotation", "zero quaternion")
+                raise _err(p, token, f"{f}.rotation", ZERO_QUATERNION)
             rot.append(q)
             v = b.get("velocity")  # absent or null: no velocity (NaN), never [0, 0]
             no_vel.append(v is None)
             vel.append([math.nan, math.nan] if v is None else _vector(p, token, f"{f}.velocity", v, 2, allow_nan=True))
             name = b["detection_name"]
             if name not in CLASS_INDEX:
-                raise _err(p, token, f"{f}.detection_name", f"unknown class {name!r} (expected one of "
-                                                            f"{', '.join(DETECTION_CLASSES)})")
+                raise _err(p, token, f"{f}.detection_name", unknown_class(name))
             cls.append(CLASS_INDEX[name])
             s = b["detection_score"]
             if not is_number(s) or not math.isfinite(float(s)):
@@ -167,21 +257,20 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
         if plan is not None:
             if not isinstance(plan, dict):
                 raise _err(p, token, "plan", "expected {granularity: [[x, y], ...]}")
-            preds.plans[token] = {}
+            plans[token] = {}
             for gran, pts in plan.items():
                 if not isinstance(pts, list) or not pts:
                     raise _err(p, token, f"plan.{gran}", "expected a non-empty list of [x, y]")
                 arr = [_vector(p, token, f"plan.{gran}[{k}]", xy, 2) for k, xy in enumerate(pts)]
-                preds.plans[token][str(gran)] = np.asarray(arr, dtype=np.float64)
-    where = {t: i for i, t in enumerate(preds.tokens)}
-    preds.box_sample = np.asarray([where[t] for t in btok], np.int64)
+                plans[token][str(gran)] = np.asarray(arr, dtype=np.float64)
+    where = {t: i for i, t in enumerate(tokens)}
+    boxes_of: dict[str, Any] = {}
     if tr:
-        preds.translation, preds.size_wlh = np.asarray(tr), np.asarray(sz)
-        preds.rotation, preds.velocity = np.asarray(rot), np.asarray(vel)
-        preds.cls, preds.score = np.asarray(cls, np.int64), np.asarray(score)
-        preds.attribute = np.asarray(attr, np.int64)
-        preds.velocity_missing = np.asarray(no_vel, bool)
-    return preds
+        boxes_of = {"translation_m": np.asarray(tr), "size_wlh_m": np.asarray(sz), "rotation_wxyz": np.asarray(rot),
+                    "velocity_mps": np.asarray(vel), "cls": np.asarray(cls, np.int64), "score": np.asarray(score),
+                    "attribute": np.asarray(attr, np.int64), "velocity_missing": np.asarray(no_vel, bool)}
+    return Predictions(tokens=tokens, box_sample=np.asarray([where[t] for t in btok], np.int64), plans=plans,
+                       meta=dict(doc.get("meta") or {}), has_boxes=has_boxes, **boxes_of)
 
 
 def check_tokens(preds: Predictions, known: list[str], path: str | Path, allow_missing: bool) -> None:

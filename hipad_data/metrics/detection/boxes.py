@@ -1,142 +1,177 @@
-"""Detection boxes from a cache (GT) and from predictions, and the devkit's filters (range, points, bike racks).
+"""Detection boxes as struct-of-arrays (:class:`DetBoxes`), the one box type of GT and predictions alike.
 
-Classes are indexed by name through ``CLASS_INDEX`` (never by the position of a key in the config), and class
-ranges are looked up by name.
+Classes and attributes are stored as indices: ``cls`` is the class's :data:`CLASS_INDEX` (the fixed
+:data:`~hipad_data.categories.DETECTION_CLASSES` order, never the position of a key in a config), ``attribute``
+the attribute's :data:`ATTRIBUTE_INDEX` or -1 for none. Sizes keep the devkit's (w, l, h) order.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from hipad_data._arrays import Problem, check_array
 from hipad_data.categories import DETECTION_CLASSES
-from hipad_data.clip import Clip
-from hipad_data.geometry import quat_normalize, quat_to_matrix, yaw_from_quat
-from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX, DetectionConfig
-from hipad_data.metrics.detection.evaluate import DetBoxes
+from hipad_data.errors import HipadInputError
+from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, ATTRIBUTE_NAMES, CLASS_INDEX
 
 F64 = NDArray[np.float64]
-BIKE_RACK = "static_object.bicycle_rack"
-UNKNOWN_POINTS = -1  # DetBoxes.num_pts of a box whose point count is unknown (and of every prediction)
-CYCLES = (CLASS_INDEX["bicycle"], CLASS_INDEX["motorcycle"])
-
-
-def point_counts(num_lidar_pts: NDArray[np.integer], num_radar_pts: NDArray[np.integer]) -> NDArray[np.int64]:
-    """The devkit's ``num_pts`` (lidar + radar points) of GT boxes whose counts may be unknown (negative; the
-    clip model writes -1): ``UNKNOWN_POINTS`` when both counts are unknown, else the sum of the known ones.
-
-    Why: the devkit drops a GT box only when it *has* zero points (``num_pts == 0``); a count that a source does
-    not carry (MCAP and ROS logs carry none, Bench2Drive none for lights and signs) is no evidence of that, and
-    reading it as 0 drops every GT box of such a clip (mAP 0). When one count is known, the source measured that
-    sensor and not the other: Bench2Drive gives CARLA's lidar count and has no radar, so its lidar count alone
-    decides, as lidar + radar decides on nuScenes (a Bench2Drive box with 0 lidar points is dropped, as a nuScenes
-    box with no lidar and no radar point is). Reading a known 0 plus an unknown as unknown instead would keep
-    every unseen Bench2Drive box."""
-    lidar = np.asarray(num_lidar_pts, np.int64)
-    radar = np.asarray(num_radar_pts, np.int64)
-    total = np.maximum(lidar, 0) + np.maximum(radar, 0)
-    return np.where((lidar >= 0) | (radar >= 0), total, UNKNOWN_POINTS)
+I64 = NDArray[np.int64]
+BOOL = NDArray[np.bool_]
+#: ``DetBoxes.num_pts`` of a box whose point count is unknown (and of every prediction).
+UNKNOWN_POINTS = -1
 
 
 @dataclass(frozen=True)
-class EvalScene:
-    """What filtering needs besides the boxes: per sample the LIDAR_TOP ego position, and the bike racks."""
+class DetBoxes:
+    """N boxes in the global frame (world, z up, metres), in the devkit's order (GT: clip, sample, annotation;
+    predictions: the submission's order).
 
-    tokens: list[str]  # (S,) sample tokens, in evaluation order
-    ego_xy: F64  # (S, 2)
-    rack_sample: NDArray[np.int64]  # (R,)
-    rack_center: F64  # (R, 3)
-    rack_wlh: F64  # (R, 3)
-    rack_rotation: F64  # (R, 3, 3)
+    - ``sample``: (N,) int64, index of the box's sample (a keyframe, in evaluation order);
+    - ``cls``: (N,) int64, the class's :data:`CLASS_INDEX`;
+    - ``translation_m``: (N, 3) float64, box centre;
+    - ``size_wlh_m``: (N, 3) float64, width, length, height (the devkit's w, l, h order), > 0;
+    - ``yaw_rad``: (N,) float64, heading of the box's x (length) axis from the world x axis, counter-clockwise
+      (the devkit's ``quaternion_yaw``);
+    - ``velocity_mps``: (N, 2) float64, world vx, vy; NaN for no velocity (left out of AVE); like the devkit
+      and the prediction file reader, non-finite values are not refused;
+    - ``attribute``: (N,) int64, :data:`ATTRIBUTE_INDEX`, -1 for none;
+    - ``score``: (N,) float64, detection confidence (GT: 0);
+    - ``num_pts``: (N,) int64, lidar + radar points inside the box, ``UNKNOWN_POINTS`` (-1) when unknown (every
+      prediction): the devkit drops only GT boxes known to hold no point;
+    - ``velocity_missing``: (N,) bool, the box came without a velocity (the report counts these).
 
+    Build one with :meth:`from_arrays` (converted and validated); the plain constructor does not check, for the
+    metric's own hot paths.
+    """
 
-def gt_from_clips(clips: Sequence[Clip], cfg: DetectionConfig) -> tuple[DetBoxes, EvalScene]:
-    """GT boxes of every keyframe of the clips, in clip then sample then annotation order."""
-    names = CLASS_INDEX  # predictions use the same index: by name, never by the config's key order
-    attrs = ATTRIBUTE_INDEX
-    parts: list[DetBoxes] = []
-    tokens: list[str] = []
-    ego_xy, racks = [], []
-    offset = 0
-    for clip in clips:
-        a = clip.agents
-        keep = np.isin(a.category, list(names))
-        cls = np.array([names[c] for c in a.category[keep]], np.int64)
-        attr = np.array([attrs.get(s, -1) if s else -1 for s in a.attribute[keep]], np.int64)
-        parts.append(DetBoxes(a.frame_index[keep].astype(np.int64) + offset, cls, a.center_m[keep],
-                              a.size_m[keep][:, [1, 0, 2]], a.yaw_rad[keep], a.velocity_mps[keep], attr,
-                              np.zeros(int(keep.sum())), point_counts(a.num_lidar_pts[keep], a.num_radar_pts[keep])))
-        rack = a.source_category == BIKE_RACK
-        racks.append((a.frame_index[rack].astype(np.int64) + offset, a.center_m[rack], a.size_m[rack][:, [1, 0, 2]],
-                      quat_to_matrix(a.rotation_wxyz[rack]) if rack.any() else np.zeros((0, 3, 3))))
-        tokens += [str(t) for t in clip.keyframes.token]
-        ego_xy.append(clip.keyframes.ego_translation_m[:, :2])
-        offset += clip.n_frames
-    gt = concat(parts)
-    scene = EvalScene(tokens, np.concatenate(ego_xy) if ego_xy else np.zeros((0, 2)),
-                      np.concatenate([r[0] for r in racks]) if racks else np.zeros(0, np.int64),
-                      np.concatenate([r[1] for r in racks]) if racks else np.zeros((0, 3)),
-                      np.concatenate([r[2] for r in racks]) if racks else np.zeros((0, 3)),
-                      np.concatenate([r[3] for r in racks]) if racks else np.zeros((0, 3, 3)))
-    return gt, scene
+    sample: I64
+    cls: I64
+    translation_m: F64
+    size_wlh_m: F64
+    yaw_rad: F64
+    velocity_mps: F64
+    attribute: I64
+    score: F64
+    num_pts: I64
+    velocity_missing: BOOL
+
+    def __len__(self) -> int:
+        return int(self.sample.shape[0])
+
+    def take(self, idx: I64 | BOOL) -> DetBoxes:
+        """The boxes selected by ``idx`` (row indices or an (N,) mask), in that order."""
+        return DetBoxes(self.sample[idx], self.cls[idx], self.translation_m[idx], self.size_wlh_m[idx],
+                        self.yaw_rad[idx], self.velocity_mps[idx], self.attribute[idx], self.score[idx],
+                        self.num_pts[idx], self.velocity_missing[idx])
+
+    @staticmethod
+    def from_arrays(*, sample: ArrayLike, cls: ArrayLike, translation_m: ArrayLike, size_wlh_m: ArrayLike,
+                    yaw_rad: ArrayLike, score: ArrayLike, velocity_mps: ArrayLike | None = None,
+                    attribute: ArrayLike | None = None, num_pts: ArrayLike | None = None) -> DetBoxes:
+        """Boxes from arrays (lists or numpy), converted to the field dtypes and validated (:meth:`validate`).
+
+        ``cls``: (N,) integer :data:`CLASS_INDEX` or class names. ``attribute``: (N,) integer
+        :data:`ATTRIBUTE_INDEX` (-1: none) or attribute names ('' for none); default: none. ``velocity_mps``:
+        (N, 2) world vx, vy in m/s, NaN for no velocity; default: none (NaN); a box whose velocity is all NaN
+        counts as without velocity (``velocity_missing``). ``num_pts``: default unknown (-1), as for
+        predictions. The other shapes, frames and units as in the class docstring. Raises
+        :class:`HipadInputError` naming the field."""
+        s = _integers(sample, "sample")
+        n = len(s) if s.ndim == 1 else 0
+        c = _labels(cls, CLASS_INDEX, "cls", DETECTION_CLASSES)
+        attr = np.full(n, -1, np.int64) if attribute is None else _labels(
+            attribute, {"": -1, **ATTRIBUTE_INDEX}, "attribute", ATTRIBUTE_NAMES)
+        vel = np.full((n, 2), np.nan) if velocity_mps is None else _floats(velocity_mps, "velocity_mps")
+        boxes = DetBoxes(s, c, _floats(translation_m, "translation_m"), _floats(size_wlh_m, "size_wlh_m"),
+                         _floats(yaw_rad, "yaw_rad"), vel, attr, _floats(score, "score"),
+                         np.full(n, UNKNOWN_POINTS, np.int64) if num_pts is None else _integers(num_pts, "num_pts"),
+                         np.asarray(np.isnan(vel).all(axis=-1), bool) if vel.ndim == 2 else np.zeros(0, bool))
+        boxes.validate()
+        return boxes
+
+    def problems(self) -> list[Problem]:
+        """Every violated rule (shapes, dtypes, ranges), each naming its field; [] when the boxes are valid."""
+        out: list[Problem] = []
+        n = self.sample.shape[0] if isinstance(self.sample, np.ndarray) and self.sample.ndim else 0
+        specs: tuple[tuple[str, str, tuple[int, ...], bool], ...] = (
+            ("sample", "i8", (n,), False), ("cls", "i8", (n,), False), ("translation_m", "f8", (n, 3), True),
+            ("size_wlh_m", "f8", (n, 3), True), ("yaw_rad", "f8", (n,), True), ("velocity_mps", "f8", (n, 2), False),
+            ("attribute", "i8", (n,), False), ("score", "f8", (n,), True), ("num_pts", "i8", (n,), False),
+            ("velocity_missing", "b", (n,), False))
+        ok = {name: check_array(out, name, getattr(self, name), dtype, shape, finite=finite)
+              for name, dtype, shape, finite in specs}
+        ranges = (("sample", 0, None, "sample indices must be >= 0"),
+                  ("cls", 0, len(DETECTION_CLASSES) - 1, f"class indices must lie in 0 .. {len(DETECTION_CLASSES) - 1}"
+                                                         " (CLASS_INDEX)"),
+                  ("attribute", -1, len(ATTRIBUTE_NAMES) - 1,
+                   f"attribute indices must lie in -1 .. {len(ATTRIBUTE_NAMES) - 1} (ATTRIBUTE_INDEX, -1: none)"),
+                  ("num_pts", UNKNOWN_POINTS, None, "point counts must be >= 0, or -1 (unknown)"))
+        for name, lo, hi, message in ranges:
+            v = getattr(self, name)
+            if ok[name] and ((v < lo).any() or (hi is not None and (v > hi).any())):
+                out.append(Problem("metrics.range", name, f"{message}; row {_first(v, lo, hi)} holds "
+                                                          f"{v[_first(v, lo, hi)]}"))
+        if ok["size_wlh_m"] and (self.size_wlh_m <= 0).any():
+            row = int(np.argmax((self.size_wlh_m <= 0).any(axis=1)))
+            out.append(Problem("metrics.range", "size_wlh_m", f"sizes must be > 0 m; row {row} holds "
+                                                              f"{self.size_wlh_m[row].tolist()}"))
+        return out
+
+    def validate(self) -> None:
+        """Raise :class:`HipadInputError` naming the first violated field (see :meth:`problems`)."""
+        found = self.problems()
+        if found:
+            raise HipadInputError(found[0].message, field=f"DetBoxes.{found[0].field}")
 
 
 def concat(parts: Sequence[DetBoxes]) -> DetBoxes:
+    """The boxes of ``parts`` one after the other (no part: zero boxes)."""
     if not parts:
-        z = np.zeros(0)
-        zi = np.zeros(0, np.int64)
-        return DetBoxes(zi, zi, np.zeros((0, 3)), np.zeros((0, 3)), z, np.zeros((0, 2)), zi, z, zi)
-    return DetBoxes(*(np.concatenate([getattr(p, f) for p in parts]) for f in
-                      ("sample", "cls", "translation", "size_wlh", "yaw", "velocity", "attribute", "score",
-                       "num_pts")))
+        z, zi = np.zeros(0), np.zeros(0, np.int64)
+        return DetBoxes(zi, zi, np.zeros((0, 3)), np.zeros((0, 3)), z, np.zeros((0, 2)), zi, z, zi, np.zeros(0, bool))
+    return DetBoxes(*(np.concatenate([getattr(p, f) for p in parts]) for f in FIELDS))
 
 
-def yaw_of(rotation_wxyz: F64) -> F64:
-    """The devkit's ``quaternion_yaw`` (heading of the rotated x axis, on the normalised quaternion)."""
-    return yaw_from_quat(quat_normalize(rotation_wxyz)) if len(rotation_wxyz) else np.zeros(0)
+FIELDS = ("sample", "cls", "translation_m", "size_wlh_m", "yaw_rad", "velocity_mps", "attribute", "score", "num_pts",
+          "velocity_missing")
 
 
-def _in_racks(boxes: DetBoxes, scene: EvalScene) -> NDArray[np.bool_]:
-    """True for boxes whose centre lies in a bike-rack box of their sample (devkit ``points_in_box``: the
-    corners' edge vectors, inclusive bounds)."""
-    inside = np.zeros(len(boxes), bool)
-    if len(scene.rack_sample) == 0 or len(boxes) == 0:
-        return inside
-    local = np.array([[1, 1, 1], [1, -1, 1], [1, 1, -1], [-1, 1, 1]], np.float64)  # corners 0, 1, 3, 4
-    order = np.argsort(boxes.sample, kind="stable")
-    bounds = np.searchsorted(boxes.sample[order], np.stack([scene.rack_sample, scene.rack_sample + 1], 1))
-    for r in range(len(scene.rack_sample)):
-        on = order[bounds[r, 0]:bounds[r, 1]]
-        if not len(on):
-            continue
-        w, length, h = scene.rack_wlh[r]
-        half = local * np.array([length / 2, w / 2, h / 2])
-        corners = half @ scene.rack_rotation[r].T + scene.rack_center[r]
-        p1, p_y, p_z, p_x = corners[0], corners[1], corners[2], corners[3]
-        i, j, k = p_x - p1, p_y - p1, p_z - p1
-        v = boxes.translation[on] - p1
-        iv, jv, kv = v @ i, v @ j, v @ k
-        ok = (0 <= iv) & (iv <= i @ i) & (0 <= jv) & (jv <= j @ j) & (0 <= kv) & (kv <= k @ k)
-        inside[on[ok]] = True
-    return inside
+def _first(v: I64, lo: int, hi: int | None) -> int:
+    bad = (v < lo) if hi is None else (v < lo) | (v > hi)
+    return int(np.argmax(bad))
 
 
-def filter_boxes(boxes: DetBoxes, scene: EvalScene, cfg: DetectionConfig) -> DetBoxes:
-    """The devkit's ``filter_eval_boxes``: the boxes that :func:`filter_mask` keeps."""
-    return boxes.take(filter_mask(boxes, scene, cfg))
+def _floats(value: ArrayLike, name: str) -> F64:
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iuf" or arr.dtype == np.bool_:
+        raise HipadInputError(f"expected numbers, got dtype {arr.dtype}", field=f"DetBoxes.{name}")
+    return arr.astype(np.float64, copy=False)
 
 
-def filter_mask(boxes: DetBoxes, scene: EvalScene, cfg: DetectionConfig) -> NDArray[np.bool_]:
-    """True for the boxes the devkit's ``filter_eval_boxes`` keeps: within the class range of the LIDAR_TOP ego
-    pose (xy, strict ``<``), not known to have zero points (predictions and boxes of unknown count carry -1, which
-    the devkit's ``num_pts == 0`` test keeps), no bicycle or motorcycle inside a bike rack."""
-    d = boxes.translation[:, :2] - scene.ego_xy[boxes.sample]
-    ego_dist = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
-    limit = np.array([cfg.class_range[n] for n in DETECTION_CLASSES], np.float64)[boxes.cls]  # by name
-    keep = (ego_dist < limit) & (boxes.num_pts != 0)
-    cycles = np.isin(boxes.cls, CYCLES)
-    keep &= ~(cycles & _in_racks(boxes, scene))
-    return np.asarray(keep, bool)
+def _integers(value: ArrayLike, name: str) -> I64:
+    arr = np.asarray(value)
+    if arr.size == 0 and arr.dtype.kind == "f":  # np.asarray([]) is float64: an empty list is no box
+        return np.zeros(arr.shape, np.int64)
+    if arr.dtype.kind not in "iu":
+        raise HipadInputError(f"expected integers, got dtype {arr.dtype}", field=f"DetBoxes.{name}")
+    return arr.astype(np.int64, copy=False)
+
+
+def _labels(value: Any, lookup: dict[str, int], name: str, names: Sequence[str]) -> I64:
+    """Indices given as integers, or names mapped through ``lookup``."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "USO":
+        return _integers(arr, name)
+    if arr.size == 0:
+        return np.zeros(arr.shape, np.int64)
+    uniq, inverse = np.unique(arr.astype(str), return_inverse=True)
+    unknown = [u for u in uniq.tolist() if u not in lookup]
+    if unknown:
+        raise HipadInputError(f"unknown name {unknown[0]!r} (expected one of {', '.join(names)})",
+                              field=f"DetBoxes.{name}")
+    return np.array([lookup[u] for u in uniq.tolist()], np.int64)[inverse.reshape(arr.shape)]

@@ -15,37 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data.metrics.detection.boxes import DetBoxes
 from hipad_data.metrics.detection.config import CLASS_INDEX, TP_METRICS, UNDEFINED_TP, DetectionConfig
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 NELEM = 101
-
-
-@dataclass(frozen=True)
-class DetBoxes:
-    """N boxes in the global frame. sample: (N,) index of the box's sample; cls: (N,) the class's
-    ``CLASS_INDEX``; translation: (N, 3); size_wlh: (N, 3) nuScenes (w, l, h); yaw: (N,) radians (devkit
-    ``quaternion_yaw``); velocity: (N, 2), NaN allowed; attribute: (N,) index into ATTRIBUTE_NAMES, -1 for '';
-    score: (N,) (GT: 0); num_pts: (N,) lidar + radar points (-1: unknown, and every prediction). Order = the
-    devkit's order."""
-
-    sample: I64
-    cls: I64
-    translation: F64
-    size_wlh: F64
-    yaw: F64
-    velocity: F64
-    attribute: I64
-    score: F64
-    num_pts: I64
-
-    def __len__(self) -> int:
-        return int(self.sample.shape[0])
-
-    def take(self, idx: NDArray[np.int64] | NDArray[np.bool_]) -> DetBoxes:
-        return DetBoxes(self.sample[idx], self.cls[idx], self.translation[idx], self.size_wlh[idx], self.yaw[idx],
-                        self.velocity[idx], self.attribute[idx], self.score[idx], self.num_pts[idx])
 
 
 @dataclass(frozen=True)
@@ -104,8 +79,8 @@ def match_class(gt: DetBoxes, pred: DetBoxes, n_samples: int, dist_th: float) ->
     matched = np.full(len(order), -1, np.int64)
     if g_max == 0:
         return order, matched
-    gxy = gt.translation[:, :2]
-    pxy = pred.translation[order, :2]
+    gxy = gt.translation_m[:, :2]
+    pxy = pred.translation_m[order, :2]
     for r in range(int(rank.max()) + 1 if len(rank) else 0):
         rows = np.nonzero(rank == r)[0]
         s = p_sample[rows]
@@ -122,41 +97,38 @@ def match_class(gt: DetBoxes, pred: DetBoxes, n_samples: int, dist_th: float) ->
 
 def match_errors(g: DetBoxes, p: DetBoxes, gi: I64, pi: I64, class_name: str) -> dict[str, F64]:
     """The devkit's five TP errors of the matched pairs (GT row ``gi``, prediction row ``pi``)."""
-    dxy = p.translation[pi, :2] - g.translation[gi, :2]
-    dv = p.velocity[pi] - g.velocity[gi]
-    w_min = np.minimum(g.size_wlh[gi], p.size_wlh[pi])
+    dxy = p.translation_m[pi, :2] - g.translation_m[gi, :2]
+    dv = p.velocity_mps[pi] - g.velocity_mps[gi]
+    w_min = np.minimum(g.size_wlh_m[gi], p.size_wlh_m[pi])
     inter = w_min[:, 0] * w_min[:, 1] * w_min[:, 2]
-    vol_g = g.size_wlh[gi, 0] * g.size_wlh[gi, 1] * g.size_wlh[gi, 2]
-    vol_p = p.size_wlh[pi, 0] * p.size_wlh[pi, 1] * p.size_wlh[pi, 2]
+    vol_g = g.size_wlh_m[gi, 0] * g.size_wlh_m[gi, 1] * g.size_wlh_m[gi, 2]
+    vol_p = p.size_wlh_m[pi, 0] * p.size_wlh_m[pi, 1] * p.size_wlh_m[pi, 2]
     period = np.pi if class_name == "barrier" else 2 * np.pi
     attr_g = g.attribute[gi]
     return {
         "trans_err": np.sqrt(dxy[:, 0] * dxy[:, 0] + dxy[:, 1] * dxy[:, 1]),
         "vel_err": np.sqrt(dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1]),
         "scale_err": 1 - inter / (vol_g + vol_p - inter),
-        "orient_err": np.abs(angle_diff(g.yaw[gi], p.yaw[pi], period)),
+        "orient_err": np.abs(angle_diff(g.yaw_rad[gi], p.yaw_rad[pi], period)),
         "attr_err": np.where(attr_g < 0, np.nan, 1 - (attr_g == p.attribute[pi]).astype(float)),
     }
 
 
-Matches = dict[tuple[int, float], tuple[I64, I64]]  # (class, threshold) -> match_class's (order, matched)
+#: (class index, distance threshold) -> :func:`match_class`'s (visiting order, matched GT row) of that class's
+#: predictions (rows of the class's predictions, in their given order); only classes with GT have an entry.
+Matching = dict[tuple[int, float], tuple[I64, I64]]
 
 
-def accumulate(gt: DetBoxes, pred: DetBoxes, n_samples: int, cls: int, class_name: str,
-               dist_th: float, *, filtered: bool = False, matches: Matches | None = None) -> MetricData:
-    """One class and one distance threshold: the devkit's ``accumulate``. ``filtered``: the boxes are already
-    only those of class ``cls``. ``matches`` receives the greedy matching (none when the class has no GT)."""
-    g = gt if filtered else gt.take(gt.cls == cls)
+def _accumulate(g: DetBoxes, p: DetBoxes, n_samples: int, class_name: str,
+                dist_th: float) -> tuple[MetricData, tuple[I64, I64] | None]:
+    """:func:`accumulate` on one class's boxes, and its matching (None when the class has no GT)."""
     npos = len(g)
     if npos == 0:
-        return MetricData.no_predictions()
-    p = pred if filtered else pred.take(pred.cls == cls)
+        return MetricData.no_predictions(), None
     order, matched = match_class(g, p, n_samples, dist_th)
-    if matches is not None:
-        matches[(cls, dist_th)] = (order, matched)
     is_tp = matched >= 0
     if not is_tp.any():
-        return MetricData.no_predictions()
+        return MetricData.no_predictions(), (order, matched)
     conf_all = p.score[order]
     tp = np.cumsum(is_tp).astype(float)
     fp = np.cumsum(~is_tp).astype(float)
@@ -169,10 +141,22 @@ def accumulate(gt: DetBoxes, pred: DetBoxes, n_samples: int, cls: int, class_nam
     errors = match_errors(g, p, gi, pi, class_name)
     match_conf = p.score[pi]
     out = {k: np.interp(conf_i[::-1], match_conf[::-1], cummean(v)[::-1])[::-1] for k, v in errors.items()}
-    return MetricData(rec_interp, prec_i, conf_i, out)
+    return MetricData(rec_interp, prec_i, conf_i, out), (order, matched)
+
+
+def accumulate(gt: DetBoxes, pred: DetBoxes, n_samples: int, cls: int, class_name: str,
+               dist_th: float, *, filtered: bool = False) -> MetricData:
+    """One class and one distance threshold (metres): the devkit's ``accumulate``. ``gt`` and ``pred`` are the
+    filtered boxes of every class (or, with ``filtered``, only those of class ``cls``); ``n_samples``: S, the
+    number of samples their ``sample`` indices count."""
+    g = gt if filtered else gt.take(gt.cls == cls)
+    p = pred if filtered else pred.take(pred.cls == cls)
+    return _accumulate(g, p, n_samples, class_name, dist_th)[0]
 
 
 def calc_ap(md: MetricData, min_recall: float, min_precision: float) -> float:
+    """The devkit's ``calc_ap``: mean precision above ``min_precision`` over the recall bins past
+    ``min_recall`` (both fractions in [0, 1)), normalised to [0, 1]."""
     prec = np.copy(md.precision)[round(100 * min_recall) + 1:]
     prec -= min_precision
     prec[prec < 0] = 0
@@ -180,6 +164,8 @@ def calc_ap(md: MetricData, min_recall: float, min_precision: float) -> float:
 
 
 def calc_tp(md: MetricData, min_recall: float, metric: str) -> float:
+    """The devkit's ``calc_tp``: the mean of one TP error curve from the bin past ``min_recall`` up to the
+    highest recall reached (1.0 when it reaches none)."""
     first = round(100 * min_recall) + 1
     last = md.max_recall_ind
     if last < first:
@@ -188,55 +174,35 @@ def calc_tp(md: MetricData, min_recall: float, metric: str) -> float:
 
 
 @dataclass(frozen=True)
-class DetectionResult:
+class ClassMetrics:
+    """The devkit's ``DetectionMetrics`` before the summary: ``label_aps[class][threshold_m]`` (AP in [0, 1]) and
+    ``label_tp[class][tp_metric]`` (metres, 1 - IoU, radians, m/s, 1 - accuracy; NaN where undefined), and the
+    greedy ``matching`` behind them (for the per-box tables)."""
+
     label_aps: dict[str, dict[float, float]]
     label_tp: dict[str, dict[str, float]]
-    cfg: DetectionConfig
-
-    @property
-    def mean_ap(self) -> float:
-        return float(np.mean([float(np.mean(list(v.values()))) for v in self.label_aps.values()]))
-
-    @property
-    def tp_errors(self) -> dict[str, float]:
-        return {m: float(np.nanmean([self.label_tp[c][m] for c in self.cfg.class_names])) for m in TP_METRICS}
-
-    @property
-    def nd_score(self) -> float:
-        scores = [max(0.0, 1.0 - e) for e in self.tp_errors.values()]
-        total = float(self.cfg.mean_ap_weight * self.mean_ap + np.sum(scores))
-        return total / float(self.cfg.mean_ap_weight + len(scores))
-
-    def to_report(self) -> dict[str, object]:
-        short = {"trans_err": "mATE", "scale_err": "mASE", "orient_err": "mAOE", "vel_err": "mAVE",
-                 "attr_err": "mAAE"}
-        per_class: dict[str, dict[str, float]] = {}
-        for c in self.cfg.class_names:
-            row = {"AP": float(np.mean(list(self.label_aps[c].values())))}
-            row.update({f"AP@{th:.1f}": self.label_aps[c][th] for th in self.cfg.dist_ths})
-            row.update({short[m][1:]: self.label_tp[c][m] for m in TP_METRICS})
-            per_class[c] = row
-        return {"mAP": self.mean_ap, "NDS": self.nd_score, **{short[m]: v for m, v in self.tp_errors.items()},
-                "per_class": per_class}
+    matching: Matching
 
 
-def evaluate_detection(gt: DetBoxes, pred: DetBoxes, n_samples: int, cfg: DetectionConfig,
-                       matches: Matches | None = None) -> DetectionResult:
-    """The devkit's ``DetectionEval.evaluate`` on already filtered boxes; ``matches`` (optional) collects each
-    class's and threshold's matching, for the per-box tables."""
+def class_metrics(gt: DetBoxes, pred: DetBoxes, n_samples: int, cfg: DetectionConfig) -> ClassMetrics:
+    """The devkit's ``DetectionEval.evaluate`` on already filtered boxes (global frame; ``sample`` indices below
+    ``n_samples``): AP per class and threshold, TP errors per class at ``cfg.dist_th_tp``."""
     label_aps: dict[str, dict[float, float]] = {}
     label_tp: dict[str, dict[str, float]] = {}
+    matching: Matching = {}
     for name in cfg.class_names:
         ci = CLASS_INDEX[name]
         label_aps[name] = {}
         tp_md = None
         g_c, p_c = gt.take(gt.cls == ci), pred.take(pred.cls == ci)
         for th in cfg.dist_ths:
-            md = accumulate(g_c, p_c, n_samples, ci, name, th, filtered=True, matches=matches)
+            md, match = _accumulate(g_c, p_c, n_samples, name, th)
+            if match is not None:
+                matching[(ci, th)] = match
             label_aps[name][th] = calc_ap(md, cfg.min_recall, cfg.min_precision)
             if th == cfg.dist_th_tp:
                 tp_md = md
         tp_data = tp_md if tp_md is not None else MetricData.no_predictions()
         label_tp[name] = {m: (np.nan if m in UNDEFINED_TP.get(name, ()) else calc_tp(tp_data, cfg.min_recall, m))
                           for m in TP_METRICS}
-    return DetectionResult(label_aps, label_tp, cfg)
+    return ClassMetrics(label_aps, label_tp, matching)

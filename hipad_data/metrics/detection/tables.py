@@ -17,27 +17,42 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hipad_data.categories import DETECTION_CLASSES
+from hipad_data.metrics.detection.boxes import DetBoxes
 from hipad_data.metrics.detection.config import TP_METRICS, DetectionConfig
-from hipad_data.metrics.detection.evaluate import DetBoxes, Matches, match_errors
+from hipad_data.metrics.detection.evaluate import Matching, match_errors
+
+#: Column tables by name: column name -> (rows,) array.
+Table = dict[str, Any]
 
 
 def _th(d: float) -> str:
     return f"tp@{d:.1f}"
 
 
-def detection_tables(gt: DetBoxes, pred: DetBoxes, kept: NDArray[np.bool_], matches: Matches,
-                     cfg: DetectionConfig, tokens: list[str], box_in_sample: NDArray[np.int64]
-                     ) -> dict[str, dict[str, Any]]:
-    """``gt``: the filtered GT; ``pred``: every prediction in file order; ``kept``: the filter's mask over them;
-    ``matches``: what :func:`evaluate_detection` collected on ``gt`` and ``pred[kept]``; ``box_in_sample``: each
-    prediction's index in its sample's list."""
+def index_in_sample(sample: NDArray[np.int64]) -> NDArray[np.int64]:
+    """(N,) each box's index among the boxes of its sample, in the given order (for a file: the position in
+    its sample's list)."""
+    order = np.argsort(sample, kind="stable")
+    ranked = sample[order]
+    out = np.empty(len(sample), np.int64)
+    out[order] = np.arange(len(sample)) - np.searchsorted(ranked, ranked)
+    return out
+
+
+def detection_tables(gt: DetBoxes, pred: DetBoxes, kept: NDArray[np.bool_], matches: Matching,
+                     cfg: DetectionConfig, tokens: list[str]) -> dict[str, Table]:
+    """``{"detection_boxes": ..., "detection_per_sample": ...}`` (see the module docstring). ``gt``: the
+    filtered GT; ``pred``: every prediction, in the given (file) order; ``kept``: (N,) the filter's mask over
+    them; ``matches``: :func:`class_metrics`'s matching on ``gt`` and ``pred[kept]``; ``tokens``: (S,) the
+    sample tokens that ``sample`` indexes."""
     n = len(pred)
+    box_in_sample = index_in_sample(pred.sample)
     kept_idx = np.flatnonzero(kept)
     pred_f = pred.take(kept_idx)
     tp = {th: np.zeros(n, bool) for th in cfg.dist_ths}
     errors = {m: np.full(n, np.nan) for m in TP_METRICS}
     for (ci, th), (order, matched) in matches.items():
-        sel = np.flatnonzero(pred_f.cls == ci)  # the class's predictions, as evaluate_detection took them
+        sel = np.flatnonzero(pred_f.cls == ci)  # the class's predictions, as class_metrics took them
         hit = matched >= 0
         rows = kept_idx[sel[order]]
         tp[th][rows] = hit
