@@ -53,9 +53,9 @@ DEVKIT_SIDE = textwrap.dedent('''
 
 def prediction_sets(cache: Path, out_dir: Path) -> list[Path]:
     """Four deterministic prediction files for the cache's keyframes."""
-    from hipad_data.baselines import make_baseline
     from hipad_data.cache import ClipStore
     from hipad_data.categories import DETECTION_CLASSES
+    from hipad_data.metrics.baselines import make_baseline
 
     store = ClipStore(cache)
     perfect: dict[str, Any] = {}

@@ -101,8 +101,8 @@ def test_the_directory_is_fsynced_after_the_rename(tmp_path: Path, monkeypatch: 
 def test_every_writer_goes_through_the_atomic_writer(small_cache: ClipStore, tmp_path: Path,  # type: ignore[no-untyped-def]
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     """With the rename failing, no writer leaves its output or a temp file: none writes to the final name."""
-    from hipad_data.baselines import make_baseline
     from hipad_data.cache.export import export_table
+    from hipad_data.metrics.baselines import make_baseline
 
     out = tmp_path / "out"
     out.mkdir()

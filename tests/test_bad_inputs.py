@@ -13,10 +13,10 @@ import pytest
 from cli_checks import assert_nothing_written, assert_one_error_line, files_under
 from typer.testing import CliRunner
 
-from hipad_data.baselines import make_baseline
 from hipad_data.cache import ClipStore
 from hipad_data.cli.data_app import app as data_app
 from hipad_data.cli.eval_app import app as eval_app
+from hipad_data.metrics.baselines import make_baseline
 
 runner = CliRunner()
 
@@ -109,10 +109,10 @@ DATA_CASES: dict[str, tuple[DataCase, str]] = {
         "--out", "does not exist"), "hipad_data.cli.cache_commands.export_table"),
     "baseline-out-missing-folder": (lambda c, t: (
         ["baseline", "--kind", "stationary", "--cache", str(c), "--out", str(t / "nope" / "p.json")],
-        t / "nope" / "p.json", "--out", "does not exist"), "hipad_data.baselines.make_baseline"),
+        t / "nope" / "p.json", "--out", "does not exist"), "hipad_data.metrics.baselines.make_baseline"),
     "baseline-gt-missing": (lambda c, t: (
         ["baseline", "--kind", "stationary", "--cache", str(c), "--out", str(t / "p.json"), "--gt",
-         str(t / "GT.parquet")], t / "GT.parquet", "--gt", "no such"), "hipad_data.baselines.make_baseline"),
+         str(t / "GT.parquet")], t / "GT.parquet", "--gt", "no such"), "hipad_data.metrics.baselines.make_baseline"),
     "export-mcap-out-is-a-file": (lambda c, t: (
         ["export-mcap", str(c), "--out", str(c / "index.parquet")], c / "index.parquet", "--out",
         "not a folder"), "hipad_data.converters.mcap.export.export_mcap"),

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from hipad_data.cli.eval_app import app
 from hipad_data.metrics.closed_loop import ClosedLoopConfig, load_records, load_routes, score_closed_loop
 from hipad_data.metrics.closed_loop.comfort import route_comfort, trace_from_arrays
-from hipad_data.metrics.closed_loop.scores import recomputed_penalty
+from hipad_data.metrics.closed_loop.rows import recomputed_penalty
 
 runner = CliRunner()
 FIXTURES = Path(os.environ["HIPAD_REFERENCE_DIR"]) / "bench2drive" if os.environ.get("HIPAD_REFERENCE_DIR") else None

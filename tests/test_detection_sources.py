@@ -22,12 +22,12 @@ import pytest
 from typer.testing import CliRunner
 
 from hipad_data._arrays import strings
-from hipad_data.baselines import make_baseline
 from hipad_data.cache import ClipStore
 from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.cli.eval_app import app as eval_app
 from hipad_data.clip import Clip
 from hipad_data.converters.driver import run_conversion
+from hipad_data.metrics.baselines import make_baseline
 from hipad_data.metrics.open_loop import OpenLoopOptions, evaluate_open_loop
 
 runner = CliRunner()

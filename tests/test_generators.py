@@ -177,8 +177,8 @@ def test_gt_collides_exactly_at_the_graze(nuscenes_cache, synth_nuscenes, tmp_pa
     import pandas as pd
     from typer.testing import CliRunner
 
-    from hipad_data.baselines import make_baseline
     from hipad_data.cli.eval_app import app as eval_app
+    from hipad_data.metrics.baselines import make_baseline
 
     _, specs = synth_nuscenes
     preds = tmp_path / "gt.json"

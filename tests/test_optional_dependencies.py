@@ -21,7 +21,7 @@ def no_opencv(monkeypatch: pytest.MonkeyPatch) -> None:
 
 @pytest.fixture(scope="module")
 def stationary(nuscenes_cache: ClipStore, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from hipad_data.baselines import make_baseline
+    from hipad_data.metrics.baselines import make_baseline
 
     path = tmp_path_factory.mktemp("optional") / "stationary.json"
     make_baseline("stationary", nuscenes_cache.root, path)

@@ -109,8 +109,8 @@ def test_raster_footprint_and_full_grid() -> None:
 
 @pytest.fixture(scope="module")
 def eval_setup(nuscenes_cache, tmp_path_factory):  # type: ignore[no-untyped-def]
-    from hipad_data.baselines import make_baseline
     from hipad_data.gt import generate_gt, load_config
+    from hipad_data.metrics.baselines import make_baseline
 
     tmp = tmp_path_factory.mktemp("eval")
     gt = tmp / "GT.parquet"

@@ -17,12 +17,14 @@ def baseline(
     out_path: Annotated[Path, typer.Option("--out", help="preds.json to write.")],
     gt: Annotated[Path | None, typer.Option(help="GT.parquet (positions, ego frame); computed when absent.")] = None,
     seed: Annotated[int, typer.Option(help="Seed of the gt-noise baseline.")] = 0,
+    source: Annotated[str | None, typer.Option(
+        help="Only the clips of this source (nuscenes, bench2drive, ...); default: all.")] = None,
 ) -> None:
     """Plans (temporal and spatial granularities, ego frame) and, for gt-noise, boxes."""
-    from hipad_data.baselines import make_baseline
+    from hipad_data.metrics.baselines import make_baseline
 
     check_parquet(gt, "--gt")
     check_output_file(out_path, "--out", (gt,))
     with writing(out_path, "--out"):
-        n = make_baseline(kind, cache, out_path, str(gt) if gt else None, seed)
+        n = make_baseline(kind, cache, out_path, str(gt) if gt else None, seed, source=source)
     out.print(f"wrote {kind} predictions for {n} keyframes to {out_path}", markup=False)

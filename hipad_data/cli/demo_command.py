@@ -102,8 +102,8 @@ def _run_demo(out_dir: Path, scenes: int, samples_per_scene: int, with_images: b
 
 
 def _score_baselines(cache: Path, gt_path: Path, out_dir: Path) -> Table:
-    from hipad_data.baselines import make_baseline
     from hipad_data.cli.eval_app import write_report
+    from hipad_data.metrics.baselines import make_baseline
     from hipad_data.metrics.modes import OpenLoopMetric
     from hipad_data.metrics.open_loop import OpenLoopOptions, evaluate_open_loop
 

@@ -6,6 +6,7 @@ import json
 import math
 import re
 import xml.etree.ElementTree as ET
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -69,13 +70,14 @@ def _records_of(path: Path) -> list[dict[str, Any]]:
         rid = r.get("route_id", f"#{i}") if isinstance(r, dict) else f"#{i}"
         if not isinstance(r, dict):
             raise HipadInputError("expected an object", file=str(path), record=str(rid), field="record")
-        _check_record(r, str(rid), str(path))
+        check_record(r, str(rid), str(path))
         r["_file"] = str(path)
     return records
 
 
-def _check_record(r: dict[str, Any], rid: str, file: str) -> None:
-    """Every key the scores read, with its type and range (a wrong type must not turn into a wrong score)."""
+def check_record(r: Mapping[str, Any], rid: str, file: str) -> None:
+    """Every key of one leaderboard record that the scores read, with its type and range (a wrong type must not
+    turn into a wrong score); raises :class:`HipadInputError` naming ``file``, the record ``rid`` and the field."""
     for key in RECORD_KEYS:
         if key not in r:
             raise HipadInputError("missing key", file=file, record=rid, field=key)

@@ -1,5 +1,8 @@
 """Baseline predictions, so that the pipeline is scored end to end (``hipad-data baseline``).
 
+The plans are in the ego frame (x forward, y left, metres) at every granularity of the GT config; the boxes
+(``gt-noise`` only) in the global frame, with the devkit's fields (see :mod:`hipad_data.metrics.predictions`).
+
 - ``stationary``: every plan stays at the origin.
 - ``constant-velocity``: extrapolates the ego's speed and yaw rate at the keyframe (a unicycle): temporal points at
   their times, spatial points at their arc lengths.
@@ -29,7 +32,8 @@ KINDS = ("constant-velocity", "stationary", "gt-noise")
 
 
 def _unicycle(speed: float, yaw_rate: float, s: np.ndarray) -> np.ndarray:
-    """Positions after arc lengths s (ego frame) at constant curvature yaw_rate / speed."""
+    """(n, 2) ego-frame positions (metres) after the (n,) arc lengths ``s`` (metres) at the constant curvature
+    ``yaw_rate`` (rad/s) / ``speed`` (m/s); a straight line when either is about zero."""
     if speed < 1e-3 or abs(yaw_rate) < 1e-6:
         return np.stack([s, np.zeros_like(s)], -1)
     k = yaw_rate / speed
@@ -55,11 +59,19 @@ def _gt_rows(cache: ClipStore, gt_path: str | None, cfg: GTConfig) -> dict[str, 
 
 def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: str | None = None, seed: int = 0,
                   cfg: GTConfig | None = None, source: str | None = None) -> int:
-    """Write a predictions JSON; return the number of samples."""
+    """Write the ``kind`` baseline's predictions (one of :data:`KINDS`) for every keyframe of the cache, or of
+    the clips of ``source`` only (e.g. ``nuscenes``), to the JSON ``out`` (atomically); return the number of
+    samples. ``gt_path``: a GT.parquet (ego-frame positions) to read the plans' GT from, else it is computed
+    with ``cfg`` (default :class:`GTConfig`); ``seed``: of the ``gt-noise`` noise. A ``source`` without a clip
+    in the cache is an error."""
     if kind not in KINDS:
         raise HipadInputError(f"unknown baseline {kind!r}; choose {', '.join(KINDS)}", field="--kind")
     cfg = cfg or GTConfig()
     store = ClipStore(cache_dir)
+    if source is not None and not any(r.source == source for r in store.rows().values()):
+        sources = sorted({r.source for r in store.rows().values()})
+        raise HipadInputError(f"no clip of source {source!r} in the cache (it holds {', '.join(sources) or 'none'})",
+                              file=str(cache_dir), field="--source")
     rows = _gt_rows(store, gt_path, cfg)
     rng = np.random.default_rng(seed)
     results: dict[str, Any] = {}
