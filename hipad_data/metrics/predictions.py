@@ -140,10 +140,12 @@ NON_FINITE = "NaN or infinite value"
 
 
 def too_many(n: int, max_boxes: int) -> str:
+    """The readers' reason for a sample with ``n`` > ``max_boxes`` boxes."""
     return f"{n} boxes; at most {max_boxes} per sample"
 
 
 def unknown_class(name: object) -> str:
+    """The readers' reason for a box whose class is not a detection class."""
     return f"unknown class {name!r} (expected one of {', '.join(DETECTION_CLASSES)})"
 
 

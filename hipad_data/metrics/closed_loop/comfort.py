@@ -31,6 +31,9 @@ LOGGED_DT_S = 0.05
 
 @dataclass(frozen=True)
 class Trace:
+    """One route's ego log from ``metric_info.json``, T steps (20 Hz as logged): world acceleration (m/s^2),
+    CARLA's angular velocity (deg/s), the unit forward and right vectors (CARLA's world frame)."""
+
     acceleration: F64  # (T, 3) world
     angular_velocity: F64  # (T, 3) CARLA: deg/s
     forward_vector: F64  # (T, 3)
@@ -38,6 +41,8 @@ class Trace:
 
 
 def load_trace(path: Path) -> Trace:
+    """The :class:`Trace` of a ``metric_info.json`` (an object or a list of at least 3 steps); every problem is
+    a HipadInputError naming the step and the field."""
     try:
         data = json.loads(path.read_text())
     except OSError as e:
@@ -76,6 +81,9 @@ def _within(x: F64, lo: float, hi: float, official: bool) -> bool:
 
 
 def chunk_ok(t: Trace, official: bool, dt_s: float) -> bool:
+    """Whether one chunk (3 or more steps) stays strictly within every :data:`BOUNDS` after Savitzky-Golay
+    smoothing (window 7, order 2), in the official (``official``) or corrected rules; ``dt_s``: the logged step,
+    seconds, used by the corrected rules only."""
     n = len(t.acceleration)
     window = min(7, n)
     if not 2 < window:
@@ -115,4 +123,6 @@ def route_comfort(t: Trace, official: bool = True, dt_s: float = LOGGED_DT_S) ->
 
 
 def trace_from_arrays(acc: Any, ang: Any, fwd: Any, right: Any) -> Trace:
+    """A :class:`Trace` from (T, 3) arrays: acceleration (m/s^2), angular velocity (deg/s), forward and right
+    unit vectors."""
     return Trace(*(np.asarray(a, np.float64) for a in (acc, ang, fwd, right)))

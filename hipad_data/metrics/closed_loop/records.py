@@ -28,6 +28,9 @@ SCENARIO_ALIASES = {"TJunction": "T_Junction", "LaneChange": "SequentialLaneChan
 
 @dataclass(frozen=True)
 class RouteInfo:
+    """One ``<route>`` of a routes XML: its id, town, scenario type (the XML's names), number of waypoints, and
+    the index of its first junction waypoint when the file says so (for the Traffic_Signs credit)."""
+
     route_id: str  # the XML id, e.g. "1711"
     town: str
     scenario_type: str

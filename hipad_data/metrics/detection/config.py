@@ -88,12 +88,15 @@ class DetectionConfig:
         return DETECTION_CLASSES
 
     def to_dict(self) -> dict[str, Any]:
+        """The config as the devkit's JSON fields (written into every report's config)."""
         d = asdict(self)
         d["dist_ths"] = list(self.dist_ths)
         return d
 
 
 def load_detection_config(path: str | Path | None) -> DetectionConfig:
+    """A devkit detection config JSON (``detection_cvpr_2019.json`` format; ``class_range`` in metres,
+    ``dist_ths`` / ``dist_th_tp`` in metres), or the defaults for None; a bad file is one HipadInputError."""
     if path is None:
         return DetectionConfig()
     p = Path(path)

@@ -25,7 +25,9 @@ NELEM = 101
 
 @dataclass(frozen=True)
 class MetricData:
-    """The devkit's DetectionMetricData: 101-point curves."""
+    """The devkit's DetectionMetricData of one class and threshold: (101,) curves over the recall bins 0, 0.01
+    .. 1 of ``precision``, ``confidence`` (the score reaching that recall; 0 past the highest recall) and each TP
+    error of ``errors`` (units as in :class:`ClassMetrics`)."""
 
     recall: F64
     precision: F64
@@ -34,17 +36,19 @@ class MetricData:
 
     @classmethod
     def no_predictions(cls) -> MetricData:
+        """The devkit's ``no_predictions()``: precision and confidence 0, every error 1."""
         ones = np.ones(NELEM)
         return cls(np.linspace(0, 1, NELEM), np.zeros(NELEM), np.zeros(NELEM), {m: ones for m in TP_METRICS})
 
     @property
     def max_recall_ind(self) -> int:
+        """Index of the last recall bin with a non-zero confidence (0 if none): the highest recall reached."""
         non_zero = np.nonzero(self.confidence)[0]
         return int(non_zero[-1]) if len(non_zero) else 0
 
 
 def cummean(x: F64) -> F64:
-    """nan-aware running mean (all-NaN input -> ones), as the devkit's ``cummean``."""
+    """(N,) -> (N,) nan-aware running mean (all-NaN input -> ones), as the devkit's ``cummean``."""
     if np.isnan(x).sum() == len(x):
         return np.ones(len(x))
     sums = np.nancumsum(x.astype(float))
@@ -53,13 +57,16 @@ def cummean(x: F64) -> F64:
 
 
 def angle_diff(x: F64, y: F64, period: float) -> F64:
+    """(N,) signed differences of the angles ``x`` - ``y`` (radians) wrapped to ``period`` (2 pi, or pi for the
+    symmetric barrier), as the devkit's ``angle_diff``."""
     diff = (x - y + period / 2) % period - period / 2
     return np.asarray(np.where(diff > np.pi, diff - 2 * np.pi, diff))
 
 
 def match_class(gt: DetBoxes, pred: DetBoxes, n_samples: int, dist_th: float) -> tuple[I64, I64]:
-    """Greedy matching of one class's predictions. Returns the predictions' visiting order and, in that order,
-    the matched GT row (-1 for a false positive)."""
+    """Greedy matching of one class's predictions to its GT (global frame; ``sample`` indices below
+    ``n_samples``) by centre distance in xy, strictly below ``dist_th`` metres. Returns the (N,) visiting order
+    of the predictions and, in that order, the (N,) matched GT row (-1 for a false positive)."""
     order = np.lexsort((-np.arange(len(pred)), -pred.score))  # score desc, later prediction first on ties
     p_sample = pred.sample[order]
     # Rank of each prediction within its sample, in visiting order.
@@ -96,7 +103,10 @@ def match_class(gt: DetBoxes, pred: DetBoxes, n_samples: int, dist_th: float) ->
 
 
 def match_errors(g: DetBoxes, p: DetBoxes, gi: I64, pi: I64, class_name: str) -> dict[str, F64]:
-    """The devkit's five TP errors of the matched pairs (GT row ``gi``, prediction row ``pi``)."""
+    """The devkit's five TP errors of the (M,) matched pairs (GT row ``gi``, prediction row ``pi``), each (M,):
+    ``trans_err`` xy centre distance (m), ``vel_err`` xy velocity difference (m/s), ``scale_err`` 1 - the IoU of
+    the aligned boxes, ``orient_err`` |yaw difference| (rad, modulo pi for barriers), ``attr_err`` 1 - attribute
+    agreement (NaN when the GT has none)."""
     dxy = p.translation_m[pi, :2] - g.translation_m[gi, :2]
     dv = p.velocity_mps[pi] - g.velocity_mps[gi]
     w_min = np.minimum(g.size_wlh_m[gi], p.size_wlh_m[pi])
