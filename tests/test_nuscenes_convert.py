@@ -207,7 +207,7 @@ def test_box_yaw_equals_devkit_quaternion_yaw(tmp_path: Path) -> None:
     metric's ``yaw_of`` (prediction boxes). Angles compare modulo 2 pi: yaw pi and -pi are the same heading."""
     from hipad_data.converters.driver import run_conversion
     from hipad_data.converters.nuscenes import convert_scene, plan_units
-    from hipad_data.metrics.detection.boxes import yaw_of
+    from hipad_data.metrics.detection import yaw_of
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
     golden = json.loads((Path(__file__).parent / "golden" / "quaternion_yaw_devkit.json").read_text())
