@@ -96,6 +96,7 @@ class Predictions:
         row of NaN counts as without velocity, as a file's absent velocity does); ``attribute_name`` (N,) names
         ('' for none) or :data:`ATTRIBUTE_INDEX` indices (-1 for none). ``plans``: granularity -> (S, n, 2)
         points (prediction frame, metres), row ``i`` the plan of ``tokens[i]``. ``max_boxes``: per sample."""
+        # Imported here: prediction_arrays builds on this module's type and reasons (one module would pass 500 lines).
         from hipad_data.metrics.prediction_arrays import predictions_from_arrays
 
         return predictions_from_arrays(tokens, box_sample=box_sample, translation_m=translation_m,
