@@ -16,8 +16,8 @@ from hipad_data._optional import has_module, opencv
 from hipad_data.cache.store import ClipStore
 from hipad_data.clip import Clip
 from hipad_data.errors import HipadInputError
+from hipad_data.metrics.detection import evaluate_detection, gt_boxes
 from hipad_data.metrics.detection.config import DetectionConfig
-from hipad_data.metrics.detection.report import detection_report
 from hipad_data.metrics.modes import OpenLoopMetric
 from hipad_data.metrics.notes import nan_notes
 from hipad_data.metrics.planning import (
@@ -179,9 +179,12 @@ def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopO
     tables: dict[str, Any] = {}
     notes: list[str] = []
     if "detection" in opts.metrics:
-        report["detection"], det_tables = detection_report(clips, preds, tokens, opts.detection, opts.tables)
-        tables.update(det_tables)
-        notes += [f"detection: {n}" for n in report["detection"]["notes"]]
+        gt = gt_boxes(clips, opts.detection)
+        det = evaluate_detection(preds.det_boxes(gt.tokens), gt, opts.detection)
+        report["detection"] = det.to_report()
+        if opts.tables:
+            tables.update(det.tables())
+        notes += [f"detection: {n}" for n in det.notes]
     if "planning" in opts.metrics:
         result, planning_notes = _planning(clips, tokens, preds, pred_path, cache, opts)
         notes += planning_notes
