@@ -10,13 +10,16 @@ instance token) are disambiguated by continuity with the previous frame's boxes.
 
 The log is read once, in file order: each /tf and annotation message is decoded and the fields used are taken
 from it at once (the decoded messages are not kept); what was collected is then put in log-time order (file
-order within a tie), so the result is that of reading the messages in log-time order.
+order within a tie), so the result is that of reading the messages in log-time order. Annotation channels whose
+schema is foxglove.SceneUpdate are decoded with a lite schema that leaves each cube serialised; the cubes'
+numbers are then read in bulk (``scene_update_lite``), bit for bit as protobuf reads them.
 """
 
 from __future__ import annotations
 
 import math
 from array import array
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,6 +31,7 @@ from hipad_data.categories import IGNORE, NUSCENES_TO_UNIFIED, UNIFIED_CATEGORIE
 from hipad_data.clip import Agents, CameraRig, Clip, Keyframes, MapElements, Provenance
 from hipad_data.converters.gc_pause import gc_paused
 from hipad_data.converters.mcap.images import plan_image_extraction
+from hipad_data.converters.mcap.scene_update_lite import CubeDecodeError, LiteDecoder, cube_numbers, lite_decoder
 from hipad_data.converters.mcap.timeline import camera_rig, ego_track, group_order, poses_at, track_velocities
 from hipad_data.converters.mcap.units import files_fingerprint, log_clip_id
 from hipad_data.converters.side_files import Converted
@@ -117,7 +121,11 @@ class _Log:
         self.key_code: dict[tuple[str, str, str], int] = {}  # (entity id, category, unified_category) -> code
         self.box_key: list[int] = []  # per box: key code, token, numbers
         self.box_token: list[str] = []
-        self.box_num = array("d")  # x, y, z, l, w, h, qw, qx, qy, qz per box, flat
+        self.box_num = array("d")  # x, y, z, l, w, h, qw, qx, qy, qz per box, flat (full decoding)
+        self.box_cube: list[bytes] = []  # per box: its serialised cube (lite decoding, parsed in bulk afterwards)
+        self.ann_channel: list[int] = []  # per annotation message: its channel
+        self.lite: dict[int, tuple[str, LiteDecoder]] = {}  # channel -> (topic, lite decoder), lite ones only
+        self.boxes = np.zeros((0, 10))  # x, y, z, l, w, h, qw, qx, qy, qz per box, in message order (finish)
         self.info: list[tuple[str, int, Any]] = []  # (topic, log time, decoded): the first camera_info of each
         self.img: list[tuple[str, int]] = []  # (topic, log time) of each image
 
@@ -129,13 +137,16 @@ class _Log:
                                                "camera" if low[0] == "base_link" else "")
         return kind
 
-    def annotations(self, upd: Any, log_time: int) -> None:
+    def annotations(self, upd: Any, log_time: int, channel: int, lite: bool) -> None:
+        """One SceneUpdate's boxes: ``lite``, a lite one (cubes serialised: kept for ``finish``), else a full
+        one (the numbers taken from the cube objects)."""
         ents = upd.entities
         self.ann_t.append(_ns(ents[0].timestamp) if len(ents) else log_time)  # the keyframe's stamp
         self.ann_lt.append(log_time)
-        key_code, keys, tokens = self.key_code, self.box_key, self.box_token
+        self.ann_channel.append(channel)
+        key_code, keys, tokens, box_cube = self.key_code, self.box_key, self.box_token, self.box_cube
         nums: list[float] = []  # this message's numbers: list += tuple is the cheapest way to collect them
-        add_key, add_token = keys.append, tokens.append
+        add_key, add_token, add_cube = keys.append, tokens.append, box_cube.append
         n_boxes = 0
         for ent in ents:
             cubes = ent.cubes
@@ -154,10 +165,16 @@ class _Log:
             k = key_code.get(key)
             if k is None:
                 k = key_code[key] = len(key_code)
-            for cube in cubes:
-                pose, size = cube.pose, cube.size
-                p, q = pose.position, pose.orientation
-                nums += (p.x, p.y, p.z, size.x, size.y, size.z, q.w, q.x, q.y, q.z)
+            if lite:  # the serialised cubes (one: indexing is cheaper than extending)
+                if n == 1:
+                    add_cube(cubes[0])
+                else:
+                    box_cube += cubes
+            else:
+                for cube in cubes:
+                    pose, size = cube.pose, cube.size
+                    p, q = pose.position, pose.orientation
+                    nums += (p.x, p.y, p.z, size.x, size.y, size.z, q.w, q.x, q.y, q.z)
             if n == 1:
                 add_key(k)
                 add_token(token)
@@ -166,14 +183,61 @@ class _Log:
                 tokens += [token] * n
             n_boxes += n
         self.ann_n.append(n_boxes)
-        self.box_num.fromlist(nums)  # compact: 8 bytes a number, not a float object
+        if nums:
+            self.box_num.fromlist(nums)  # compact: 8 bytes a number, not a float object
+
+    def finish(self, path: Path) -> None:
+        """``boxes``: the numbers of every box in message order, the lite channels' cubes parsed in bulk."""
+        full = np.frombuffer(self.box_num, np.float64).reshape(-1, 10)
+        if not self.lite:
+            self.boxes = full
+            return
+        box_channel = np.repeat(np.asarray(self.ann_channel, np.int64), np.asarray(self.ann_n, np.intp))
+        is_lite = np.isin(box_channel, list(self.lite))
+        boxes = np.empty((len(box_channel), 10), np.float64)
+        boxes[~is_lite] = full
+        lite_rows = np.flatnonzero(is_lite)  # the boxes of box_cube, in its order
+        for ch, (topic, dec) in self.lite.items():
+            mine = np.flatnonzero(box_channel[lite_rows] == ch)  # this channel's cubes, within box_cube
+            cubes = self.box_cube if len(mine) == len(lite_rows) else [self.box_cube[i] for i in mine.tolist()]
+            try:
+                boxes[lite_rows[mine]] = cube_numbers(cubes, dec.cube_class)
+            except CubeDecodeError as e:  # name the message holding the cube, as for any undecodable payload
+                box = int(lite_rows[mine[e.index]])
+                msg = int(np.searchsorted(np.cumsum(self.ann_n), box, side="right"))
+                raise _undecodable(path, topic, self.ann_lt[msg], e.reason) from e
+        self.boxes = boxes
 
 
-def _route(factory: Any, schema: Any, channel: Any, path: Path) -> tuple[str | None, Any]:
-    """A channel's kind and, for the kinds that are decoded, its protobuf decoder."""
+def _undecodable(path: Path, topic: str, log_time: int, reason: str) -> HipadInputError:
+    return HipadInputError(f"undecodable protobuf message ({reason})", file=str(path), record=f"{topic}@{log_time}",
+                           field=topic)
+
+
+def channel_decoder(factory: Any, schema: Any, channel: Any) -> Callable[[bytes], Any] | None:
+    """The decoder the converter uses for a channel's messages: the lite one for annotations in foxglove's
+    SceneUpdate schema (``scene_update_lite``), else ``mcap_protobuf``'s (None: not a protobuf channel)."""
+    lite = _lite(factory, schema, channel)
+    return lite.decode if lite is not None else factory.decoder_for(channel.message_encoding, schema)
+
+
+def _lite(factory: Any, schema: Any, channel: Any) -> LiteDecoder | None:
+    if _kind(channel.topic) != "ann" or schema is None:
+        return None
+    full = factory.decoder_for(channel.message_encoding, schema)
+    return lite_decoder(full, schema.name) if full is not None else None
+
+
+def _route(factory: Any, schema: Any, channel: Any, path: Path, log: _Log) -> tuple[str | None, Any]:
+    """A channel's kind ("lite" for annotations decoded by the lite decoder) and, for the kinds that are decoded,
+    its decoder."""
     kind = _kind(channel.topic)
     if kind is None or kind == "img":
         return kind, None
+    lite = _lite(factory, schema, channel)
+    if lite is not None:
+        log.lite[channel.id] = (channel.topic, lite)
+        return "lite", lite.decode
     dec = factory.decoder_for(channel.message_encoding, schema)
     if dec is None:
         raise HipadInputError(f"not a protobuf channel (encoding {channel.message_encoding!r})", file=str(path),
@@ -202,7 +266,7 @@ def _read(path: Path) -> _Log:
             for schema, channel, message in reader.iter_messages(log_time_order=False):
                 route = routes.get(channel.id)
                 if route is None:
-                    route = routes[channel.id] = _route(factory, schema, channel, path)
+                    route = routes[channel.id] = _route(factory, schema, channel, path, log)
                 kind, dec = route
                 if kind == "tf":
                     n_tf += 1
@@ -221,8 +285,10 @@ def _read(path: Path) -> _Log:
                         old = calib.get(child)
                         if old is None or message.log_time >= old[0]:
                             calib[child] = (message.log_time, (tr.x, tr.y, tr.z, r.w, r.x, r.y, r.z))
+                elif kind == "lite":
+                    log.annotations(dec(message.data), message.log_time, channel.id, True)
                 elif kind == "ann":
-                    log.annotations(dec(message.data), message.log_time)
+                    log.annotations(dec(message.data), message.log_time, channel.id, False)
                 elif kind == "info":  # the first in log time (file order within a tie), decoded later
                     old_info = first_info.get(channel.topic)
                     if old_info is None or message.log_time < old_info[0]:
@@ -231,14 +297,15 @@ def _read(path: Path) -> _Log:
                     log.img.append((channel.topic, message.log_time))
             log.info = [(topic, lt, dec(data)) for topic, (lt, dec, data) in first_info.items()]
     except DecodeError as e:  # a payload that is not the protobuf message its channel's schema says
-        where = f"{channel.topic}@{message.log_time}" if channel is not None and message is not None else ""
-        raise HipadInputError(f"undecodable protobuf message ({e})", file=str(path), record=where,
-                              field=channel.topic if channel is not None else "") from e
+        if channel is None or message is None:
+            raise HipadInputError(f"undecodable protobuf message ({e})", file=str(path)) from e
+        raise _undecodable(path, channel.topic, message.log_time, str(e)) from e
     except (McapError, OSError, ValueError, EOFError) as e:
         raise HipadInputError(f"unreadable MCAP ({type(e).__name__}: {e})", file=str(path)) from e
     for n, topic in ((n_tf, "/tf"), (len(log.ann_lt), "/markers/annotations")):
         if not n:
             raise HipadInputError(f"missing topic {topic}", file=str(path), field=topic)
+    log.finish(path)
     return log
 
 
@@ -381,7 +448,7 @@ def _agents(log: _Log, msg_order: np.ndarray | None, kf_t: np.ndarray) -> Agents
     key_cat = np.array([cat_code.setdefault(key[1:], len(cat_code)) for key in log.key_code], np.intp)
     box_key = np.asarray(log.box_key, np.intp)
     code, cat = key_id[box_key], key_cat[box_key]
-    arr = np.frombuffer(log.box_num, np.float64).reshape(m, 10)
+    arr = log.boxes
     tokens = strings(log.box_token)
     if msg_order is not None:  # the boxes of each message, the messages in log-time order
         start = np.cumsum(counts) - counts
