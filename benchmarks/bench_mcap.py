@@ -8,10 +8,13 @@ Synthesises one long nuScenes-format scene (no images), converts it, exports it 
   (a) the floor, like for like: ``make_reader(f, validate_crcs=True).iter_messages(log_time_order=False)``
       (file order and chunk CRC checks, as the converter reads) and protobuf decoding of exactly the messages
       the converter decodes (every /tf and /markers/annotations message, one camera_info per camera; images are
-      located, not decoded), with the same ``mcap_protobuf`` decoders, and nothing else;
+      located, not decoded), with the same decoders (the converter's ``channel_decoder``: ``mcap_protobuf``'s
+      for /tf and camera_info, the lite SceneUpdate decoder of ``scene_update_lite`` for the annotations, which
+      leaves each cube serialised: parsing the cubes is the converter's work, timed in (b)), and nothing else;
   (b) ``convert_log`` on the file (reading, decoding, interpolation, collision handling, Clip validation).
-Also shown, not used in the ratio: file-order reading without decoding, and the old floor (log-time-order
-reading without decoding, which the converter does not do).
+Also shown, not used in the ratio: the same floor with ``mcap_protobuf``'s decoders for every message (the
+previous floor, before the converter had the lite decoder), file-order reading without decoding, and the old
+floor (log-time-order reading without decoding, which the converter does not do).
 """
 
 from __future__ import annotations
@@ -28,17 +31,19 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from hipad_data.converters.driver import run_conversion
 from hipad_data.converters.mcap.export import export_mcap
-from hipad_data.converters.mcap.nuscenes2mcap import convert_log, list_units
+from hipad_data.converters.mcap.nuscenes2mcap import channel_decoder, convert_log, list_units
 from hipad_data.converters.nuscenes import convert_scene, plan_units
 from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
 
-def decode_floor(log: Path) -> tuple[int, int]:
-    """File-order reading plus decoding of what the converter decodes; returns (messages, decoded)."""
+def decode_floor(log: Path, lite: bool = True) -> tuple[int, dict[str, int]]:
+    """File-order reading plus decoding of what the converter decodes, with its decoders (``lite=False``: every
+    message with ``mcap_protobuf``'s, the previous floor); returns (messages, decoded per message type)."""
     factory = DecoderFactory()
     decoders: dict[int, Any] = {}
+    decoded: dict[int, int] = {}
     info_seen: set[str] = set()
-    n = decoded = 0
+    n = 0
     with open(log, "rb") as f:
         for schema, channel, message in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
             n += 1
@@ -51,10 +56,16 @@ def decode_floor(log: Path) -> tuple[int, int]:
                 continue
             dec = decoders.get(channel.id)
             if dec is None:
-                dec = decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+                dec = decoders[channel.id] = (channel_decoder(factory, schema, channel) if lite else
+                                              factory.decoder_for(channel.message_encoding, schema))
+                decoded[channel.id] = 0
             dec(message.data)
-            decoded += 1
-    return n, decoded
+            decoded[channel.id] += 1
+    by_type: dict[str, int] = {}
+    for ch, count in decoded.items():
+        name = type(decoders[ch](b"")).DESCRIPTOR.full_name
+        by_type[name] = by_type.get(name, 0) + count
+    return n, by_type
 
 
 def main() -> int:
@@ -68,12 +79,15 @@ def main() -> int:
         run_conversion(convert_scene, plan_units(tmp / "data", "v1.0-mini"), tmp / "cache", executor="serial")
         (log,) = export_mcap(tmp / "cache", tmp / "logs", id_chars=4)
         (unit,) = list_units([log])
-        best = {"floor": 1e9, "file_order": 1e9, "log_time": 1e9, "convert": 1e9}
-        n = decoded = 0
+        best = {"floor": 1e9, "full": 1e9, "file_order": 1e9, "log_time": 1e9, "convert": 1e9}
+        n, decoded = 0, {}
         for _ in range(args.repeat):
             t0 = time.perf_counter()
             n, decoded = decode_floor(log)
             best["floor"] = min(best["floor"], time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            decode_floor(log, lite=False)
+            best["full"] = min(best["full"], time.perf_counter() - t0)
             for key, ordered in (("file_order", False), ("log_time", True)):
                 t0 = time.perf_counter()
                 with open(log, "rb") as f:
@@ -82,14 +96,18 @@ def main() -> int:
             t0 = time.perf_counter()
             clip = convert_log(unit)
             best["convert"] = min(best["convert"], time.perf_counter() - t0)
-        print(f"{log.stat().st_size / 1e6:.1f} MB, {n} messages ({decoded} decoded); clip: {clip.n_frames} keyframes, "
-              f"{len(clip.ego)} ego poses, {len(clip.agents)} boxes; best of {args.repeat}")
-        for key, label in (("floor", "file order + decoding (floor)"), ("file_order", "  file order, no decoding"),
-                           ("log_time", "  log-time order, no decoding"), ("convert", "convert_log")):
+        kinds = ", ".join(f"{count} {name}" for name, count in sorted(decoded.items()))
+        print(f"{log.stat().st_size / 1e6:.1f} MB, {n} messages ({sum(decoded.values())} decoded: {kinds}); clip: "
+              f"{clip.n_frames} keyframes, {len(clip.ego)} ego poses, {len(clip.agents)} boxes; best of {args.repeat}")
+        for key, label in (("floor", "file order + decoding (floor)"), ("full", "  same, all mcap_protobuf"),
+                           ("file_order", "  file order, no decoding"), ("log_time", "  log-time order, no decoding"),
+                           ("convert", "convert_log")):
             print(f"{label:32s}: {best[key]:6.3f} s, {n / best[key]:9.0f} messages/s")
-        print(f"like for like: conversion runs at {best['floor'] / best['convert'] * 100:.0f}% of reading and decoding "
-              f"the same messages (file-order reading alone: {best['file_order'] / best['convert'] * 100:.0f}%; the "
-              f"old log-time-order floor: {best['log_time'] / best['convert'] * 100:.0f}%)")
+        pct = {key: best[key] / best["convert"] * 100 for key in best}
+        print(f"like for like: conversion runs at {pct['floor']:.1f}% of reading and decoding the same messages with "
+              f"the same decoders (with mcap_protobuf's for every message, the previous floor: {pct['full']:.1f}%; "
+              f"file-order reading alone: {pct['file_order']:.1f}%; the old log-time-order floor: "
+              f"{pct['log_time']:.1f}%)")
     return 0
 
 
