@@ -176,7 +176,7 @@ def _walk(buf: bytes, pos: int, end: int, desc: Any, path: tuple[int, ...], doub
     """Walk one serialised message of type ``desc``: the offset of the last payload of each (singular) double
     field, by field-number path, into ``doubles``; the byte ranges of everything else (tags, lengths, unknown
     fields) into ``structure``. False where the bytes hold anything but singular doubles, singular messages and
-    well-formed unknown fields (protobuf then decides)."""
+    well-formed unknown fields outside oneofs (protobuf then decides)."""
     from google.protobuf.descriptor import FieldDescriptor as F
 
     while pos < end:
@@ -186,6 +186,8 @@ def _walk(buf: bytes, pos: int, end: int, desc: Any, path: tuple[int, ...], doub
         if tag < 0 or tag > 0xFFFFFFFF or number == 0 or number > 0x1FFFFFFF:
             return False
         fd = desc.fields_by_number.get(number)
+        if fd is not None and fd.containing_oneof is not None:  # setting one member clears the others
+            return False
         if fd is None:  # an unknown field: skipped, as protobuf keeps it (its bytes are structure)
             if wire == 0:
                 value, pos = _varint(buf, pos, end)
