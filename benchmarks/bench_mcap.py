@@ -12,9 +12,11 @@ Synthesises one long nuScenes-format scene (no images), converts it, exports it 
       for /tf and camera_info, the lite SceneUpdate decoder of ``scene_update_lite`` for the annotations, which
       leaves each cube serialised: parsing the cubes is the converter's work, timed in (b)), and nothing else;
   (b) ``convert_log`` on the file (reading, decoding, interpolation, collision handling, Clip validation).
-Also shown, not used in the ratio: the same floor with ``mcap_protobuf``'s decoders for every message (the
-previous floor, before the converter had the lite decoder), file-order reading without decoding, and the old
-floor (log-time-order reading without decoding, which the converter does not do).
+Also printed: the median of per-round ratios (each conversion against the better of the floors timed just
+before and after it), steadier than the ratio of bests where other work shares the machine. Shown, not used in
+the ratios: the same floor with ``mcap_protobuf``'s decoders for every message (the previous floor, before the
+converter had the lite decoder), file-order reading without decoding, and the old floor (log-time-order reading
+without decoding, which the converter does not do).
 """
 
 from __future__ import annotations
@@ -81,10 +83,12 @@ def main() -> int:
         (unit,) = list_units([log])
         best = {"floor": 1e9, "full": 1e9, "file_order": 1e9, "log_time": 1e9, "convert": 1e9}
         n, decoded = 0, {}
+        paired = []  # per round: floor / conversion, timed moments apart (under a shared machine's varying load)
         for _ in range(args.repeat):
             t0 = time.perf_counter()
             n, decoded = decode_floor(log)
-            best["floor"] = min(best["floor"], time.perf_counter() - t0)
+            floor = time.perf_counter() - t0
+            best["floor"] = min(best["floor"], floor)
             t0 = time.perf_counter()
             decode_floor(log, lite=False)
             best["full"] = min(best["full"], time.perf_counter() - t0)
@@ -95,7 +99,11 @@ def main() -> int:
                 best[key] = min(best[key], time.perf_counter() - t0)
             t0 = time.perf_counter()
             clip = convert_log(unit)
-            best["convert"] = min(best["convert"], time.perf_counter() - t0)
+            conversion = time.perf_counter() - t0
+            best["convert"] = min(best["convert"], conversion)
+            t0 = time.perf_counter()
+            decode_floor(log)
+            paired.append(min(floor, time.perf_counter() - t0) / conversion)  # the floor just before and after
         kinds = ", ".join(f"{count} {name}" for name, count in sorted(decoded.items()))
         print(f"{log.stat().st_size / 1e6:.1f} MB, {n} messages ({sum(decoded.values())} decoded: {kinds}); clip: "
               f"{clip.n_frames} keyframes, {len(clip.ego)} ego poses, {len(clip.agents)} boxes; best of {args.repeat}")
@@ -108,6 +116,9 @@ def main() -> int:
               f"the same decoders (with mcap_protobuf's for every message, the previous floor: {pct['full']:.1f}%; "
               f"file-order reading alone: {pct['file_order']:.1f}%; the old log-time-order floor: "
               f"{pct['log_time']:.1f}%)")
+        paired.sort()
+        print(f"paired rounds (the floor timed just before and after each conversion): median "
+              f"{paired[len(paired) // 2] * 100:.1f}%, range {paired[0] * 100:.1f}-{paired[-1] * 100:.1f}%")
     return 0
 
 
