@@ -1,0 +1,221 @@
+"""One Bench2Drive-style log-replay route on a clip (reference/simulation.md 2.1-2.7): 20 Hz ticks of planner ->
+PID controller -> ``carla_mkz_fit`` vehicle -> agents (log or IDM) -> criteria -> termination.
+
+The route is the logged ego path resampled every 1 m; the ego starts at the first logged pose and speed.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hipad_data.clip import Clip
+from hipad_data.errors import HipadInputError
+from hipad_data.geometry import yaw_from_quat
+from hipad_data.sim.criteria import Blocked, Collisions, MinSpeed, OutsideRouteLanes, StopLines, StopSigns, route_deviated
+from hipad_data.sim.log_agents import VEHICLE_CLASSES, IDMAgents, logged_tracks
+from hipad_data.sim.metric_info import MetricLog
+from hipad_data.sim.pid_controller import HIPAD, ControllerConfig, PIDController
+from hipad_data.sim.planners import Observation, Planner, PlannerOutput, world_to_ego
+from hipad_data.sim.records import INFRACTION_KEYS, RouteOutcome, fmt_location
+from hipad_data.sim.route import Route, RouteCompletion, resample_route
+from hipad_data.sim.vehicle_model import CARLA_MKZ_FIT, VehicleModelParams, VehicleState, step
+from hipad_data.sim.vehicle_params import MKZ_2020, NUSCENES_EGO, VehicleParameters, vehicle_corners
+
+F64 = NDArray[np.float64]
+
+TICK_S = 0.05
+MAX_TICKS = 4000  # leaderboard TickRuntimeError when tick_count > 4000 (200 s)
+ROUTE_AHEAD_M = 60.0
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """A log-replay run: agents 'log' or 'idm'; controller and vehicle model; max_ticks (the leaderboard's 4000);
+    ego: footprint (None: MKZ 2020 on Bench2Drive, the nuScenes ego elsewhere)."""
+
+    agents: str = "log"
+    controller: ControllerConfig = HIPAD
+    vehicle: VehicleModelParams = CARLA_MKZ_FIT
+    max_ticks: int = MAX_TICKS
+    ego: VehicleParameters | None = None
+
+
+@dataclass
+class RouteRun:
+    """The result of one route: its :class:`RouteOutcome` and the per-tick comfort log (``metric_info.json``)."""
+
+    outcome: RouteOutcome
+    metric_info: dict[str, Any] = field(default_factory=dict)
+
+
+def _lane_lines(clip: Clip) -> list[F64]:
+    m = clip.map
+    out = []
+    for k in range(len(m)):
+        if m.kind[k] == "lane_centerline" or (m.kind[k] == "lane_line" and m.subtype[k] == "Center"):
+            p = m.points(k)[:, :2]
+            if len(p) >= 2:
+                out.append(p)
+    return out
+
+
+def _light_triggers(clip: Clip) -> tuple[StopLines, StopSigns]:
+    m = clip.map
+    lines, ids, normals, boxes, sids = [], [], [], [], []
+    for k in range(len(m)):
+        p = m.points(k)[:, :2]
+        if m.kind[k] == "stop_sign_trigger" and len(p) >= 3:
+            c, half = p.mean(0), (p.max(0) - p.min(0)) / 2 * 1.2
+            boxes.append([*(c - half), *(c + half)])
+            sids.append(str(m.element_id[k]))
+        elif m.kind[k] == "traffic_light_trigger" and len(p) >= 3:
+            lines.append(p[:2])
+            ids.append(str(m.element_id[k]))
+            d = p[1] - p[0]
+            normals.append(np.array([d[1], -d[0]]) / max(float(np.linalg.norm(d)), 1e-9))
+    return (StopLines(np.array(lines).reshape(-1, 2, 2), ids, np.array(normals).reshape(-1, 2)),
+            StopSigns(np.array(boxes).reshape(-1, 4), sids))
+
+
+def _ego_light_red(clip: Clip) -> NDArray[np.bool_]:
+    """(K,) whether a traffic light that affects the ego is red at each keyframe (B2D ``light_state`` /
+    ``affects_ego``); all False where the source has no light states."""
+    out = np.zeros(max(clip.n_frames, 1), bool)
+    ag = clip.agents
+    st, aff = ag.extra.get("light_state"), ag.extra.get("affects_ego")
+    if st is None:
+        return out
+    red = (ag.category == "traffic_light") & (np.char.lower(np.asarray(st, str)) == "red")
+    if aff is not None:
+        red &= np.asarray(aff, bool)
+    out[ag.frame_index[red]] = True
+    return out
+
+
+def _check_plan(out: object, clip_id: str, tick: int) -> PlannerOutput:
+    if not isinstance(out, PlannerOutput):
+        raise HipadInputError(f"the planner returned {type(out).__name__}, expected PlannerOutput",
+                              file=clip_id, record=f"tick {tick}", field="plan")
+    for name in ("speed_points", "path_points"):
+        a = np.asarray(getattr(out, name), float)
+        if a.ndim != 2 or a.shape[0] < 2 or a.shape[1] != 2:
+            raise HipadInputError(f"expected (K >= 2, 2) ego-frame points, got shape {a.shape}", file=clip_id,
+                                  record=f"tick {tick}", field=name)
+        if not np.isfinite(a).all():
+            raise HipadInputError("non-finite values", file=clip_id, record=f"tick {tick}", field=name)
+    return out
+
+
+def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> RouteRun:
+    """Drive ``planner`` along the logged route of ``clip``. Raises :class:`HipadInputError` naming the clip and
+    the tick when the planner raises or returns a wrong shape."""
+    wall = time.perf_counter()
+    ego_track = clip.ego
+    t0 = int(ego_track.timestamp_ns[0])
+    log_t = (ego_track.timestamp_ns - t0) * 1e-9
+    log_xy = ego_track.translation_m[:, :2]
+    log_yaw = np.unwrap(yaw_from_quat(ego_track.rotation_wxyz))
+    vel = ego_track.velocity_mps[:, :2]
+    log_v = np.linalg.norm(vel, axis=1)
+    if not np.isfinite(log_v).all():
+        d = np.gradient(log_xy, log_t, axis=0) if len(log_t) > 1 else np.zeros_like(log_xy)
+        log_v = np.where(np.isfinite(log_v), log_v, np.linalg.norm(d, axis=1))
+    route = Route(resample_route(log_xy))
+    vehicle = cfg.ego or (MKZ_2020 if clip.provenance.source == "bench2drive" else NUSCENES_EGO)
+    tracks = logged_tracks(clip, t0)
+    idm = IDMAgents(tracks) if cfg.agents == "idm" else None
+    if cfg.agents not in ("log", "idm"):
+        raise HipadInputError(f"unknown agents mode {cfg.agents!r} (log or idm)", field="--agents")
+    lines = _lane_lines(clip)
+    outside = OutsideRouteLanes(lines, [3.5] * len(lines))
+    red_lights, stop_signs = _light_triggers(clip)
+    collisions, blocked, min_speed = Collisions(), Blocked(), MinSpeed()
+    completion = RouteCompletion(route)
+    controller = PIDController(cfg.controller)
+    planner.reset()
+    state = VehicleState(float(log_xy[0, 0]), float(log_xy[0, 1]), float(log_yaw[0]), float(log_v[0]))
+    log_end = float(min(log_t[-1], tracks.t_s[-1])) if len(tracks.t_s) else float(log_t[-1])
+    mlog = MetricLog(TICK_S)
+    red_at = _ego_light_red(clip)
+    failure: str | None = None
+    extra: dict[str, list[str]] = {"route_dev": [], "vehicle_blocked": []}
+    tick = 0
+    t = 0.0
+    prev_index = 0
+    while True:
+        ego_xy = np.array([state.x, state.y])
+        ego_box = vehicle_corners(np.array([state.x, state.y, state.yaw]), vehicle)
+        if idm is not None:
+            boxes, present = idm.step(t, TICK_S, ego_box)
+        else:
+            boxes, present = tracks.at(t)
+        objs = tracks.tick_objects(boxes, present)
+        route_ahead = route.points[completion.index:completion.index + int(ROUTE_AHEAD_M)]
+        agents_ego = boxes[present].copy()
+        agents_ego[:, :2] = world_to_ego(agents_ego[:, :2], ego_xy, state.yaw)
+        agents_ego[:, 2] -= state.yaw
+        obs = Observation(t, ego_xy, state.yaw, state.speed, world_to_ego(route_ahead, ego_xy, state.yaw),
+                          agents_ego, log_t, log_xy, log_v)
+        try:
+            out = planner.plan(obs)
+        except Exception as e:  # a user planner: name the clip and tick
+            raise HipadInputError(f"the planner raised {type(e).__name__}: {e}", file=clip.clip_id,
+                                  record=f"tick {tick}", field="plan") from e
+        out = _check_plan(out, clip.clip_id, tick)
+        # ego (x forward, y left) -> lidar (x right, y forward)
+        sp = np.stack([-out.speed_points[:, 1], out.speed_points[:, 0]], -1)
+        pp = np.stack([-out.path_points[:, 1], out.path_points[:, 0]], -1)
+        ctl = controller.control(sp, pp, state.speed)
+        state = step(state, ctl.steer, ctl.throttle, ctl.brake, cfg.vehicle, TICK_S)
+        tick += 1
+        t = tick * TICK_S
+        ego_xy = np.array([state.x, state.y])
+        ego_box = vehicle_corners(np.array([state.x, state.y, state.yaw]), vehicle)
+        centre = ego_box.mean(0)
+        mlog.add(state)
+        collisions.update(t, ego_box, centre, state.speed, objs)
+        comp = completion.update(centre)
+        progress = float(route.cum_m[max(completion.index - 1, 0)] - route.cum_m[max(prev_index - 1, 0)])
+        prev_index = completion.index
+        outside.update(centre, state.yaw, progress)
+        red = np.full(len(red_lights.ids), bool(red_at[min(int(np.searchsorted(tracks.t_s, t)), len(red_at) - 1)]))
+        red_lights.update(centre, state.yaw, vehicle.length_m / 2, red)
+        stop_signs.update(centre, state.yaw, state.speed)
+        others = present & np.isin(tracks.category, list(VEHICLE_CLASSES)) & ~tracks.static
+        other_v = None
+        if others.any() and idm is None:
+            nxt, _ = tracks.at(t + 0.1)
+            other_v = float(np.mean(np.linalg.norm(nxt[others, :2] - boxes[others, :2], axis=1) / 0.1))
+        min_speed.update(comp, state.speed, other_v)
+        if completion.complete:
+            break
+        if route_deviated(route, completion.index, centre):
+            failure = "Agent deviated from the route"
+            extra["route_dev"].append(f"Agent deviated from the route at {fmt_location(state.x, state.y)}")
+            break
+        if blocked.update(t, state.speed, centre):
+            failure = "Agent got blocked"
+            extra["vehicle_blocked"].append(str(blocked.message))
+            break
+        if tick > cfg.max_ticks - 1:
+            failure = "TickRuntime"
+            break
+        if t > log_end + 1e-9:
+            failure = "Log ended"
+            break
+    pct, outside_msgs = outside.result()
+    infractions = {k: [] for k in INFRACTION_KEYS}
+    infractions.update(collisions.messages)
+    infractions["red_light"] = red_lights.messages
+    infractions["stop_infraction"] = stop_signs.messages
+    infractions["outside_route_lanes"] = outside_msgs
+    infractions["min_speed_infractions"] = min_speed.messages
+    infractions.update(extra)
+    outcome = RouteOutcome(completion.completion, infractions, pct, failure, route.length_m, t,
+                           time.perf_counter() - wall)
+    return RouteRun(outcome, mlog.to_json())

@@ -1,0 +1,100 @@
+"""``hipad-sim run``: one log-replay route per clip of a cache, written as Bench2Drive per-route result JSON
+files, a merged ``results.json`` and ``<save_name>/metric_info.json`` - what ``hipad-eval --closed-loop`` reads.
+
+Nothing partial is written: every file of a run goes to a temporary folder that is renamed into place at the end.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hipad_data.cache.store import ClipStore
+from hipad_data.clip import Clip
+from hipad_data.errors import HipadInputError
+from hipad_data.sim.log_replay import SimConfig, run_route
+from hipad_data.sim.planners import load_planner
+from hipad_data.sim.records import make_record, results_file
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """planner: 'constant-velocity', 'expert' or 'module:Class'; clips: fnmatch pattern on clip ids; sim."""
+
+    planner: str = "expert"
+    clips: str = "*"
+    sim: SimConfig = SimConfig()
+
+
+def route_names(clip: Clip, index: int) -> tuple[str, str, str, str]:
+    """(route_id, scenario_name, town, weather_id) of a clip (B2D folder 'Scenario_TownNN_RouteID_WeatherW')."""
+    name = clip.provenance.scene_name or clip.clip_id
+    parts = name.split("_")
+    route = next((p[5:] for p in parts if p.startswith("Route") and p[5:].isdigit()), str(index))
+    weather = next((p[7:] for p in parts if p.startswith("Weather")), "0")
+    town = next((p for p in parts if p.startswith("Town")), clip.provenance.location or "Town00")
+    scenario = clip.provenance.attributes.get("scenario", parts[0] if len(parts) > 1 else "LogReplay")
+    return f"RouteScenario_{route}_rep0", f"{scenario}_1", town, weather
+
+
+def run_one(clip: Clip, index: int, cfg: RunConfig) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(record, metric_info) of one clip."""
+    planner = load_planner(cfg.planner)
+    r = run_route(clip, planner, cfg.sim)
+    rid, scen, town, weather = route_names(clip, index)
+    return make_record(r.outcome, rid, scen, town, weather, index), r.metric_info
+
+
+def _write_json(path: Path, doc: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=1))
+
+
+def run_cache(cache: str | Path, out: str | Path, cfg: RunConfig,
+              progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
+    """Run every clip of ``cache`` matching ``cfg.clips``; write ``out/results.json``, ``out/routes/<route>.json``
+    and ``out/metric/<save_name>/metric_info.json``. Returns the records."""
+    store = ClipStore(cache)
+    ids = [c for c in store.clip_ids() if fnmatch.fnmatch(c, cfg.clips)]
+    if not ids:
+        raise HipadInputError(f"no clip matches {cfg.clips!r}", file=str(cache), field="--clips")
+    load_planner(cfg.planner)  # fail early on a bad planner spec
+    records: list[dict[str, Any]] = []
+    infos: list[dict[str, Any]] = []
+    for i, cid in enumerate(ids):
+        rec, info = run_one(store.read(cid), i, cfg)
+        records.append(rec)
+        infos.append(info)
+        if progress:
+            progress(i + 1, len(ids))
+    write_results(out, records, infos)
+    return records
+
+
+def write_results(out: str | Path, records: Sequence[dict[str, Any]], infos: Sequence[dict[str, Any]]) -> None:
+    """Write the results folder atomically (a sibling temp folder renamed into place)."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        for rec, info in zip(records, infos, strict=True):
+            _write_json(tmp / "routes" / f"{rec['route_id']}.json", results_file([rec]))
+            _write_json(tmp / "metric" / rec["save_name"] / "metric_info.json", info)
+        _write_json(tmp / "results.json", results_file(records))
+        if out.exists():
+            old = out.with_name(f".{out.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
