@@ -166,7 +166,8 @@ class StopLines:
             thin = np.stack([seg[0], seg[1], seg[1], seg[0]])  # a degenerate box = the line
             if bool(segment_hits_box(p0, p1, thin)):
                 self.fired.add(lid)
-                self.messages.append(f"Agent ran a red light {lid} at {fmt_location(float(ego_xy[0]), float(ego_xy[1]))}")
+                at = fmt_location(float(ego_xy[0]), float(ego_xy[1]))
+                self.messages.append(f"Agent ran a red light {lid} at {at}")
 
 
 @dataclass

@@ -89,7 +89,7 @@ def logged_tracks(clip: Clip, t0_ns: int) -> LoggedTracks:
                             np.where(np.isin(cat, list(VEHICLE_CLASSES)), "collisions_vehicle", "collisions_layout")))
     type_id = np.where(cat == "pedestrian", "walker.pedestrian", np.where(is_static, "static.prop." + cat,
                                                                           "vehicle." + cat))
-    t_s = (clip.keyframes.timestamp_ns - t0_ns) * 1e-9
+    t_s = np.asarray((clip.keyframes.timestamp_ns - t0_ns) * 1e-9, float)
     return LoggedTracks(t_s, boxes, present, ids.astype(str), cat.astype(str), key.astype(str),
                         type_id.astype(str), is_static)
 
@@ -131,7 +131,7 @@ class IDMAgents:
             boxes[i, 2] = np.interp(self.s[i], s, np.unwrap(yaw))
             present[i] = self.s[i] < s[-1]
         centres = np.concatenate([boxes[present, :2], ego_corners.mean(0)[None]], axis=0)
-        for i, (s, xy, _) in self.paths.items():
+        for i in self.paths:
             if not present[i]:
                 continue
             h = np.array([np.cos(boxes[i, 2]), np.sin(boxes[i, 2])])

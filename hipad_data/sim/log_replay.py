@@ -16,7 +16,15 @@ from numpy.typing import NDArray
 from hipad_data.clip import Clip
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import yaw_from_quat
-from hipad_data.sim.criteria import Blocked, Collisions, MinSpeed, OutsideRouteLanes, StopLines, StopSigns, route_deviated
+from hipad_data.sim.criteria import (
+    Blocked,
+    Collisions,
+    MinSpeed,
+    OutsideRouteLanes,
+    StopLines,
+    StopSigns,
+    route_deviated,
+)
 from hipad_data.sim.log_agents import VEHICLE_CLASSES, IDMAgents, logged_tracks
 from hipad_data.sim.metric_info import MetricLog
 from hipad_data.sim.pid_controller import HIPAD, ControllerConfig, PIDController
@@ -117,7 +125,7 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
     wall = time.perf_counter()
     ego_track = clip.ego
     t0 = int(ego_track.timestamp_ns[0])
-    log_t = (ego_track.timestamp_ns - t0) * 1e-9
+    log_t = np.asarray((ego_track.timestamp_ns - t0) * 1e-9, float)
     log_xy = ego_track.translation_m[:, :2]
     log_yaw = np.unwrap(yaw_from_quat(ego_track.rotation_wxyz))
     vel = ego_track.velocity_mps[:, :2]
@@ -209,7 +217,7 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
             failure = "Log ended"
             break
     pct, outside_msgs = outside.result()
-    infractions = {k: [] for k in INFRACTION_KEYS}
+    infractions: dict[str, list[str]] = {k: [] for k in INFRACTION_KEYS}
     infractions.update(collisions.messages)
     infractions["red_light"] = red_lights.messages
     infractions["stop_infraction"] = stop_signs.messages

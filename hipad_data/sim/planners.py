@@ -127,8 +127,8 @@ class Expert:
                 if gap < s_star:  # IDM only as the safety term: the clean log keeps its own gaps
                     v_idm = max(0.0, v + 1.0 * (1 - (s_star / max(gap, 0.1)) ** 2) * 0.5)
                     v_target = min(v_target, v_idm)
-        d = v_target * SPEED_POINT_DT_S * np.arange(1, N_POINTS + 1)
-        path = along_polyline(line, PATH_POINT_SPACING_M * np.arange(1, N_POINTS + 1))
+        d = np.asarray(v_target * SPEED_POINT_DT_S * np.arange(1, N_POINTS + 1), float)
+        path = along_polyline(line, np.arange(1.0, N_POINTS + 1) * PATH_POINT_SPACING_M)
         return PlannerOutput(along_polyline(line, d), path)
 
 

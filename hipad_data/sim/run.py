@@ -12,7 +12,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,7 @@ class RunConfig:
 
     planner: str = "expert"
     clips: str = "*"
-    sim: SimConfig = SimConfig()
+    sim: SimConfig = field(default_factory=SimConfig)
 
 
 def route_names(clip: Clip, index: int) -> tuple[str, str, str, str]:

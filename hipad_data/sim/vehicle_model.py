@@ -55,7 +55,7 @@ def next_speed(speed_mps: F64 | float, throttle: F64 | float, brake: F64 | float
     holds the speed; else the throttle polynomial; never below 0."""
     v = np.asarray(speed_mps, float)
     u = 3.6 * v
-    t = np.clip(np.asarray(throttle, float), 0.0, 1.0)
+    u, t = np.broadcast_arrays(u, np.clip(np.asarray(throttle, float), 0.0, 1.0))
     ub = sum(b * u ** (k + 1) for k, b in enumerate(p.brake_coeffs))
     ut = throttle_features(u, t) @ np.asarray(p.throttle_coeffs)
     un = np.where(np.asarray(brake, float) > 0, ub, np.where(t < p.throttle_hold, u, ut))

@@ -51,8 +51,8 @@ def make_sim_clip(kind: str = "straight", duration_s: float = 20.0, index: int =
     """A clean synthetic route clip of ``kind`` (straight, curve, stop_and_go), 10 Hz, ``duration_s`` long."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}")
-    n = int(round(duration_s / DT_S)) + 1
-    t = np.arange(n) * DT_S
+    n = round(duration_s / DT_S) + 1
+    t = np.arange(n, dtype=np.float64) * DT_S
     v = _speed(kind, t)
     s = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * DT_S)])
     xy, h = _path(kind, s)
@@ -97,7 +97,8 @@ def make_sim_clip(kind: str = "straight", duration_s: float = 20.0, index: int =
     mp = MapElements(strings([f"lane{k}" for k in range(3)]), strings(["lane_line"] * 3),
                      strings([st for _, st in lines]), np.zeros(3, bool), offs, pts)
     cid = f"SimClip{index}_{kind}"
-    folder = f"{'Straight' if kind == 'straight' else 'Curve' if kind == 'curve' else 'StopAndGo'}_Town05_Route{900 + index}_Weather1"
+    scenario = {"straight": "Straight", "curve": "Curve", "stop_and_go": "StopAndGo"}[kind]
+    folder = f"{scenario}_Town05_Route{900 + index}_Weather1"
     prov = Provenance("bench2drive", "synthetic", folder, "Town05", "0.1.0",
                       attributes={"scenario": folder.split("_")[0]})
     return Clip(cid, prov, keyframes, ego, agents, mp, CameraRig.empty(n))

@@ -1,0 +1,86 @@
+"""``hipad-sim``: CARLA-free closed loop - ``run`` (log replay writing leaderboard records) and ``fit-vehicle``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from hipad_data.cli.common import handle_errors
+
+app = typer.Typer(help="CARLA-free closed loop: log-replay routes on converted clips (Bench2Drive-style records "
+                       "that `hipad-eval --closed-loop` scores) and the vehicle-model fit.", no_args_is_help=True)
+
+
+@app.command("run")
+@handle_errors
+def run_cmd(cache: Path = typer.Option(..., "--cache", help="clip cache folder"),
+            out: Path = typer.Option(..., "--out", help="results folder (results.json, routes/, metric/)"),
+            planner: str = typer.Option("expert", "--planner", help="constant-velocity | expert | module:Class"),
+            agents: str = typer.Option("log", "--agents", help="log (non-reactive replay) | idm"),
+            clips: str = typer.Option("*", "--clips", help="glob on clip ids"),
+            workers: int = typer.Option(1, "--workers", help="accepted; routes run serially in this version")) -> None:
+    """One 20 Hz log-replay route per clip (the logged ego path is the route). Scores are "log-replay DS / SR",
+    not comparable with CARLA's."""
+    from rich.progress import Progress
+
+    from hipad_data.sim.log_replay import SimConfig
+    from hipad_data.sim.run import RunConfig, run_cache
+
+    cfg = RunConfig(planner=planner, clips=clips, sim=SimConfig(agents=agents))
+    with Progress() as bar:
+        task = bar.add_task("routes", total=None)
+        records = run_cache(cache, out, cfg, progress=lambda i, n: bar.update(task, completed=i, total=n))
+    ds = sum(r["scores"]["score_composed"] for r in records) / len(records)
+    typer.echo(f"{len(records)} routes, log-replay DS {ds:.2f} -> {out / 'results.json'} "
+               f"(score: hipad-eval --closed-loop {out / 'results.json'} --metric-dir {out / 'metric'} "
+               f"--denominator {len(records)})")
+
+
+@app.command("fit-vehicle")
+@handle_errors
+def fit_cmd(cache: Path = typer.Option(..., "--cache", help="clip cache of Bench2Drive clips"),
+            out: Path = typer.Option(..., "--out", help="JSON file of the fitted parameters"),
+            clips: str = typer.Option("*", "--clips", help="glob on clip ids")) -> None:
+    """Refit carla_mkz_fit from the clips' logged throttle / steer / brake and speeds (10 Hz, each control held
+    for two 20 Hz ticks)."""
+    import fnmatch
+    from dataclasses import asdict
+
+    import numpy as np
+
+    from hipad_data._atomic import atomic_write_bytes
+    from hipad_data.cache.store import ClipStore
+    from hipad_data.errors import HipadInputError
+    from hipad_data.sim.fit_vehicle import fit_vehicle
+
+    store = ClipStore(cache)
+    series: dict[str, list[np.ndarray]] = {k: [] for k in ("v", "t", "s", "b", "w")}
+    for cid in store.clip_ids():
+        if not fnmatch.fnmatch(cid, clips):
+            continue
+        c = store.read(cid)
+        ex = c.keyframes.extra
+        if not all(k in ex for k in ("throttle", "steer", "brake")):
+            raise HipadInputError("no logged throttle / steer / brake", file=cid, field="keyframes.extra")
+        t = c.ego.timestamp_ns
+        idx = np.searchsorted(t, c.keyframes.timestamp_ns).clip(0, len(t) - 1)
+        v = np.linalg.norm(c.ego.velocity_mps[idx, :2], axis=1)
+        for k, a in (("v", v), ("t", ex["throttle"]), ("s", ex["steer"]), ("b", ex["brake"]),
+                     ("w", c.ego.yaw_rate_radps[idx])):
+            series[k].append(np.append(np.asarray(a, float), np.nan))  # a NaN row separates clips
+    if not series["v"]:
+        raise HipadInputError(f"no clip matches {clips!r}", file=str(cache), field="--clips")
+    cat = {k: np.concatenate(v) for k, v in series.items()}
+    r = fit_vehicle(cat["v"], cat["t"], cat["s"], cat["b"], cat["w"])
+    doc = {"params": asdict(r.params), "n_throttle": r.n_throttle, "n_brake": r.n_brake, "n_steer": r.n_steer,
+           "rms_speed_mps": r.rms_speed_mps}
+    atomic_write_bytes(out, json.dumps(doc, indent=1).encode())
+    typer.echo(f"fitted on {r.n_throttle} throttle / {r.n_brake} brake / {r.n_steer} steering samples, "
+               f"RMS speed error {r.rms_speed_mps:.4f} m/s -> {out}")
+
+
+def main() -> None:
+    """Console entry point."""
+    app()
