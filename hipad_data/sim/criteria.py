@@ -59,8 +59,13 @@ class Collisions:
             self.last_location = None
         if not len(objs.ids):
             return
-        hit = boxes_overlap_sparse(ego_corners[None], objs.corners)
-        for i in np.flatnonzero(hit):
+        c = objs.corners.mean(1)
+        reach = np.abs(objs.corners[:, 0] - c).sum(1) + np.abs(ego_corners[0] - ego_xy).sum()  # >= the radii sum
+        near = np.flatnonzero(np.abs(c - ego_xy).sum(1) <= reach)
+        if not len(near):
+            return
+        hit = near[boxes_overlap_sparse(ego_corners[None], objs.corners[near])]
+        for i in hit:
             aid = str(objs.ids[i])
             if speed < EPSILON_MPS or self.last_location is not None:
                 continue
@@ -102,34 +107,39 @@ def route_deviated(route: Route, index: int, ego_xy: F64) -> bool:
 @dataclass
 class OutsideRouteLanes:
     """``outside_route_lanes``: route metres passed while the centre is farther than width / 2 + 0.5 m from every
-    lane centreline (or drives against its direction); pct = wrong / travelled x 100."""
+    lane centreline (or drives against its direction, > 120 deg); pct = wrong / travelled x 100.
+
+    centerlines: polylines (P_i, 2); widths_m: one lane width per polyline.
+    """
 
     centerlines: list[F64]
     widths_m: list[float]
     wrong_m: float = 0.0
     travelled_m: float = 0.0
+    _seg: F64 = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        rows = []
+        for line, w in zip(self.centerlines, self.widths_m, strict=True):
+            a, b = line[:-1], line[1:]
+            d = b - a
+            ll = np.maximum((d * d).sum(-1), 1e-12)
+            rows.append(np.concatenate([a, d, ll[:, None], np.full((len(a), 1), w / 2 + OUTSIDE_LANE_MARGIN_M)], 1))
+        self._seg = np.concatenate(rows) if rows else np.zeros((0, 6))
 
     def update(self, ego_xy: F64, yaw: float, progress_m: float) -> None:
         """Add ``progress_m`` route metres passed this tick, outside or inside the lanes."""
         if progress_m <= 0:
             return
         self.travelled_m += progress_m
-        if not self.centerlines:
+        seg = self._seg
+        if not len(seg):
             return
-        ok = False
-        for line, w in zip(self.centerlines, self.widths_m, strict=True):
-            a, b = line[:-1], line[1:]
-            d = b - a
-            ll = np.maximum((d * d).sum(-1), 1e-12)
-            t = np.clip(((ego_xy - a) * d).sum(-1) / ll, 0, 1)
-            dist = np.linalg.norm(ego_xy - (a + t[:, None] * d), axis=1)
-            k = int(np.argmin(dist))
-            if dist[k] <= w / 2 + OUTSIDE_LANE_MARGIN_M:
-                tangent = d[k] / np.sqrt(ll[k])
-                if float(np.dot(tangent, [np.cos(yaw), np.sin(yaw)])) > np.cos(np.deg2rad(120)):
-                    ok = True
-                    break
-        if not ok:
+        a, d, ll, tol = seg[:, 0:2], seg[:, 2:4], seg[:, 4], seg[:, 5]
+        t = np.clip(((ego_xy - a) * d).sum(-1) / ll, 0, 1)
+        dist = np.hypot(*(ego_xy - (a + t[:, None] * d)).T)
+        cos = (d @ np.array([np.cos(yaw), np.sin(yaw)])) / np.sqrt(ll)
+        if not ((dist <= tol) & (cos > np.cos(np.deg2rad(120)))).any():
             self.wrong_m += progress_m
 
     def result(self) -> tuple[float, list[str]]:

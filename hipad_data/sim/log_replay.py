@@ -6,6 +6,7 @@ The route is the logged ego path resampled every 1 m; the ego starts at the firs
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,14 +26,14 @@ from hipad_data.sim.criteria import (
     StopSigns,
     route_deviated,
 )
-from hipad_data.sim.log_agents import VEHICLE_CLASSES, IDMAgents, logged_tracks
+from hipad_data.sim.log_agents import VEHICLE_CLASSES, IDMAgents, LoggedTracks, logged_tracks
 from hipad_data.sim.metric_info import MetricLog
 from hipad_data.sim.pid_controller import HIPAD, ControllerConfig, PIDController
 from hipad_data.sim.planners import Observation, Planner, PlannerOutput, world_to_ego
 from hipad_data.sim.records import INFRACTION_KEYS, RouteOutcome, fmt_location
 from hipad_data.sim.route import Route, RouteCompletion, resample_route
 from hipad_data.sim.vehicle_model import CARLA_MKZ_FIT, VehicleModelParams, VehicleState, step
-from hipad_data.sim.vehicle_params import MKZ_2020, NUSCENES_EGO, VehicleParameters, vehicle_corners
+from hipad_data.sim.vehicle_params import MKZ_2020, NUSCENES_EGO, VehicleParameters
 
 F64 = NDArray[np.float64]
 
@@ -88,6 +89,30 @@ def _light_triggers(clip: Clip) -> tuple[StopLines, StopSigns]:
             normals.append(np.array([d[1], -d[0]]) / max(float(np.linalg.norm(d)), 1e-9))
     return (StopLines(np.array(lines).reshape(-1, 2, 2), ids, np.array(normals).reshape(-1, 2)),
             StopSigns(np.array(boxes).reshape(-1, 4), sids))
+
+
+def _ego_box(x: float, y: float, yaw: float, v: VehicleParameters) -> F64:
+    """(4, 2) corners FL, FR, RR, RL of the ego at a pose (scalar maths: this runs every tick)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    f, r, w = v.front_m, -v.rear_m, v.half_width_m
+    return np.array([[x + f * c - w * s, y + f * s + w * c], [x + f * c + w * s, y + f * s - w * c],
+                     [x + r * c + w * s, y + r * s - w * c], [x + r * c - w * s, y + r * s + w * c]])
+
+
+def _dynamic_vehicle_speed(tracks: LoggedTracks) -> F64:
+    """(K,) mean speed of the logged dynamic vehicles at each keyframe (NaN where there is none)."""
+    dyn = np.isin(tracks.category, list(VEHICLE_CLASSES)) & ~tracks.static
+    k = len(tracks.t_s)
+    out = np.full(k, np.nan)
+    if k < 2 or not dyn.any():
+        return out
+    step = np.linalg.norm(np.diff(tracks.boxes[:, dyn, :2], axis=0), axis=-1) / np.diff(tracks.t_s)[:, None]
+    ok = tracks.present[1:, dyn] & tracks.present[:-1, dyn]
+    n = ok.sum(1)
+    mean = np.where(n > 0, (step * ok).sum(1) / np.maximum(n, 1), np.nan)
+    out[:-1] = mean
+    out[-1] = mean[-1]
+    return out
 
 
 def _ego_light_red(clip: Clip) -> NDArray[np.bool_]:
@@ -150,6 +175,7 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
     log_end = float(min(log_t[-1], tracks.t_s[-1])) if len(tracks.t_s) else float(log_t[-1])
     mlog = MetricLog(TICK_S)
     red_at = _ego_light_red(clip)
+    other_speed = _dynamic_vehicle_speed(tracks)
     failure: str | None = None
     extra: dict[str, list[str]] = {"route_dev": [], "vehicle_blocked": []}
     tick = 0
@@ -157,7 +183,7 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
     prev_index = 0
     while True:
         ego_xy = np.array([state.x, state.y])
-        ego_box = vehicle_corners(np.array([state.x, state.y, state.yaw]), vehicle)
+        ego_box = _ego_box(state.x, state.y, state.yaw, vehicle)
         if idm is not None:
             boxes, present = idm.step(t, TICK_S, ego_box)
         else:
@@ -183,7 +209,7 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
         tick += 1
         t = tick * TICK_S
         ego_xy = np.array([state.x, state.y])
-        ego_box = vehicle_corners(np.array([state.x, state.y, state.yaw]), vehicle)
+        ego_box = _ego_box(state.x, state.y, state.yaw, vehicle)
         centre = ego_box.mean(0)
         mlog.add(state)
         collisions.update(t, ego_box, centre, state.speed, objs)
@@ -194,11 +220,8 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
         red = np.full(len(red_lights.ids), bool(red_at[min(int(np.searchsorted(tracks.t_s, t)), len(red_at) - 1)]))
         red_lights.update(centre, state.yaw, vehicle.length_m / 2, red)
         stop_signs.update(centre, state.yaw, state.speed)
-        others = present & np.isin(tracks.category, list(VEHICLE_CLASSES)) & ~tracks.static
-        other_v = None
-        if others.any() and idm is None:
-            nxt, _ = tracks.at(t + 0.1)
-            other_v = float(np.mean(np.linalg.norm(nxt[others, :2] - boxes[others, :2], axis=1) / 0.1))
+        kf = min(int(np.searchsorted(tracks.t_s, t, side="right")) - 1, len(other_speed) - 1)
+        other_v = None if kf < 0 or math.isnan(other_speed[kf]) else float(other_speed[kf])
         min_speed.update(comp, state.speed, other_v)
         if completion.complete:
             break

@@ -7,6 +7,8 @@ Plans are in the Bench2Drive lidar frame (x right, y forward), metres; outputs a
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -64,7 +66,7 @@ class PID:
     def step(self, error: float) -> float:
         """Push ``error`` and return K_P e + K_I mean(window) + K_D (e_last - e_prev)."""
         self.window.append(error)
-        integral = float(np.mean(self.window)) if self.window else 0.0
+        integral = sum(self.window) / len(self.window) if self.window else 0.0
         derivative = self.window[-1] - self.window[-2] if len(self.window) >= 2 else 0.0
         g = self.gains
         return g.k_p * error + g.k_i * integral + g.k_d * derivative
@@ -92,12 +94,13 @@ class PIDController:
         """The aim point (2,) among spatial points (K, 2) (lidar frame): the first point of the pair whose
         midpoint distance is closest to the aim distance (ties keep the earlier pair)."""
         aim_dist = speed_mps * self.cfg.aim_time_s if self.cfg.aim_time_s is not None else self.cfg.aim_distance_m
-        aim = spatial[0]
+        pts = spatial.tolist()
+        aim = pts[0]
         best = 1e5
-        for i in range(len(spatial) - 1):
-            m = float(np.linalg.norm((spatial[i] + spatial[i + 1]) / 2.0))
+        for i in range(len(pts) - 1):
+            m = math.hypot((pts[i][0] + pts[i + 1][0]) / 2.0, (pts[i][1] + pts[i + 1][1]) / 2.0)
             if abs(aim_dist - best) > abs(aim_dist - m):
-                aim = spatial[i]
+                aim = pts[i]
                 best = m
         return np.asarray(aim, float)
 
@@ -105,13 +108,15 @@ class PIDController:
         """Controls from speed points (K, 2) at waypoint_time_s spacing and spatial points (K, 2), both in the
         lidar frame (x right, y forward), at the current speed (m/s)."""
         c = self.cfg
-        desired = float(np.mean(np.linalg.norm(np.diff(speed_points, axis=0), axis=1))) / c.waypoint_time_s
+        sp = speed_points.tolist()
+        steps = [math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in itertools.pairwise(sp)]
+        desired = sum(steps) / len(steps) / c.waypoint_time_s
         aim = self.aim_point(spatial_points, speed_mps)
-        angle = np.degrees(np.pi / 2 - np.arctan2(aim[1], aim[0])) / 90.0
-        steer = float(np.clip(self.turn.step(float(angle)), -1.0, 1.0))
+        angle = math.degrees(math.pi / 2 - math.atan2(aim[1], aim[0])) / 90.0
+        steer = min(max(self.turn.step(angle), -1.0), 1.0)
         brake = desired < c.brake_speed_mps or (speed_mps / desired if desired > 0 else np.inf) > c.brake_ratio
-        delta = float(np.clip(desired - speed_mps, 0.0, c.clip_delta_mps))
-        throttle = float(np.clip(self.speed.step(delta), 0.0, c.max_throttle))
+        delta = min(max(desired - speed_mps, 0.0), c.clip_delta_mps)
+        throttle = min(max(self.speed.step(delta), 0.0), c.max_throttle)
         if brake:
             throttle = 0.0
         if c.throttle_cut_speed_mps is not None and speed_mps > c.throttle_cut_speed_mps:

@@ -86,6 +86,14 @@ def along_polyline(line: F64, distances: F64) -> F64:
     return np.where((distances > s[-1])[:, None], beyond, inside)
 
 
+PATH_POINTS_M = np.arange(1.0, N_POINTS + 1) * PATH_POINT_SPACING_M
+
+
+def _interp_line(line: F64, s: F64, d: F64) -> F64:
+    """Points (n, 2) at arc lengths d (n,) of a polyline (P, 2) whose point arc lengths are s (P,)."""
+    return np.stack([np.interp(d, s, line[:, 0]), np.interp(d, s, line[:, 1])], -1)
+
+
 class ConstantVelocity:
     """Keeps the current speed straight ahead (the floor: it cannot follow a curve)."""
 
@@ -112,8 +120,6 @@ class Expert:
     def plan(self, obs: Observation) -> PlannerOutput:
         """The plan at this tick."""
         route = obs.route_ego
-        line = np.concatenate([np.zeros((1, 2)), route[route[:, 0] > 0.5]], axis=0) if len(route) else np.zeros(
-            (1, 2))
         logged_xy = np.array([np.interp(obs.t_s, obs.logged_t_s, obs.logged_xy[:, k]) for k in range(2)])
         lag = float(world_to_ego(logged_xy, obs.ego_xy, obs.ego_yaw)[0])
         v_target = max(0.0, float(np.interp(obs.t_s, obs.logged_t_s, obs.logged_speed)) + self.gain * lag)
@@ -128,8 +134,17 @@ class Expert:
                     v_idm = max(0.0, v + 1.0 * (1 - (s_star / max(gap, 0.1)) ** 2) * 0.5)
                     v_target = min(v_target, v_idm)
         d = np.asarray(v_target * SPEED_POINT_DT_S * np.arange(1, N_POINTS + 1), float)
-        path = along_polyline(line, np.arange(1.0, N_POINTS + 1) * PATH_POINT_SPACING_M)
-        return PlannerOutput(along_polyline(line, d), path)
+        if len(route) < 2:
+            return PlannerOutput(np.stack([d, np.zeros_like(d)], -1), straight_points(PATH_POINT_SPACING_M))
+        # The route is resampled every 1 m, so the arc length of its points ahead is known without a norm.
+        s = route[0, 0] + np.arange(len(route), dtype=np.float64)
+        s[-1] = s[-2] + float(np.hypot(*(route[-1] - route[-2])))
+        tail = route[-1] - route[-2]
+        tail_n = max(float(np.hypot(*tail)), 1e-9)
+        # past the route's end, keep going straight (a plan never runs out of points)
+        line = np.concatenate([np.zeros((1, 2)), route, route[-1:] + 100.0 * tail / tail_n], axis=0)
+        s = np.concatenate([[0.0], np.maximum(s, 1e-3), [s[-1] + 100.0]])
+        return PlannerOutput(_interp_line(line, s, d), _interp_line(line, s, PATH_POINTS_M))
 
 
 def load_planner(spec: str) -> Planner:

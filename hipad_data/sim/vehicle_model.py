@@ -8,6 +8,7 @@ CARLA's steer +1 = full right = a negative yaw rate here. One step = 0.05 s (20 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +66,26 @@ def next_speed(speed_mps: F64 | float, throttle: F64 | float, brake: F64 | float
     return np.asarray(out, float)
 
 
+def next_speed_scalar(v: float, throttle: float, brake: float, p: VehicleModelParams = CARLA_MKZ_FIT,
+                      dt_s: float = DT_S) -> float:
+    """:func:`next_speed` for one vehicle in plain float arithmetic (the per-tick path of the simulator)."""
+    u = 3.6 * v
+    if brake > 0:
+        un = sum(b * u ** (k + 1) for k, b in enumerate(p.brake_coeffs))
+    else:
+        t = min(max(throttle, 0.0), 1.0)
+        if t < p.throttle_hold:
+            un = u
+        else:
+            c = p.throttle_coeffs
+            un = (c[0] * u + c[1] * u * u + c[2] * t + c[3] * t * t + c[4] * u * t + c[5] * u * t * t
+                  + c[6] * u * u * t + c[7] * u * u * t * t)
+    out = max(0.0, un / 3.6)
+    if p.max_decel_mps2 is not None:
+        out = max(out, v - p.max_decel_mps2 * dt_s)
+    return out
+
+
 def slip_angle(steer: F64 | float, p: VehicleModelParams = CARLA_MKZ_FIT) -> F64:
     """Slip angle beta (rad, CARLA sign: + for steer right) of the World-on-Rails lateral fit."""
     delta = p.steer_gain_rad * np.asarray(steer, float)
@@ -90,13 +111,13 @@ def step(state: VehicleState, steer: float, throttle: float, brake: float, p: Ve
          dt_s: float = DT_S) -> VehicleState:
     """One 0.05 s step: the speed update of :func:`next_speed`, then position += v (cos(yaw - beta),
     sin(yaw - beta)) dt and yaw -= v / rear_wb sin(beta) dt (toolkit sign) with v the step's mean speed."""
-    beta = float(slip_angle(steer, p))
-    v_new = float(next_speed(state.speed, throttle, brake, p, dt_s))
+    beta = math.atan(p.rear_wb_m / (p.front_wb_m + p.rear_wb_m) * math.tan(p.steer_gain_rad * steer))
+    v_new = next_speed_scalar(state.speed, throttle, brake, p, dt_s)
     # The position uses the mean of the old and the new speed over the step (the reference's full-brake stopping
     # distance of 4.45 m from 10 m/s is this trapezoid; the old speed alone gives 4.70 m, the new one 4.20 m).
     v = 0.5 * (state.speed + v_new)
-    x = state.x + v * np.cos(state.yaw - beta) * dt_s
-    y = state.y + v * np.sin(state.yaw - beta) * dt_s
-    yaw = state.yaw - v / p.rear_wb_m * np.sin(beta) * dt_s
-    yaw = float((yaw + np.pi) % (2 * np.pi) - np.pi)
-    return VehicleState(float(x), float(y), yaw, v_new)
+    x = state.x + v * math.cos(state.yaw - beta) * dt_s
+    y = state.y + v * math.sin(state.yaw - beta) * dt_s
+    yaw = state.yaw - v / p.rear_wb_m * math.sin(beta) * dt_s
+    yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+    return VehicleState(x, y, yaw, v_new)
