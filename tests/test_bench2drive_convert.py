@@ -160,8 +160,8 @@ def test_commands_targets_scenario_and_map(b2d) -> None:  # type: ignore[no-unty
     np.testing.assert_allclose(e["target_near_xy"][0], m.pose_at_s(np.array([s0 + 20.0]))[0][0], atol=1e-9)
     assert clip.provenance.location == "Town05" and clip.provenance.attributes["route_id"] == "2401"
     kinds = set(clip.map.kind.tolist())
-    assert kinds == {"lane_line", "stop_sign_trigger"}
-    assert set(clip.map.subtype.tolist()) == {"Solid", "Center", "Broken", "SolidSolid", "StopSign"}
+    assert kinds == {"lane_line", "stop_sign_trigger", "lane", "intersection", "drivable_area"}
+    assert set(clip.map.subtype.tolist()) == {"Solid", "Center", "Broken", "SolidSolid", "StopSign", ""}
     centre = clip.map.points(int(np.nonzero(clip.map.subtype == "Center")[0][0]))[:, :2]
     dense, _ = m.pose_at_s(np.linspace(-40, 200, 50_000))
     d = np.min(np.linalg.norm(centre[:, None] - dense[None, ::10], axis=2), axis=1)
@@ -317,3 +317,22 @@ def test_good_values_of_unplain_types_convert_the_same(tmp_path: Path) -> None:
     f.write_bytes(gzip.compress(json.dumps(frame).encode()))
     assert clip_differences(converted[1], converted[0]) == []
     assert clip_differences(converted[2], bench2drive.convert(unit)) == []
+
+
+def test_schema2_lane_intersection_and_drivable_layers(b2d) -> None:  # type: ignore[no-untyped-def]
+    """The Center line buffered by 1.75 m is the lane polygon (area = 3.5 m x the line length), the in_junction
+    stretch (20-30 m, 10 m of line) is an intersection, and the drivable area is their union."""
+    from shapely.geometry import LineString, Polygon
+
+    _, _, clips = b2d
+    for clip in clips.values():
+        m = clip.map
+        by = {k: [i for i in range(len(m)) if m.kind[i] == k] for k in ("lane", "intersection", "drivable_area")}
+        assert len(by["lane"]) == 1 and len(by["intersection"]) == 1 and len(by["drivable_area"]) == 1
+        centre = m.points(int(np.nonzero(m.subtype == "Center")[0][0]))[:, :2]
+        lane = Polygon(m.points(by["lane"][0])[:, :2])
+        assert lane.area == pytest.approx(3.5 * LineString(centre).length, rel=2e-3)
+        junction = Polygon(m.points(by["intersection"][0])[:, :2])
+        assert junction.area == pytest.approx(3.5 * 10.0, rel=2e-3)  # points 20, 22, ..., 30 m along
+        assert str(m.element_id[by["lane"][0]]).startswith("lane:")
+        assert Polygon(m.points(by["drivable_area"][0])[:, :2]).area == pytest.approx(lane.area, rel=1e-6)

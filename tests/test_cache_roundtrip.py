@@ -111,3 +111,13 @@ def test_no_pickle_in_the_package() -> None:
     root = Path(__file__).resolve().parents[1] / "hipad_data"
     offenders = [p for p in root.rglob("*.py") if "import pickle" in p.read_text() and "restricted" not in p.name]
     assert offenders == []
+
+
+def test_schema1_clip_file_asks_to_re_convert(small_cache: ClipStore, tmp_path: Path) -> None:
+    """Caches written before the drivable_area / lane / intersection layers (schema 1) are refused in one line."""
+    src = small_cache.clip_path(small_cache.clip_ids()[0])
+    dst = tmp_path / "old.arrow"
+    _rewrite_with_version(src, dst, b"1")
+    with pytest.raises(CacheError, match="re-convert the cache with --overwrite") as info:
+        read_clip(dst)
+    assert "\n" not in str(info.value) and "lane" in str(info.value)

@@ -232,3 +232,32 @@ def test_box_yaw_equals_devkit_quaternion_yaw(tmp_path: Path) -> None:
     (clip,) = [store.read(c) for c in store.clip_ids()]
     row = {str(t): i for i, t in enumerate(clip.agents.token)}
     same_heading(clip.agents.yaw_rad[[row[a["token"]] for a in anns[:len(q)]]])
+
+
+def test_schema2_polygon_layers_from_the_map_expansion(tmp_path: Path) -> None:
+    """drivable_area is the union of road segments and lanes (its area = the road band), each lane polygon is
+    'lane:<token>' beside its lane_centerline '<token>', and the generator's one intersection segment is there."""
+    from shapely.geometry import Polygon
+
+    from hipad_data.converters.nuscenes.map_layers import prepare_map
+    from hipad_data.testing.nuscenes.generator import SynthConfig
+    from hipad_data.testing.nuscenes.generator import generate as gen
+
+    root = tmp_path / "nus"
+    gen(root, SynthConfig(n_scenes=1, samples_per_scene=4, seed=1, tracks_per_scene=2))
+    maps = [p for p in sorted((root / "maps" / "expansion").glob("*.json"))
+            if '"is_intersection":true' in p.read_text()]
+    pm = prepare_map(maps[0], maps[0].stem)
+    kinds = set(pm.kinds.tolist())
+    assert {"drivable_area", "lane", "intersection", "lane_centerline"} <= kinds
+    lane_ids = {str(i)[5:] for i, k in zip(pm.ids, pm.kinds, strict=True) if k == "lane"}
+    centre_ids = {str(i) for i, k in zip(pm.ids, pm.kinds, strict=True) if k == "lane_centerline"}
+    assert lane_ids == centre_ids
+    lanes = [g for g, k in zip(pm.geoms, pm.kinds, strict=True) if k == "lane"]
+    drivable = [g for g, k in zip(pm.geoms, pm.kinds, strict=True) if k == "drivable_area"]
+    assert all(isinstance(g, Polygon) for g in drivable)
+    union = drivable[0]
+    for g in drivable[1:]:
+        union = union.union(g)
+    assert all(union.buffer(1e-6).contains(g) for g in lanes)
+    assert sum(k == "intersection" for k in pm.kinds) >= 1

@@ -100,7 +100,8 @@ def _check_version(path: Path, schema: pa.Schema) -> dict[str, Any]:
     version = meta[META_VERSION].decode()
     if version != str(CACHE_SCHEMA_VERSION):
         raise CacheError(f"clip file schema version {version} is not supported by hipad-data {__version__} "
-                         f"(which reads version {CACHE_SCHEMA_VERSION}); reconvert with --overwrite",
+                         f"(which reads version {CACHE_SCHEMA_VERSION}); re-convert the cache with --overwrite "
+                         "(version 2 added the drivable_area, lane and intersection map layers)",
                          file=str(path), field="hipad.schema_version")
     header: dict[str, Any] = json.loads(meta[META_CLIP])
     return header

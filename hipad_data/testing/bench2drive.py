@@ -345,8 +345,10 @@ def _write_hd_map(path: Path, cs: B2DClipSpec) -> None:
         pts = xy + d * normal
         z = cs.ground_z(pts)
         lanes.setdefault("10", {})[str(-k - 1)] = [{
-            "Points": [((float(p[0]), -float(p[1]), float(zz)), (0.0, 0.0, -math.degrees(float(a))), False)
-                       for p, zz, a in zip(pts, z, h, strict=True)], "Type": kind, "Color": "White",
+            # the Center line's points 20-30 m along are in a junction (exercises the intersection layer)
+            "Points": [((float(p[0]), -float(p[1]), float(zz)), (0.0, 0.0, -math.degrees(float(a))),
+                        bool(kind == "Center" and 20.0 <= ss <= 30.0))
+                       for p, zz, a, ss in zip(pts, z, h, s, strict=True)], "Type": kind, "Color": "White",
             "Topology": []}]
     light = motion.pose_at_s(np.array([25.0]))[0][0]
     tv = np.array([[light[0] + dx, -(light[1] + dy), 0.0] for dx, dy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])

@@ -2,7 +2,9 @@
 
 Kinds (as MapTR / VAD / SparseDrive build their vector maps): ``lane_divider`` and ``road_divider`` polylines,
 ``ped_crossing`` outlines, ``road_boundary`` (the outline of the union of road_segment and lane polygons), and
-``lane_centerline`` (each lane's arcline paths, discretised). Everything stays in world coordinates (z = 0).
+``lane_centerline`` (each lane's arcline paths, discretised); and the polygon layers of schema 2:
+``drivable_area`` (the parts of that union), ``lane`` (id ``lane:<lane token>``) and ``intersection`` (road
+segments flagged ``is_intersection``). Everything stays in world coordinates (z = 0).
 """
 
 from __future__ import annotations
@@ -144,6 +146,23 @@ def prepare_map(path: Path, location: str) -> PreparedMap:
             ids.append(f"road_boundary-{k}")
             kinds.append("road_boundary")
             geoms.append(ring)
+        # The layers the PDM score and the log-replay simulator need (schema 2): the drivable area (the same
+        # union, one polygon per part, holes dropped), each lane's polygon ("lane:<token>", its centre line is
+        # the lane_centerline element "<token>", whose point order is the driving direction) and the
+        # intersections (road_segment.is_intersection).
+        for k, part in enumerate(p for p in getattr(union, "geoms", [union]) if isinstance(p, Polygon)):
+            ids.append(f"drivable_area-{k}")
+            kinds.append("drivable_area")
+            geoms.append(Polygon(part.exterior.coords))
+        for r in map(token, records("lane")):
+            ids.append(f"lane:{r['token']}")
+            kinds.append("lane")
+            geoms.append(polygon(r["polygon_token"]).buffer(0))
+        for r in map(token, records("road_segment")):
+            if r.get("is_intersection") is True:
+                ids.append(f"intersection:{r['token']}")
+                kinds.append("intersection")
+                geoms.append(polygon(r["polygon_token"]).buffer(0))
         at["layer"], at["record"] = "arcline_path_3", ""
         for lane_token, arclines in doc.get("arcline_path_3", {}).items():
             at["record"] = str(lane_token)

@@ -135,7 +135,9 @@ def write_map_expansion(path: Path, scenes: list[SceneSpec], tok: Callable[[], s
             seg_poly = L.polygon(_band(spec, a, b, *ROAD))
             segment_polys.append(seg_poly)
             seg = tok()
-            L.d["road_segment"].append({"token": seg, "polygon_token": seg_poly, "is_intersection": False,
+            # one chunk per scene is an intersection, so the intersection layer is exercised
+            L.d["road_segment"].append({"token": seg, "polygon_token": seg_poly, "is_intersection": bool(
+                                            a <= s_end / 2 < b),
                                         "drivable_area_token": drivable})
             for d, direction in LANES:
                 lane = tok()
