@@ -79,7 +79,8 @@ def evaluate(
     cache: Annotated[Path | None, typer.Option(help="Clip cache with the ground truth (open loop).")] = None,
     gt: Annotated[Path | None, typer.Option(help="GT.parquet from gen-gt (positions); computed when absent.")] = None,
     metrics: Annotated[str, typer.Option(
-        help="planning, detection, or both (comma-separated).")] = "planning,detection",
+        help="planning, detection and / or pdms (NAVSIM's PDM score of the plans), comma-separated.")] = (
+        "planning,detection"),
     protocol: Annotated[Protocol, typer.Option(help="sparsedrive, stp3 (VAD), uniad or bevplanner.")] = (
         Protocol.SPARSEDRIVE),
     plan_key: Annotated[str, typer.Option(help="Granularity of the plan to score.")] = "temporal_2hz",
@@ -127,12 +128,14 @@ def evaluate(
 
     chosen = tuple(m.strip() for m in metrics.split(",") if m.strip())
     if not chosen or set(chosen) - {m.value for m in OpenLoopMetric}:
-        raise typer.BadParameter("choose planning, detection or both", param_hint="--metrics")
+        raise typer.BadParameter("choose planning, detection and / or pdms", param_hint="--metrics")
     opts = OpenLoopOptions(metrics=tuple(OpenLoopMetric(m) for m in chosen), protocol=protocol, plan_key=plan_key,
                            pred_frame=pred_frame, heading=heading, allow_missing=allow_missing,
                            gt_path=str(gt) if gt else None, detection=load_detection_config(config), source=source,
                            tables=csv is not None)
     report, tables = evaluate_open_loop(cache, pred, opts)
+    if "pdms" in chosen:
+        _add_pdms(report, tables, cache, pred, opts)
     for t in _open_loop_tables(report):
         out.print(t)
     for note in report["notes"]:
@@ -146,6 +149,27 @@ def evaluate(
         for name, columns in tables.items():
             _write_table(pd.DataFrame(columns), csv / name)
         out.print(f"per-sample tables ({', '.join(tables)}) written to {csv}", markup=False)
+
+
+def _add_pdms(report: dict[str, Any], tables: dict[str, Any], cache: Path, pred: Path, opts: Any) -> None:
+    """The PDM score section (``report["pdms"]``, table ``pdms_per_sample``) from hipad_data.sim."""
+    from hipad_data.cache.store import ClipStore
+    from hipad_data.metrics.predictions import load_predictions
+    from hipad_data.sim.pdm_eval import evaluate_pdms
+
+    store = ClipStore(cache)
+    ids = [c for c, r in store.rows().items() if opts.source is None or r.source == opts.source]
+    section, table = evaluate_pdms([store.read(c) for c in sorted(ids)], load_predictions(pred), opts.plan_key,
+                                   opts.pred_frame.value)
+    report.update(section)
+    report["notes"] = [*report["notes"], *(f"pdms: {n}" for n in section["pdms"]["notes"])]
+    tables.update(table)
+    t = Table(title=f"PDM score: PDMS {section['pdms']['pdms']:.4f}  EPDMS {section['pdms']['epdms']:.4f} "
+                    f"({section['pdms']['n_samples']} samples)")
+    for k in section["pdms"]["sub_metrics"]:
+        t.add_column(k, justify="right")
+    t.add_row(*("-" if v is None else f"{v:.3f}" for v in section["pdms"]["sub_metrics"].values()))
+    out.print(t)
 
 
 def _write_table(df: Any, stem: Path) -> None:

@@ -39,3 +39,4 @@ class OpenLoopMetric(ModeEnum):
 
     PLANNING = "planning"
     DETECTION = "detection"
+    PDMS = "pdms"  # NAVSIM's PDM score of the plans (hipad_data.sim.pdm_eval; the CLI adds it to the report)

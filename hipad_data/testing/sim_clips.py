@@ -91,11 +91,24 @@ def make_sim_clip(kind: str = "straight", duration_s: float = 20.0, index: int =
     rxy, rh = _path(kind, np.maximum(road_s, 0.0))
     rxy[road_s < 0] = rxy[0] + road_s[road_s < 0, None] * np.stack([np.cos(rh[0]), np.sin(rh[0])])
     nrm = np.stack([-np.sin(rh), np.cos(rh)], -1)
-    lines = [(rxy, "Center"), (rxy + 1.75 * nrm, "Broken"), (rxy - 1.75 * nrm, "Solid")]
-    pts = np.concatenate([np.concatenate([p, np.zeros((len(p), 1))], 1) for p, _ in lines])
-    offs = np.cumsum([0] + [len(p) for p, _ in lines]).astype(np.int64)
-    mp = MapElements(strings([f"lane{k}" for k in range(3)]), strings(["lane_line"] * 3),
-                     strings([st for _, st in lines]), np.zeros(3, bool), offs, pts)
+    # lane lines, then the schema-2 polygon layers: the lane (centre line +- 1.75 m), an opposite lane beside it,
+    # the drivable area (both lanes) and, on the curve, the curved stretch as an intersection
+    left, right, far = rxy + 1.75 * nrm, rxy - 1.75 * nrm, rxy + 5.25 * nrm
+    lane = np.concatenate([right, left[::-1]])
+    opposite = np.concatenate([left, far[::-1]])
+    drivable = np.concatenate([right, far[::-1]])
+    elems: list[tuple[str, str, str, bool, F64]] = [
+        ("lane0", "lane_line", "Center", False, rxy), ("lane1", "lane_line", "Broken", False, left),
+        ("lane2", "lane_line", "Solid", False, right), ("lane:lane0", "lane", "", True, lane),
+        ("lane:opposite", "lane", "", True, opposite), ("drivable_area-0", "drivable_area", "", True, drivable)]
+    if kind == "curve":
+        bend = (road_s > 40.0) & (road_s < 40.0 + 15.0 * np.pi)
+        elems.append(("intersection:bend", "intersection", "", True,
+                      np.concatenate([right[bend], far[bend][::-1]])))
+    pts = np.concatenate([np.concatenate([e[4], np.zeros((len(e[4]), 1))], 1) for e in elems])
+    offs = np.cumsum([0] + [len(e[4]) for e in elems]).astype(np.int64)
+    mp = MapElements(strings([e[0] for e in elems]), strings([e[1] for e in elems]), strings([e[2] for e in elems]),
+                     np.array([e[3] for e in elems]), offs, pts)
     cid = f"SimClip{index}_{kind}"
     scenario = {"straight": "Straight", "curve": "Curve", "stop_and_go": "StopAndGo"}[kind]
     folder = f"{scenario}_Town05_Route{900 + index}_Weather1"
