@@ -11,8 +11,8 @@ import pytest
 from typer.testing import CliRunner
 
 from hipad_data.cache.store import ClipStore
-from hipad_data.clip import Clip, MapElements
 from hipad_data.cli.eval_app import app as eval_app
+from hipad_data.clip import Clip, MapElements
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import yaw_from_quat
 from hipad_data.metrics.predictions import load_predictions
@@ -68,7 +68,8 @@ def test_cli_writes_the_pdms_section_and_table(tmp_path: Path) -> None:
     store = ClipStore(tmp_path / "cache", create=True)
     store.commit([store.write_clip(clip)])
     pred = _preds(tmp_path, _human_plans(clip, every=20))
-    r = CliRunner().invoke(eval_app, ["--pred", str(pred), "--cache", str(tmp_path / "cache"), "--metrics", "pdms", "--allow-missing",
+    r = CliRunner().invoke(eval_app, ["--pred", str(pred), "--cache", str(tmp_path / "cache"), "--metrics", "pdms",
+                                      "--allow-missing",
                                       "--out", str(tmp_path / "r.json"), "--csv", str(tmp_path / "csv")])
     assert r.exit_code == 0, r.output
     rep = json.loads((tmp_path / "r.json").read_text())
