@@ -26,8 +26,9 @@ def boxes_overlap(a: F64, b: F64) -> BOOL:
     """Whether rectangles ``a`` and ``b`` (broadcastable (..., 4, 2) corners) overlap or touch. Returns (...)."""
     a, b = np.broadcast_arrays(a, b)
     axes = np.concatenate([_axes(a), _axes(b)], axis=-2)  # (..., 4, 2)
-    pa = np.einsum("...kc,...jc->...kj", axes, a)  # (..., 4 axes, 4 corners)
-    pb = np.einsum("...kc,...jc->...kj", axes, b)
+    # projections (..., 4 axes, 4 corners), written out: einsum is slow on these tiny trailing dimensions
+    pa = axes[..., :, None, 0] * a[..., None, :, 0] + axes[..., :, None, 1] * a[..., None, :, 1]
+    pb = axes[..., :, None, 0] * b[..., None, :, 0] + axes[..., :, None, 1] * b[..., None, :, 1]
     sep = (pa.max(-1) < pb.min(-1) - TOUCH_TOL_M) | (pb.max(-1) < pa.min(-1) - TOUCH_TOL_M)
     return np.asarray(~sep.any(-1), bool)
 

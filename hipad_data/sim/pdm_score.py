@@ -28,7 +28,7 @@ from hipad_data.sim.pdm_metrics import (
 )
 from hipad_data.sim.pdm_scene import PDMScene
 from hipad_data.sim.plan_resample import SCORE_DT_S, SCORE_STEPS, resample_plan
-from hipad_data.sim.vehicle_params import PACIFICA, VehicleParameters, center_boxes_corners, vehicle_corners
+from hipad_data.sim.vehicle_params import PACIFICA, VehicleParameters, vehicle_corners
 
 F64 = NDArray[np.float64]
 BOOL = NDArray[np.bool_]
@@ -96,8 +96,16 @@ def _batch_objects(scenes: Sequence[PDMScene], n_steps: int) -> BatchObjects:
         valid[i, :s, :k] = sc.object_valid[:s]
         speed[i, :s, :k] = sc.object_speed[:s]
         agent[i, :k] = sc.object_is_agent
-    corners = center_boxes_corners(boxes[..., :3], boxes[..., 3], boxes[..., 4])
-    return BatchObjects(boxes, corners, valid, speed, agent)
+    radius = 0.5 * np.hypot(boxes[..., 3], boxes[..., 4])
+    bounds = np.empty((n, m, 4))
+    bounds[..., :2], bounds[..., 2:] = np.inf, -np.inf
+    for i, sc in enumerate(scenes):  # per scene: (S, M) arrays, the padding left out
+        s, k = min(sc.n_steps, n_steps), sc.objects.shape[1]
+        if k:
+            xy, r, v = boxes[i, :s, :k, :2], radius[i, :s, :k, None], valid[i, :s, :k, None]
+            bounds[i, :k, :2] = np.where(v, xy - r, np.inf).min(0)
+            bounds[i, :k, 2:] = np.where(v, xy + r, -np.inf).max(0)
+    return BatchObjects(boxes, valid, speed, agent, radius, bounds)
 
 
 def _by_map(scenes: Sequence[PDMScene]) -> dict[int, tuple[PDMMap, NDArray[np.int64]]]:
@@ -168,12 +176,11 @@ def _sub_metrics(states: F64, scenes: Sequence[PDMScene], cfg: PDMConfig, previo
     n = states.shape[0]
     g = _geometry(states, scenes, cfg.vehicle)
     objs = _batch_objects(scenes, max(sc.n_steps for sc in scenes))
-    nc, _ = no_at_fault_collision(states, g.corners, objs, g.areas)
+    (ttc_v1, ttc_v2), pairs = time_to_collision(states, g.corners, objs, g.areas, (SCORE_STEPS, V2_TTC_LAST_STEP))
+    nc = no_at_fault_collision(states, g.corners, objs, g.areas, pairs)
     dac = drivable_area_compliance(g.areas)
     ddc = driving_direction_compliance(g.center, g.areas)
     tlc = traffic_light_compliance(g.corners, scenes)
-    ttc_v1 = time_to_collision(states, g.corners, objs, g.areas, last_step=SCORE_STEPS)
-    ttc_v2 = time_to_collision(states, g.corners, objs, g.areas, last_step=V2_TTC_LAST_STEP)
     ref = np.array([sc.reference_progress_m for sc in scenes], float)
     ep_v1, _ = _progress_scores(g.progress, nc * dac * ddc, ref)
     _, ep_v2 = _progress_scores(g.progress, nc * dac * ddc * tlc, ref)
