@@ -94,22 +94,22 @@ def _lateral_rate(state: F64, ref_pose: F64, kappa: F64, accel: F64, dt_s: float
     e = np.stack([-dx * np.sin(psi_r) + dy * np.cos(psi_r), wrap_angle(state[:, S.HEADING] - psi_r),
                   state[:, S.STEERING_ANGLE]], axis=1)  # (B, 3)
     b, h = kappa.shape
-    # Compose x_{k+1} = A_k x_k + B_k u + g_k over the horizon: track A (B,3,3), Bu (B,3), g (B,3).
-    a_tot = np.broadcast_to(np.eye(3), (b, 3, 3)).copy()
-    b_tot = np.zeros((b, 3))
-    g_tot = np.zeros((b, 3))
+    # Compose x_{k+1} = A_k x_k + B_k u + g_k over the horizon. Every A_k = I + a_k E01 + c_k E12 is upper
+    # unitriangular, so the product keeps that form and is tracked by its three free entries (no 3x3 products).
+    a01, a02, a12 = np.zeros(b), np.zeros(b), np.zeros(b)
+    b0, b1, b2 = np.zeros(b), np.zeros(b), np.zeros(b)
+    g0, g1 = np.zeros(b), np.zeros(b)
     v0 = state[:, S.VX]
     for k in range(h):
         vk = v0 + k * accel * dt_s
-        ak = np.broadcast_to(np.eye(3), (b, 3, 3)).copy()
-        ak[:, 0, 1] = vk * dt_s
-        ak[:, 1, 2] = vk * dt_s / wb
-        a_tot = ak @ a_tot
-        b_tot = np.einsum("bij,bj->bi", ak, b_tot)
-        b_tot[:, 2] += dt_s
-        g_tot = np.einsum("bij,bj->bi", ak, g_tot)
-        g_tot[:, 1] -= vk * dt_s * kappa[:, k]
-    free = np.einsum("bij,bj->bi", a_tot, e) + g_tot
+        ak, ck = vk * dt_s, vk * dt_s / wb
+        a02 = a02 + ak * a12
+        a01 = a01 + ak
+        a12 = a12 + ck
+        b0, b1, b2 = b0 + ak * b1, b1 + ck * b2, b2 + dt_s
+        g0, g1 = g0 + ak * g1, g1 - vk * dt_s * kappa[:, k]
+    free = np.stack([e[:, 0] + a01 * e[:, 1] + a02 * e[:, 2] + g0, e[:, 1] + a12 * e[:, 2] + g1, e[:, 2]], axis=1)
+    b_tot = np.stack([b0, b1, b2], axis=1)
     free[:, 1] = wrap_angle(free[:, 1])
     free[:, 2] = wrap_angle(free[:, 2])
     q = np.asarray(cfg.q_lateral)
