@@ -9,8 +9,8 @@ pdms``), ``pid_controller`` (HiP-AD's PID), ``vehicle_model`` (``carla_mkz_fit``
 """
 
 from hipad_data.sim.log_replay import SimConfig, run_route
-from hipad_data.sim.pdm_score import PDMConfig, PDMResult, pdm_score
+from hipad_data.sim.pdm_score import PDMConfig, PDMResult
 from hipad_data.sim.planners import ConstantVelocity, Expert, Observation, Planner, PlannerOutput
 
 __all__ = ["ConstantVelocity", "Expert", "Observation", "PDMConfig", "PDMResult", "Planner", "PlannerOutput",
-           "SimConfig", "pdm_score", "run_route"]
+           "SimConfig", "run_route"]
