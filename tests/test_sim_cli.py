@@ -57,3 +57,24 @@ class Raising:
     def plan(self, obs: object) -> object:
         """Always raises."""
         raise RuntimeError("model exploded")
+
+
+def test_fit_vehicle_cli_on_converted_bench2drive_clips(tmp_path: Path) -> None:
+    from hipad_data.converters import bench2drive
+    from hipad_data.testing.bench2drive import generate
+
+    generate(tmp_path / "data", tmp_path / "maps", n_frames=30, seed=1, images=False, n_clips=1)
+    store = ClipStore(tmp_path / "cache", create=True)
+    units = bench2drive.list_units(tmp_path / "data", maps=tmp_path / "maps")
+    store.commit([store.write_clip(bench2drive.convert(u)) for u in units])
+    out = tmp_path / "fit.json"
+    r = CliRunner().invoke(sim_app, ["fit-vehicle", "--cache", str(tmp_path / "cache"), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(out.read_text())
+    assert set(doc) == {"params", "n_throttle", "n_brake", "n_steer", "rms_speed_mps"}
+    assert doc["n_throttle"] > 0 and len(doc["params"]["throttle_coeffs"]) == 8
+
+
+def test_help_lists_both_commands() -> None:
+    r = CliRunner().invoke(sim_app, ["--help"])
+    assert r.exit_code == 0 and "run" in r.output and "fit-vehicle" in r.output
