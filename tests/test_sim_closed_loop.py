@@ -239,3 +239,27 @@ def test_fit_vehicle_recovers_known_parameters() -> None:
     # the brake polynomial: every coefficient but the linear one (degenerate with u^2 above 0.05 m/s) within 2 %
     np.testing.assert_allclose(r.params.brake_coeffs[1:], true.brake_coeffs[1:], rtol=0.02)
     assert r.rms_speed_mps < 0.01
+
+
+def test_idm_agents_drive_their_logged_path() -> None:
+    """Under IDM the lead car of the stop-and-go clip keeps its maximum logged speed (8 m/s) instead of stopping, so
+    a constant-velocity ego that hits it in log replay does not hit it with --agents idm; the expert still
+    completes."""
+    clip = make_sim_clip("stop_and_go")
+    log = run_route(clip, ConstantVelocity(), SimConfig(agents="log")).outcome
+    idm = run_route(clip, ConstantVelocity(), SimConfig(agents="idm")).outcome
+    assert log.infractions["collisions_vehicle"] and not idm.infractions["collisions_vehicle"]
+    expert = run_route(clip, Expert(), SimConfig(agents="idm")).outcome
+    assert expert.completion == 100.0 and not expert.infractions["collisions_vehicle"]
+
+
+def test_bench2drive_zoo_controller_cuts_throttle_above_five() -> None:
+    from hipad_data.sim.pid_controller import BENCH2DRIVE_ZOO
+
+    c = PIDController(BENCH2DRIVE_ZOO)
+    k = np.arange(1, 7)
+    speed_pts = np.stack([np.zeros(6), 0.5 * 10.0 * k], -1)  # 2 Hz points of a 10 m/s plan
+    ctl = c.control(speed_pts, np.stack([np.zeros(6), 2.0 * k], -1), 6.0)
+    assert ctl.throttle == 0.0 and ctl.brake == 0.0
+    ctl = PIDController(BENCH2DRIVE_ZOO).control(speed_pts, np.stack([np.zeros(6), 2.0 * k], -1), 4.0)
+    assert ctl.throttle > 0.0
