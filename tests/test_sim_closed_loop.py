@@ -263,3 +263,20 @@ def test_bench2drive_zoo_controller_cuts_throttle_above_five() -> None:
     assert ctl.throttle == 0.0 and ctl.brake == 0.0
     ctl = PIDController(BENCH2DRIVE_ZOO).control(speed_pts, np.stack([np.zeros(6), 2.0 * k], -1), 4.0)
     assert ctl.throttle > 0.0
+
+
+class _CameraCV(ConstantVelocity):
+    uses_cameras = True
+
+
+def test_pose_gate_stops_a_camera_planner() -> None:
+    """A camera-based planner sees the logged images: on the curve the constant-velocity ego leaves the logged pose,
+    and the run stops at the gate (2 m / 15 deg) with the reason in the status."""
+    clip = make_sim_clip("curve")
+    r = run_route(clip, _CameraCV(), SimConfig())
+    assert r.outcome.failure is not None and r.outcome.failure.startswith("Pose gate")
+    rec = make_record(r.outcome, "RouteScenario_901_rep0", "Curve_1", "Town05", "1", 0)
+    assert rec["status"].startswith("Failed - Pose gate")
+    free = run_route(clip, _CameraCV(), SimConfig(pose_gate=None)).outcome
+    assert free.failure == "Agent deviated from the route"
+    assert run_route(clip, Expert(), SimConfig()).outcome.completion == 100.0  # the gate ignores BEV planners

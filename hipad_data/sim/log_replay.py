@@ -45,13 +45,17 @@ ROUTE_AHEAD_M = 60.0
 @dataclass(frozen=True)
 class SimConfig:
     """A log-replay run: agents 'log' or 'idm'; controller and vehicle model; max_ticks (the leaderboard's 4000);
-    ego: footprint (None: MKZ 2020 on Bench2Drive, the nuScenes ego elsewhere)."""
+    ego: footprint (None: MKZ 2020 on Bench2Drive, the nuScenes ego elsewhere). pose_gate: see below.
+    """
 
     agents: str = "log"
     controller: ControllerConfig = HIPAD
     vehicle: VehicleModelParams = CARLA_MKZ_FIT
     max_ticks: int = MAX_TICKS
     ego: VehicleParameters | None = None
+    #: Camera-based planners (``uses_cameras = True``) see the log's images: the run stops once the simulated pose
+    #: leaves the logged one by more than these metres / degrees (proposed, not upstream). None: never.
+    pose_gate: tuple[float, float] | None = (2.0, 15.0)
 
 
 @dataclass
@@ -171,6 +175,8 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
     completion = RouteCompletion(route)
     controller = PIDController(cfg.controller)
     planner.reset()
+    gated = bool(getattr(planner, "uses_cameras", False)) and cfg.pose_gate is not None
+    gate_m, gate_deg = cfg.pose_gate if cfg.pose_gate is not None else (np.inf, np.inf)
     state = VehicleState(float(log_xy[0, 0]), float(log_xy[0, 1]), float(log_yaw[0]), float(log_v[0]))
     log_end = float(min(log_t[-1], tracks.t_s[-1])) if len(tracks.t_s) else float(log_t[-1])
     mlog = MetricLog(TICK_S)
@@ -193,8 +199,9 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
         agents_ego = boxes[present].copy()
         agents_ego[:, :2] = world_to_ego(agents_ego[:, :2], ego_xy, state.yaw)
         agents_ego[:, 2] -= state.yaw
+        kf = max(int(np.searchsorted(tracks.t_s, t + 1e-9, side="right")) - 1, 0) if len(tracks.t_s) else 0
         obs = Observation(t, ego_xy, state.yaw, state.speed, world_to_ego(route_ahead, ego_xy, state.yaw),
-                          agents_ego, log_t, log_xy, log_v)
+                          agents_ego, log_t, log_xy, log_v, kf)
         try:
             out = planner.plan(obs)
         except Exception as e:  # a user planner: name the clip and tick
@@ -233,6 +240,15 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
             failure = "Agent got blocked"
             extra["vehicle_blocked"].append(str(blocked.message))
             break
+        if gated:
+            dev_m = float(np.hypot(np.interp(t, log_t, log_xy[:, 0]) - state.x,
+                                   np.interp(t, log_t, log_xy[:, 1]) - state.y))
+            dev_deg = abs(math.degrees((np.interp(t, log_t, log_yaw) - state.yaw + math.pi) % (2 * math.pi)
+                                       - math.pi))
+            if dev_m > gate_m or dev_deg > gate_deg:
+                failure = (f"Pose gate: the simulated pose left the logged one by {dev_m:.2f} m / {dev_deg:.1f} deg "
+                           f"(gate {gate_m:g} m / {gate_deg:g} deg; the cameras show the logged pose)")
+                break
         if tick > cfg.max_ticks - 1:
             failure = "TickRuntime"
             break

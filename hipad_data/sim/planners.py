@@ -27,6 +27,8 @@ class Observation:
     t_s: simulated time since the start. ego_xy (2,), ego_yaw (rad), speed_mps: the simulated ego (world).
     route_ego: (R, 2) the route points ahead in the ego frame. agents_ego: (M, 5) boxes x, y, yaw, length,
     width of the other actors in the ego frame. logged_t_s / logged_xy (T, 2) / logged_speed (T,): the log.
+    keyframe: index of the logged keyframe at or before t_s (a camera-based planner reads that keyframe's images;
+    they show the logged pose, not the simulated one - see the pose gate of ``SimConfig``).
     """
 
     t_s: float
@@ -38,6 +40,7 @@ class Observation:
     logged_t_s: F64
     logged_xy: F64
     logged_speed: F64
+    keyframe: int = 0
 
 
 @dataclass(frozen=True)
@@ -51,7 +54,8 @@ class PlannerOutput:
 
 @runtime_checkable
 class Planner(Protocol):
-    """``plan(observation) -> PlannerOutput``; ``reset()`` before each route."""
+    """``plan(observation) -> PlannerOutput``; ``reset()`` before each route. A planner that reads the logged
+    camera images sets a class attribute ``uses_cameras = True`` (the simulator then applies the pose gate)."""
 
     def reset(self) -> None:
         """Forget any state of the previous route."""
