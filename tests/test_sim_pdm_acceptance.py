@@ -147,3 +147,30 @@ def test_batch_equals_one_by_one() -> None:
     for i in range(3):
         one = pdm_score([scenes[i]], plans[i:i + 1])
         assert one.pdms[0] == pytest.approx(batch.pdms[i]) and one.epdms[0] == pytest.approx(batch.epdms[i])
+
+
+def test_red_light_polygon_fails_tlc_only_in_v2() -> None:
+    """A red-light connector polygon across the lane 20-25 m ahead, red throughout: TLC = 0, so EPDMS = 0; PDMS (v1
+    has no TLC) stays 1."""
+    sc = _scene(10.0, _straight_map(), 40.0)
+    red = PDMScene(sc.initial_state, sc.objects, sc.object_valid, sc.object_speed, sc.object_is_agent, sc.object_id,
+                   [box(20, -1.75, 25, 1.75)], np.ones((STEPS, 1), bool), sc.pdm_map, 40.0, sc.history)
+    r = pdm_score([red], _plan(10.0))
+    assert r.metrics["tlc"][0] == 0.0 and r.epdms[0] == 0.0 and r.pdms[0] == pytest.approx(1.0)
+    off = PDMScene(sc.initial_state, sc.objects, sc.object_valid, sc.object_speed, sc.object_is_agent, sc.object_id,
+                   [box(20, -1.75, 25, 1.75)], np.zeros((STEPS, 1), bool), sc.pdm_map, 40.0, sc.history)
+    assert pdm_score([off], _plan(10.0)).metrics["tlc"][0] == 1.0
+
+
+def test_human_filter_lifts_metrics_the_human_also_fails() -> None:
+    """v2 filter: a sub-metric on which the logged human scores exactly 0 is set to 1 for the agent (case 4's DAC
+    failure, with a human plan that drifts the same way); a human that stays on the road does not lift it."""
+    from hipad_data.sim.pdm_score import PDMConfig
+
+    m = _straight_map(road_half_width=3.5)
+    cfg = PDMConfig(human_filter=True)
+    drift = _plan(10.0, drift_y=5.0)
+    lifted = pdm_score([_scene(10.0, m, 40.0)], drift, cfg, human_plans=drift)
+    assert lifted.metrics["dac"][0] == 1.0
+    kept = pdm_score([_scene(10.0, m, 40.0)], drift, cfg, human_plans=_plan(10.0))
+    assert kept.metrics["dac"][0] == 0.0 and kept.pdms[0] == 0.0
