@@ -222,7 +222,8 @@ def aggregate(m: dict[str, F64]) -> tuple[F64, F64]:
 
 def human_filter(agent: dict[str, F64], human: dict[str, F64]) -> dict[str, F64]:
     """v2 ``human_penalty_filter``: every sub-metric on which the logged human scores exactly 0 is set to 1 for
-    the agent (a human 0.5 does not trigger it). EP and EC are not filtered. Returns a new dict."""
+    the agent (a human 0.5 does not trigger it). EP and EC are not filtered (:func:`pdm_score` recomputes EP's
+    product afterwards). Returns a new dict."""
     out = dict(agent)
     for k in ("nc", "dac", "ddc", "tlc", "ttc_v2", "lk", "hc"):
         out[k] = np.where(human[k] == 0.0, 1.0, agent[k])
@@ -258,6 +259,9 @@ def pdm_score(scenes: Sequence[PDMScene], plans: F64, cfg: PDMConfig = PDMConfig
             raise ValueError("human_filter needs human_plans")
         hm = _sub_metrics(simulate(scenes, human_plans, cfg), scenes, cfg, None)
         m = human_filter(m, hm)
+        # the products are recomputed after the filter, and with them the progress normalisation
+        ref = np.array([sc.reference_progress_m for sc in scenes], float)
+        m["ep_v2"] = _progress_scores(m["progress_m"], m["nc"] * m["dac"] * m["ddc"] * m["tlc"], ref)[1]
     pdms, epdms = aggregate(m)
     known = np.array([sc.has_light_states for sc in scenes])
     return PDMResult(pdms, epdms, m, states, known)
