@@ -66,3 +66,29 @@ def test_resample_headings_and_extension() -> None:
     poses, extra = extend_plan(np.concatenate([pts, headings_from_points(pts)[..., None]], -1), 0.5)
     assert extra == pytest.approx(1.0) and poses.shape == (1, 8, 3)
     np.testing.assert_allclose(poses[0, 6:, :2], [[7.0, 7.0], [8.0, 8.0]])
+
+
+def test_velocity_profile_equals_the_regularised_least_squares() -> None:
+    """The shared normal matrix gives the same fit as solving the stacked (2T + jerk rows) system directly."""
+    from hipad_data.sim.lqr import velocity_profile
+
+    rng = np.random.default_rng(5)
+    poses = np.cumsum(rng.normal(0.8, 0.3, (3, 41, 3)), axis=1)
+    poses[..., 2] = rng.normal(0, 0.3, (3, 41))
+    got = velocity_profile(poses, 0.1, 1e-4)
+    t, dt = 40, 0.1
+    a = np.zeros((t, t))
+    a[:, 0] = dt
+    for i in range(t):
+        a[i, 1:i + 1] = dt * dt
+    d = np.zeros((t - 2, t))
+    d[np.arange(t - 2), np.arange(1, t - 1)] = -1
+    d[np.arange(t - 2), np.arange(2, t)] = 1
+    for b in range(3):
+        h = poses[b, :-1, 2]
+        disp = np.diff(poses[b, :, :2], axis=0)
+        big = np.concatenate([a * np.cos(h)[:, None], a * np.sin(h)[:, None], np.sqrt(1e-4) * d])
+        y = np.concatenate([disp[:, 0], disp[:, 1], np.zeros(t - 2)])
+        x = np.linalg.lstsq(big, y, rcond=None)[0]
+        want = np.concatenate([[x[0]], x[0] + dt * np.cumsum(x[1:])])
+        np.testing.assert_allclose(got[b], want, rtol=1e-7, atol=1e-9)

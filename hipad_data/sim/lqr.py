@@ -51,21 +51,20 @@ def _tril_design(weights: F64, dt_s: float) -> F64:
 def velocity_profile(poses: F64, dt_s: float, jerk_penalty: float) -> F64:
     """Fit v0 and T - 1 accelerations to the displacements of ``poses`` (B, T + 1, 3). Returns (B, T) speeds."""
     disp = np.diff(poses[:, :, :2], axis=1)  # (B, T, 2)
-    b, t, _ = disp.shape
+    t = disp.shape[1]
     h = poses[:, :-1, 2]
-    ones = np.ones((b, t))
-    a_base = _tril_design(ones, dt_s)  # (B, T, T)
+    a_base = _tril_design(np.ones((1, t)), dt_s)[0]  # (T, T), the same for every sample
     cos, sin = np.cos(h), np.sin(h)
-    a_full = np.concatenate([a_base * cos[:, :, None], a_base * sin[:, :, None]], axis=1)  # (B, 2T, T)
-    y = np.concatenate([disp[:, :, 0], disp[:, :, 1]], axis=1)  # (B, 2T)
     d = np.zeros((t - 2, t))
     idx = np.arange(t - 2)
     d[idx, idx + 1] = -1.0
     d[idx, idx + 2] = 1.0
     q = jerk_penalty * d.T @ d
-    lhs = np.einsum("bki,bkj->bij", a_full, a_full) + q[None]
-    rhs = np.einsum("bki,bk->bi", a_full, y)
-    x = np.linalg.solve(lhs, rhs[..., None])[..., 0]
+    # The design stacks A diag(cos h) over A diag(sin h) (rows scaled per displacement), so its normal matrix is
+    # A'(cos^2 + sin^2)A = A'A: one matrix for every sample; only the right-hand side depends on the headings.
+    lhs = a_base.T @ a_base + q
+    rhs = (disp[:, :, 0] * cos + disp[:, :, 1] * sin) @ a_base  # (B, T)
+    x = np.linalg.solve(lhs, rhs.T).T
     v0, acc = x[:, 0], x[:, 1:]
     return np.concatenate([v0[:, None], v0[:, None] + dt_s * np.cumsum(acc, axis=1)], axis=1)
 
