@@ -25,7 +25,8 @@ def _cache(tmp_path: Path) -> Path:
 def test_run_then_score_with_the_existing_scorer(tmp_path: Path) -> None:
     cache = _cache(tmp_path)
     out = tmp_path / "res"
-    r = CliRunner().invoke(sim_app, ["run", "--cache", str(cache), "--out", str(out), "--planner", "expert"])
+    r = CliRunner().invoke(sim_app, ["run", "--cache", str(cache), "--out", str(out), "--planner", "expert",
+                                     "--workers", "2"])
     assert r.exit_code == 0, r.output
     assert sorted(p.name for p in (out / "routes").iterdir()) == ["RouteScenario_900_rep0.json",
                                                                  "RouteScenario_901_rep0.json"]

@@ -20,7 +20,7 @@ def run_cmd(cache: Path = typer.Option(..., "--cache", help="clip cache folder")
             planner: str = typer.Option("expert", "--planner", help="constant-velocity | expert | module:Class"),
             agents: str = typer.Option("log", "--agents", help="log (non-reactive replay) | idm"),
             clips: str = typer.Option("*", "--clips", help="glob on clip ids"),
-            workers: int = typer.Option(1, "--workers", help="accepted; routes run serially in this version")) -> None:
+            workers: int = typer.Option(1, "--workers", help="worker processes (one route each at a time)")) -> None:
     """One 20 Hz log-replay route per clip (the logged ego path is the route). Scores are "log-replay DS / SR",
     not comparable with CARLA's."""
     from rich.progress import Progress
@@ -31,7 +31,8 @@ def run_cmd(cache: Path = typer.Option(..., "--cache", help="clip cache folder")
     cfg = RunConfig(planner=planner, clips=clips, sim=SimConfig(agents=agents))
     with Progress() as bar:
         task = bar.add_task("routes", total=None)
-        records = run_cache(cache, out, cfg, progress=lambda i, n: bar.update(task, completed=i, total=n))
+        records = run_cache(cache, out, cfg, progress=lambda i, n: bar.update(task, completed=i, total=n),
+                            workers=workers)
     ds = sum(r["scores"]["score_composed"] for r in records) / len(records)
     typer.echo(f"{len(records)} routes, log-replay DS {ds:.2f} -> {out / 'results.json'} "
                f"(score: hipad-eval --closed-loop {out / 'results.json'} --metric-dir {out / 'metric'} "

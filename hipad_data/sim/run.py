@@ -19,6 +19,7 @@ from typing import Any
 from hipad_data.cache.store import ClipStore
 from hipad_data.clip import Clip
 from hipad_data.errors import HipadInputError
+from hipad_data.parallel import make_executor
 from hipad_data.sim.log_replay import SimConfig, run_route
 from hipad_data.sim.planners import load_planner
 from hipad_data.sim.records import make_record, results_file
@@ -58,24 +59,34 @@ def _write_json(path: Path, doc: Any) -> None:
 
 
 def run_cache(cache: str | Path, out: str | Path, cfg: RunConfig,
-              progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
-    """Run every clip of ``cache`` matching ``cfg.clips``; write ``out/results.json``, ``out/routes/<route>.json``
-    and ``out/metric/<save_name>/metric_info.json``. Returns the records."""
+              progress: Callable[[int, int], None] | None = None, workers: int = 1) -> list[dict[str, Any]]:
+    """Run every clip of ``cache`` matching ``cfg.clips`` (``workers`` processes); write ``out/results.json``,
+    ``out/routes/<route>.json`` and ``out/metric/<save_name>/metric_info.json``. Returns the records in clip-id
+    order."""
     store = ClipStore(cache)
     ids = [c for c in store.clip_ids() if fnmatch.fnmatch(c, cfg.clips)]
     if not ids:
         raise HipadInputError(f"no clip matches {cfg.clips!r}", file=str(cache), field="--clips")
     load_planner(cfg.planner)  # fail early on a bad planner spec
-    records: list[dict[str, Any]] = []
-    infos: list[dict[str, Any]] = []
-    for i, cid in enumerate(ids):
-        rec, info = run_one(store.read(cid), i, cfg)
-        records.append(rec)
-        infos.append(info)
-        if progress:
-            progress(i + 1, len(ids))
-    write_results(out, records, infos)
+    results: list[tuple[dict[str, Any], dict[str, Any]] | None] = [None] * len(ids)
+    executor = make_executor("process", workers)
+    try:
+        items = [(str(cache), cid, i, cfg) for i, cid in enumerate(ids)]
+        for done, (pos, res) in enumerate(executor.map_unordered(_run_item, items), start=1):
+            results[pos] = res
+            if progress:
+                progress(done, len(ids))
+    finally:
+        executor.close()
+    records = [r[0] for r in results if r is not None]
+    write_results(out, records, [r[1] for r in results if r is not None])
     return records
+
+
+def _run_item(item: tuple[str, str, int, RunConfig]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One route in a worker process: (cache, clip id, index, config) -> (record, metric_info)."""
+    cache, cid, i, cfg = item
+    return run_one(ClipStore(cache).read(cid), i, cfg)
 
 
 def write_results(out: str | Path, records: Sequence[dict[str, Any]], infos: Sequence[dict[str, Any]]) -> None:
