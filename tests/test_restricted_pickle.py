@@ -59,7 +59,9 @@ def test_hd_map_to_map_elements(tmp_path: Path) -> None:
                                "ParentActor_Location": (0, 0, 0)}]}
     np.savez(tmp_path / "Town05_HD_map.npz", arr=np.array(hd, dtype=object))
     m = read_hd_map(tmp_path / "Town05_HD_map.npz")
-    assert m.kind.tolist() == ["lane_line", "lane_line", "stop_sign_trigger"]
-    assert m.subtype.tolist() == ["Solid", "Center", "StopSign"]
+    # schema 2 adds the lane polygon of the Center line and the drivable area; one in_junction point is no
+    # intersection (a run needs two points)
+    assert m.kind.tolist() == ["lane_line", "lane_line", "stop_sign_trigger", "lane", "drivable_area"]
+    assert m.subtype.tolist() == ["Solid", "Center", "StopSign", "", ""]
     np.testing.assert_array_equal(m.points(0)[:, 1], [-5.0, -5.0])  # left-handed y flipped
-    assert m.is_polygon.tolist() == [False, False, True]
+    assert m.is_polygon.tolist() == [False, False, True, True, True]
