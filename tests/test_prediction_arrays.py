@@ -67,7 +67,7 @@ def test_file_and_arrays_give_identical_reports(nuscenes_cache: ClipStore, noisy
     """The same predictions through the file reader and through from_arrays: equal Predictions (every array, its
     dtype, the plans), and byte-identical reports and tables of hipad-eval's open-loop evaluation."""
     import hipad_data.metrics.open_loop as open_loop
-    from hipad_data.cli.eval_app import _clean
+    from hipad_data.metrics.report_files import json_ready as _clean
 
     path, doc = noisy
     from_file = load_predictions(path)

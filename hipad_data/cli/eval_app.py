@@ -1,8 +1,14 @@
-"""The ``hipad-eval`` console script: one command, the mode chosen by ``--pred`` or ``--closed-loop``."""
+"""The ``hipad-eval`` console script: ``hipad-eval open-loop`` and ``hipad-eval closed-loop``.
+
+The forms of wave 1, ``hipad-eval --pred P --cache C ...`` and ``hipad-eval --closed-loop RESULTS ...``, keep working:
+without a subcommand, ``--pred`` / ``--closed-loop`` choose the mode. Each command parses its options, builds a
+config, calls one library function (:func:`~hipad_data.metrics.open_loop.evaluate_open_loop`,
+:func:`~hipad_data.metrics.closed_loop.evaluate_closed_loop`) and prints; the library writes the report and the
+tables (:mod:`hipad_data.metrics.report_files`)."""
 
 from __future__ import annotations
 
-import json
+import inspect
 import math
 from pathlib import Path
 from typing import Annotated, Any
@@ -24,25 +30,26 @@ from hipad_data.cli.common import (
 from hipad_data.metrics.closed_loop.modes import ComfortMode, Dedupe
 from hipad_data.metrics.modes import Heading, OpenLoopMetric, PredFrame, Protocol
 
-app = typer.Typer(name="hipad-eval", pretty_exceptions_enable=False, add_completion=False)
-
-
-def _clean(x: Any) -> Any:
-    if isinstance(x, float):
-        return None if math.isnan(x) else x
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    return x
+app = typer.Typer(name="hipad-eval", pretty_exceptions_enable=False, add_completion=False,
+                  help="Score predictions: `hipad-eval open-loop` (planning and nuScenes detection against a clip "
+                       "cache) or `hipad-eval closed-loop` (Bench2Drive result files). The forms `hipad-eval --pred "
+                       "P --cache C ...` and `hipad-eval --closed-loop RESULTS ...` still work.")
 
 
 def write_report(report: dict[str, Any], path: Path) -> None:
-    """JSON (NaN -> null), written atomically."""
-    from hipad_data.cache.store import atomic_write_bytes
+    """Write the report JSON (NaN -> null) atomically; an unwritable ``--out`` is one line naming it."""
+    from hipad_data.metrics.report_files import write_report as write
 
     with writing(path, "--out"):
-        atomic_write_bytes(path, json.dumps(_clean(report), indent=2, sort_keys=False).encode())
+        write(report, path)
+
+
+def write_tables(tables: dict[str, Any], folder: Path) -> None:
+    """Write the ``--csv`` tables (parquet and CSV per table) atomically; an unwritable folder is one line."""
+    from hipad_data.metrics.report_files import write_tables as write
+
+    with writing(folder, "--csv"):
+        write(tables, folder)
 
 
 def _open_loop_tables(report: dict[str, Any]) -> list[Table]:
@@ -71,54 +78,109 @@ def _open_loop_tables(report: dict[str, Any]) -> list[Table]:
     return tables
 
 
-@app.command(help="Score predictions: open-loop planning and nuScenes detection against a cache, or Bench2Drive "
-                  "closed-loop result files.")
+# The options, once: the subcommands and the wave-1 form without a subcommand share them.
+Pred = Annotated[Path | None, typer.Option(help="Predictions JSON (open loop); schema in the README.")]
+Cache = Annotated[Path | None, typer.Option(help="Clip cache with the ground truth (open loop).")]
+GTFile = Annotated[Path | None, typer.Option("--gt", help="GT.parquet from gen-gt (positions); computed when absent.")]
+Metrics = Annotated[str, typer.Option(help="planning, detection, or both (comma-separated).")]
+ProtocolOpt = Annotated[Protocol, typer.Option("--protocol", help="sparsedrive, stp3 (VAD), uniad or bevplanner.")]
+PlanKey = Annotated[str, typer.Option(help="Granularity of the plan to score.")]
+PredFrameOpt = Annotated[PredFrame, typer.Option(
+    "--pred-frame", help="ego (x forward, y left) or lidar (nuScenes LIDAR_TOP, x right, y forward; scored against "
+                         "the sparsedrive preset's GT).")]
+HeadingOpt = Annotated[Heading, typer.Option(
+    "--heading", help="sparsedrive ego heading: official (SparseDrive's get_yaw: a zero difference points the box to "
+                      "the ego's right) or corrected (it keeps the previous heading).")]
+AllowMissing = Annotated[bool, typer.Option(
+    help="Score a missing token as 'no boxes, no plan'; a sample without the plan is left out of planning.")]
+DetConfig = Annotated[Path | None, typer.Option("--config", help="A nuscenes-devkit detection config JSON.")]
+Csv = Annotated[Path | None, typer.Option(help="Write per-sample values here (parquet and CSV).")]
+Source = Annotated[str | None, typer.Option(
+    help="Score only the clips of this source (nuscenes, bench2drive, ...); default: all.")]
+Routes = Annotated[Path | None, typer.Option(
+    help="Routes XML (closed loop): its route count is the DS / SR denominator (220 without it).")]
+MetricDir = Annotated[Path | None, typer.Option(
+    help="Folder of <save_name>/metric_info.json for comfortness (closed loop).")]
+Comfort = Annotated[ComfortMode, typer.Option("--comfort", help="official (the script's quirks) or corrected.")]
+Denominator = Annotated[int | None, typer.Option(
+    help="Override the DS / SR denominator (at least the number of scored routes).", min=1)]
+DedupeOpt = Annotated[Dedupe, typer.Option("--dedupe", help="What a duplicated route_id does: error, or keep the last "
+                                                            "record.")]
+Out = Annotated[Path | None, typer.Option("--out", help="Write the report JSON here.")]
+
+
+@app.callback(invoke_without_command=True)
 @handle_errors
-def evaluate(
-    pred: Annotated[Path | None, typer.Option(help="Predictions JSON (open loop); schema in the README.")] = None,
-    cache: Annotated[Path | None, typer.Option(help="Clip cache with the ground truth (open loop).")] = None,
-    gt: Annotated[Path | None, typer.Option(help="GT.parquet from gen-gt (positions); computed when absent.")] = None,
-    metrics: Annotated[str, typer.Option(
-        help="planning, detection, or both (comma-separated).")] = "planning,detection",
-    protocol: Annotated[Protocol, typer.Option(help="sparsedrive, stp3 (VAD), uniad or bevplanner.")] = (
-        Protocol.SPARSEDRIVE),
-    plan_key: Annotated[str, typer.Option(help="Granularity of the plan to score.")] = "temporal_2hz",
-    pred_frame: Annotated[PredFrame, typer.Option(
-        help="ego (x forward, y left) or lidar (nuScenes LIDAR_TOP, x right, y forward; scored against the "
-             "sparsedrive preset's GT).")] = PredFrame.EGO,
-    heading: Annotated[Heading, typer.Option(
-        help="sparsedrive ego heading: official (SparseDrive's get_yaw: a zero difference points the box to the "
-             "ego's right) or corrected (it keeps the previous heading).")] = Heading.OFFICIAL,
-    allow_missing: Annotated[bool, typer.Option(
-        help="Score a missing token as 'no boxes, no plan'; a sample without the plan is left out of planning.")
-    ] = False,
-    config: Annotated[Path | None, typer.Option(help="A nuscenes-devkit detection config JSON.")] = None,
-    csv: Annotated[Path | None, typer.Option(help="Write per-sample values here (parquet and CSV).")] = None,
-    source: Annotated[str | None, typer.Option(
-        help="Score only the clips of this source (nuscenes, bench2drive, ...); default: all.")] = None,
+def wave1_forms(
+    ctx: typer.Context,
+    pred: Pred = None, cache: Cache = None, gt: GTFile = None, metrics: Metrics = "planning,detection",
+    protocol: ProtocolOpt = Protocol.SPARSEDRIVE, plan_key: PlanKey = "temporal_2hz",
+    pred_frame: PredFrameOpt = PredFrame.EGO, heading: HeadingOpt = Heading.OFFICIAL,
+    allow_missing: AllowMissing = False, config: DetConfig = None, csv: Csv = None, source: Source = None,
     closed_loop: Annotated[Path | None, typer.Option(
-        help="Bench2Drive merged results JSON, or a directory of per-route JSONs (closed loop).")] = None,
-    routes: Annotated[Path | None, typer.Option(
-        help="Routes XML (closed loop): its route count is the DS / SR denominator (220 without it).")] = None,
-    metric_dir: Annotated[Path | None, typer.Option(
-        help="Folder of <save_name>/metric_info.json for comfortness (closed loop).")] = None,
-    comfort: Annotated[ComfortMode, typer.Option(
-        help="official (the script's quirks) or corrected.")] = ComfortMode.OFFICIAL,
-    denominator: Annotated[int | None, typer.Option(
-        help="Override the DS / SR denominator (at least the number of scored routes).", min=1)] = None,
-    dedupe: Annotated[Dedupe, typer.Option(help="What a duplicated route_id does: error, or keep the last record.")]
-    = Dedupe.ERROR,
-    out_path: Annotated[Path | None, typer.Option("--out", help="Write the report JSON here.")] = None,
+        help="Bench2Drive merged results JSON, or a directory of per-route JSONs (closed loop; the same as "
+             "`hipad-eval closed-loop RESULTS`).")] = None,
+    routes: Routes = None, metric_dir: MetricDir = None, comfort: Comfort = ComfortMode.OFFICIAL,
+    denominator: Denominator = None, dedupe: DedupeOpt = Dedupe.ERROR, out_path: Out = None,
 ) -> None:
-    # Outputs are checked before anything is computed: a bad --out must not cost a whole evaluation.
-    check_output_file(out_path, "--out", (pred, gt, config, closed_loop, routes))
-    check_output_dir(csv, "--csv")
+    """Without a subcommand: ``--pred`` + ``--cache`` score open loop, ``--closed-loop`` scores closed loop."""
+    given = {k: v for k, v in ctx.params.items() if k in _DEFAULTS and v != _DEFAULTS[k]}
+    if ctx.invoked_subcommand is not None:
+        if given:
+            print_error(f"put the options after the subcommand: hipad-eval {ctx.invoked_subcommand} "
+                        + " ".join("--" + k.replace("_", "-").replace("out-path", "out") for k in given))
+            raise typer.Exit(2)
+        return
     if closed_loop is not None:
         _closed_loop(closed_loop, routes, metric_dir, comfort, denominator, dedupe, csv, out_path)
         return
     if pred is None or cache is None:
         print_error("give --pred and --cache (open loop), or --closed-loop (Bench2Drive results); see --help")
         raise typer.Exit(2)
+    _open_loop(pred, cache, gt, metrics, protocol, plan_key, pred_frame, heading, allow_missing, config, csv, source,
+               out_path)
+
+
+# What each option of the wave-1 form is when not given (to tell given options apart).
+_DEFAULTS: dict[str, Any] = {n: p.default for n, p in inspect.signature(wave1_forms).parameters.items()
+                             if p.default is not inspect.Parameter.empty}
+
+
+@app.command("open-loop", help="Score a predictions JSON against a clip cache: open-loop planning (L2, collision "
+                               "under a published protocol) and nuScenes detection (mAP, NDS).")
+@handle_errors
+def open_loop(
+    pred: Annotated[Path, typer.Option(help="Predictions JSON; schema in the README.")],
+    cache: Annotated[Path, typer.Option(help="Clip cache with the ground truth.")],
+    gt: GTFile = None, metrics: Metrics = "planning,detection", protocol: ProtocolOpt = Protocol.SPARSEDRIVE,
+    plan_key: PlanKey = "temporal_2hz", pred_frame: PredFrameOpt = PredFrame.EGO,
+    heading: HeadingOpt = Heading.OFFICIAL, allow_missing: AllowMissing = False, config: DetConfig = None,
+    csv: Csv = None, source: Source = None, out_path: Out = None,
+) -> None:
+    """``hipad-eval open-loop --pred P --cache C ...``: see :func:`_open_loop`."""
+    _open_loop(pred, cache, gt, metrics, protocol, plan_key, pred_frame, heading, allow_missing, config, csv, source,
+               out_path)
+
+
+@app.command("closed-loop", help="Score Bench2Drive closed-loop results: driving score, success rate, efficiency, "
+                                 "comfortness and the multi-ability scores.")
+@handle_errors
+def closed_loop_command(
+    results: Annotated[Path, typer.Argument(
+        help="Bench2Drive merged results JSON, or a directory of per-route JSONs.")],
+    routes: Routes = None, metric_dir: MetricDir = None, comfort: Comfort = ComfortMode.OFFICIAL,
+    denominator: Denominator = None, dedupe: DedupeOpt = Dedupe.ERROR, csv: Csv = None, out_path: Out = None,
+) -> None:
+    """``hipad-eval closed-loop RESULTS ...``: see :func:`_closed_loop`."""
+    _closed_loop(results, routes, metric_dir, comfort, denominator, dedupe, csv, out_path)
+
+
+def _open_loop(pred: Path, cache: Path, gt: Path | None, metrics: str, protocol: Protocol, plan_key: str,
+               pred_frame: PredFrame, heading: Heading, allow_missing: bool, config: Path | None, csv: Path | None,
+               source: str | None, out_path: Path | None) -> None:
+    # Outputs are checked before anything is computed: a bad --out must not cost a whole evaluation.
+    check_output_file(out_path, "--out", (pred, gt, config))
+    check_output_dir(csv, "--csv")
     check_input_file(pred, "--pred")
     check_parquet(gt, "--gt")
     check_input_file(config, "--config")
@@ -141,38 +203,24 @@ def evaluate(
         write_report(report, out_path)
         out.print(f"report written to {out_path}", markup=False)
     if csv is not None and tables:
-        import pandas as pd
-
-        for name, columns in tables.items():
-            _write_table(pd.DataFrame(columns), csv / name)
+        write_tables(tables, csv)
         out.print(f"per-sample tables ({', '.join(tables)}) written to {csv}", markup=False)
-
-
-def _write_table(df: Any, stem: Path) -> None:
-    """``stem``.parquet and ``stem``.csv, each written atomically."""
-    import io
-
-    from hipad_data.cache.store import atomic_write_bytes
-
-    buf = io.BytesIO()
-    df.to_parquet(buf, index=False)
-    with writing(stem.parent, "--csv"):
-        stem.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(stem.with_suffix(".parquet"), buf.getvalue())
-        atomic_write_bytes(stem.with_suffix(".csv"), df.to_csv(index=False).encode())
 
 
 def _closed_loop(results: Path, routes: Path | None, metric_dir: Path | None, comfort: ComfortMode,
                  denominator: int | None, dedupe: Dedupe, csv: Path | None, out_path: Path | None) -> None:
-    from hipad_data.metrics.closed_loop import ClosedLoopConfig, load_records, load_routes, score_closed_loop
-
+    check_output_file(out_path, "--out", (results, routes))
+    check_output_dir(csv, "--csv")
     check_input_file(routes, "--routes")
     check_input_dir(metric_dir, "--metric-dir")
+    from hipad_data.metrics.closed_loop import ClosedLoopConfig, evaluate_closed_loop, load_records, load_routes
+
     records, notes = load_records(results, dedupe)
     route_info = load_routes(routes) if routes else None
     cfg = ClosedLoopConfig(denominator=denominator, comfort_mode=comfort,
                            metric_dir=str(metric_dir) if metric_dir else None)
-    report, per_route = score_closed_loop(records, route_info, cfg)
+    result = evaluate_closed_loop(records, route_info, cfg)
+    report = result.to_report()
     cl = report["closed_loop"]
     cl["notes"] = notes + cl["notes"]
     t = Table(title=f"Bench2Drive closed loop: {cl['n_routes']} of {cl['n_expected']} routes")
@@ -195,12 +243,11 @@ def _closed_loop(results: Path, routes: Path | None, metric_dir: Path | None, co
         write_report(report, out_path)
         out.print(f"report written to {out_path}", markup=False)
     if csv is not None:
-        import pandas as pd
-
-        _write_table(pd.DataFrame(per_route), csv / "closed_loop_per_route")
+        write_tables({"closed_loop_per_route": result.per_route()}, csv)
 
 
 def main() -> None:
+    """Entry point of the ``hipad-eval`` console script."""
     app()
 
 
