@@ -1,4 +1,4 @@
-"""Array checks for the planning types' ``validate()``: each raises one HipadInputError naming the field."""
+"""Array checks for the metric and GT input types' ``validate()``: each raises one HipadInputError naming the field."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ from hipad_data.errors import HipadInputError
 
 
 def require(field: str, arr: object, want: str, shape: tuple[int | None, ...], *, finite: bool = False) -> None:
-    """``arr`` is a numpy array of dtype ``want`` (``f8``, ``i8``, ``i1``, ``b``, ``U``) and ``shape`` (None: any
+    """``arr`` is a numpy array of dtype ``want`` (``f8``, ``i8``, ``i4``, ``i1``, ``b``,
+    ``U``) and ``shape`` (None: any
     length), finite where ``finite``; else a HipadInputError naming ``field``."""
     if want == "i1":  # _arrays knows the clip's dtypes; the int8 step codes are checked here
         if not isinstance(arr, np.ndarray) or arr.dtype != np.int8:
@@ -41,6 +42,13 @@ def require_range(field: str, arr: NDArray[np.int64], hi: int | None = None) -> 
         i = int(np.argmax((arr < 0) | (arr >= top)))
         raise HipadInputError(f"index {int(arr[i])} at row {i} is outside [0, {'inf' if hi is None else hi})",
                               field=field)
+
+
+def require_increasing(field: str, t: NDArray[np.int64]) -> None:
+    """Timestamps strictly increasing."""
+    if t.size > 1 and (np.diff(t) <= 0).any():
+        i = int(np.argmax(np.diff(t) <= 0)) + 1
+        raise HipadInputError(f"timestamps not strictly increasing at row {i} ({t[i - 1]} -> {t[i]})", field=field)
 
 
 def require_number(field: str, value: Any, *, positive: bool) -> None:

@@ -11,7 +11,9 @@ import pyarrow as pa
 from numpy.typing import NDArray
 
 from hipad_data._arrow_numpy import arrow_strings
+from hipad_data._checks import require, require_increasing, require_range
 from hipad_data.clip import Clip
+from hipad_data.errors import HipadInputError
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -56,6 +58,34 @@ class GTInput:
                    agent_category=a.category, agent_center_m=a.center_m,
                    source_command=k.extra.get("command_near"))
 
+    def validate(self) -> None:
+        """Shapes, dtypes, finite poses, strictly increasing timestamps and keyframe indices inside [0, K); a
+        :class:`HipadInputError` naming the first bad field otherwise (the cache's clips pass by construction)."""
+        k = len(self.kf_timestamp_ns)
+        require("GTInput.kf_timestamp_ns", self.kf_timestamp_ns, "i8", (k,))
+        require_increasing("GTInput.kf_timestamp_ns", self.kf_timestamp_ns)
+        _require_len("GTInput.kf_token", self.kf_token, k)
+        require("GTInput.kf_translation_m", self.kf_translation_m, "f8", (k, 3), finite=True)
+        require("GTInput.kf_rotation_wxyz", self.kf_rotation_wxyz, "f8", (k, 4), finite=True)
+        t = len(self.ego_timestamp_ns)
+        require("GTInput.ego_timestamp_ns", self.ego_timestamp_ns, "i8", (t,))
+        require_increasing("GTInput.ego_timestamp_ns", self.ego_timestamp_ns)
+        require("GTInput.ego_translation_m", self.ego_translation_m, "f8", (t, 3), finite=True)
+        require("GTInput.ego_rotation_wxyz", self.ego_rotation_wxyz, "f8", (t, 4), finite=True)
+        require("GTInput.ego_velocity_mps", self.ego_velocity_mps, "f8", (t, 3))
+        require("GTInput.ego_acceleration_mps2", self.ego_acceleration_mps2, "f8", (t, 3))
+        require("GTInput.ego_yaw_rate_radps", self.ego_yaw_rate_radps, "f8", (t,))
+        if self.ego_from_lidar is not None:
+            require("GTInput.ego_from_lidar", self.ego_from_lidar, "f8", (4, 4), finite=True)
+        m = len(self.agent_frame_index)
+        require("GTInput.agent_frame_index", self.agent_frame_index, "i4", (m,))
+        require_range("GTInput.agent_frame_index", self.agent_frame_index.astype(np.int64), k)
+        _require_len("GTInput.agent_track_id", self.agent_track_id, m)
+        _require_len("GTInput.agent_category", self.agent_category, m)
+        require("GTInput.agent_center_m", self.agent_center_m, "f8", (m, 3), finite=True)
+        if self.source_command is not None:
+            require("GTInput.source_command", self.source_command, "i8", (k,))
+
     #: The cache columns ``from_columns`` needs (see ``hipad_data.cache.clip_file.read_columns``).
     COLUMNS = ("keyframes.timestamp_ns", "keyframes.token", "keyframes.ego_translation_m",
                "keyframes.ego_rotation_wxyz", "ego.timestamp_ns", "ego.translation_m", "ego.rotation_wxyz",
@@ -83,6 +113,12 @@ class GTInput:
                    agent_frame_index=c["agents.frame_index"], agent_track_id=c["agents.track_id"],
                    agent_category=c["agents.category"], agent_center_m=c["agents.center_m"],
                    source_command=c.get("keyframes.extra.command_near"))
+
+
+def _require_len(field: str, column: Any, n: int) -> None:
+    """A string column (numpy or Arrow) of length ``n``."""
+    if len(column) != n:
+        raise HipadInputError(f"expected {n} values, got {len(column)}", field=field)
 
 
 @dataclass(frozen=True)

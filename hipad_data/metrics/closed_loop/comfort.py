@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data._checks import require
 from hipad_data._values import is_number
 from hipad_data.errors import HipadInputError
 
@@ -38,6 +39,15 @@ class Trace:
     angular_velocity: F64  # (T, 3) CARLA: deg/s
     forward_vector: F64  # (T, 3)
     right_vector: F64  # (T, 3)
+
+    def validate(self) -> None:
+        """Four finite float64 (T, 3) arrays of one length T >= 3; a :class:`HipadInputError` naming the field."""
+        require("Trace.acceleration", self.acceleration, "f8", (None, 3), finite=True)
+        n = len(self.acceleration)
+        if n < 3:
+            raise HipadInputError(f"expected at least 3 steps, got {n}", field="Trace.acceleration")
+        for name in ("angular_velocity", "forward_vector", "right_vector"):
+            require(f"Trace.{name}", getattr(self, name), "f8", (n, 3), finite=True)
 
 
 def load_trace(path: Path) -> Trace:

@@ -12,8 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data._checks import require, require_range
 from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.clip import Clip
+from hipad_data.errors import HipadInputError
 from hipad_data.geometry import quat_normalize, quat_to_matrix, yaw_from_quat
 from hipad_data.metrics.detection.boxes import UNKNOWN_POINTS, DetBoxes, concat
 from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX, DetectionConfig
@@ -64,6 +66,20 @@ class EvalScene:
         """S, the number of samples."""
         return len(self.tokens)
 
+    def validate(self) -> None:
+        """Shapes, dtypes and finite values of every array, rack samples inside [0, S); a
+        :class:`HipadInputError` naming the first bad field otherwise."""
+        if not isinstance(self.tokens, list) or not all(isinstance(t, str) for t in self.tokens):
+            raise HipadInputError("expected a list of str tokens", field="EvalScene.tokens")
+        s = len(self.tokens)
+        require("EvalScene.ego_xy_m", self.ego_xy_m, "f8", (s, 2), finite=True)
+        require("EvalScene.rack_sample", self.rack_sample, "i8", (None,))
+        r = len(self.rack_sample)
+        require_range("EvalScene.rack_sample", self.rack_sample, s)
+        require("EvalScene.rack_center_m", self.rack_center_m, "f8", (r, 3), finite=True)
+        require("EvalScene.rack_wlh_m", self.rack_wlh_m, "f8", (r, 3), finite=True)
+        require("EvalScene.world_from_rack", self.world_from_rack, "f8", (r, 3, 3), finite=True)
+
 
 @dataclass(frozen=True)
 class DetectionGT:
@@ -77,6 +93,13 @@ class DetectionGT:
     def tokens(self) -> list[str]:
         """(S,) the sample tokens, in evaluation order: prediction box ``sample`` indices point into it."""
         return self.scene.tokens
+
+    def validate(self) -> None:
+        """The boxes (:meth:`DetBoxes.validate`) and the scene (:meth:`EvalScene.validate`) are well formed and
+        every box's ``sample`` indexes ``scene.tokens``; a :class:`HipadInputError` naming the field otherwise."""
+        self.boxes.validate()
+        self.scene.validate()
+        require_range("DetectionGT.boxes.sample", self.boxes.sample, self.scene.n_samples)
 
 
 def gt_from_clips(clips: Sequence[Clip]) -> tuple[DetBoxes, EvalScene]:

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data._checks import require
 from hipad_data.errors import HipadInputError
 from hipad_data.metrics.modes import Protocol
-from hipad_data.metrics.planning._checks import require
 from hipad_data.metrics.planning.constants import HORIZONS_S, horizon_steps
 from hipad_data.metrics.planning.protocols import PROTOCOLS, Aggregation
 

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data._checks import require, require_range
 from hipad_data.metrics.modes import Heading
-from hipad_data.metrics.planning._checks import require, require_range
 from hipad_data.metrics.planning.constants import (
     EGO_FORWARD_SHIFT_M,
     EGO_LENGTH_M,

@@ -17,13 +17,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data._checks import require, require_finite_where, require_range
 from hipad_data._enums import parse_mode
 from hipad_data.clip import Clip
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import invert_rigid, matrix_from_pose
 from hipad_data.gt import GTBatch, GTConfig, GTInput, batch_ground_truth, load_config
 from hipad_data.metrics.modes import PredFrame, Protocol
-from hipad_data.metrics.planning._checks import require, require_finite_where, require_range
 from hipad_data.metrics.planning.boxes import StepBoxes
 from hipad_data.metrics.planning.constants import N_STEPS, STP3_LATERAL_M, STP3_LONGITUDINAL_M
 from hipad_data.metrics.planning.obstacles import PAST_END, expand_ranges, future_obstacles

@@ -19,7 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data._checks import require, require_range
 from hipad_data.clip import Clip
+from hipad_data.errors import HipadInputError
 from hipad_data.gt.waypoints import KEYFRAME_TOLERANCE_S, keyframe_at
 from hipad_data.metrics.planning.constants import STEP_S
 
@@ -57,6 +59,25 @@ class FutureObstacles:
     def beyond_end(self) -> B:
         """(S, T) bool: the steps later than the clip's last keyframe (plus the tolerance)."""
         return np.asarray(self.step_source == PAST_END)
+
+    def validate(self) -> None:
+        """Shapes, dtypes, finite boxes, ``sample`` / ``step`` inside ``step_source``'s (S, T), and step codes
+        among :data:`FROM_KEYFRAME`, :data:`INTERPOLATED`, :data:`PAST_END`; a HipadInputError naming the field."""
+        require("FutureObstacles.step_source", self.step_source, "i1", (None, None))
+        s, t = self.step_source.shape
+        if self.step_source.size and not np.isin(self.step_source, (FROM_KEYFRAME, INTERPOLATED, PAST_END)).all():
+            raise HipadInputError("step codes must be 0 (keyframe), 1 (interpolated) or 2 (past the end)",
+                                  field="FutureObstacles.step_source")
+        require("FutureObstacles.sample", self.sample, "i8", (None,))
+        n = len(self.sample)
+        require_range("FutureObstacles.sample", self.sample, s)
+        require("FutureObstacles.step", self.step, "i8", (n,))
+        require_range("FutureObstacles.step", self.step, t)
+        require("FutureObstacles.center_m", self.center_m, "f8", (n, 3), finite=True)
+        for name in ("length_m", "width_m", "yaw_rad"):
+            require(f"FutureObstacles.{name}", getattr(self, name), "f8", (n,), finite=True)
+        require("FutureObstacles.category", self.category, "U", (n,))
+        require("FutureObstacles.num_lidar_pts", self.num_lidar_pts, "i8", (n,))
 
 
 def expand_ranges(lo: I64, hi: I64) -> tuple[I64, I64]:

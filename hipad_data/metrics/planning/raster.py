@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data._checks import require_number
 from hipad_data._optional import opencv
-from hipad_data.metrics.planning._checks import require_number
 from hipad_data.metrics.planning.boxes import StepBoxes, box_corners
 from hipad_data.metrics.planning.constants import (
     BEVPLANNER_EXTRA_SHIFT_M,

@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data._checks import require
 from hipad_data.errors import HipadInputError
 from hipad_data.gt.waypoints import KEYFRAME_TOLERANCE_S
 from hipad_data.metrics.modes import Protocol
-from hipad_data.metrics.planning._checks import require
 from hipad_data.metrics.planning.aggregate import HorizonValues, StepStats, horizon_values
 from hipad_data.metrics.planning.protocols import (
     BOUNDARY_PROTOCOL,
