@@ -29,10 +29,12 @@ err = Console(stderr=True, soft_wrap=True)
 
 
 def one_line(message: str) -> str:
+    """``message`` with every run of whitespace (newlines included) collapsed to one space."""
     return " ".join(message.split())
 
 
 def print_error(message: str) -> None:
+    """Print ``error: <message>`` on one line to stderr (Rich markup in ``message`` is escaped)."""
     err.print(f"[red]error:[/] {escape(one_line(message))}", highlight=False, soft_wrap=True)
 
 

@@ -30,6 +30,7 @@ app.add_typer(synth_commands.app, name="synth")
 
 
 def main() -> None:
+    """Entry point of the ``hipad-data`` console script."""
     app()
 
 

@@ -24,9 +24,13 @@ class SideFiles(Protocol):
     ``DIR/<clip_id>``): folders above it are shared with other clips and workers, and never removed."""
 
     @property
-    def folder(self) -> Path: ...
+    def folder(self) -> Path:
+        """This clip's own folder (every path ``files`` yields lies inside it)."""
+        ...
 
-    def files(self) -> Iterator[tuple[Path, bytes]]: ...
+    def files(self) -> Iterator[tuple[Path, bytes]]:
+        """Yield ``(final path, bytes)`` for each side file."""
+        ...
 
 
 @dataclass(frozen=True)

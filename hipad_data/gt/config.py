@@ -129,6 +129,7 @@ class TemporalSpec:
 
     @property
     def offsets_s(self) -> tuple[float, ...]:
+        """Times of the ``n`` waypoints after the keyframe, seconds: (1/hz, 2/hz, ..., n/hz)."""
         return tuple((k + 1) / self.hz for k in range(self.n))
 
 
@@ -154,6 +155,9 @@ _NON_NEGATIVE = {"style_epsilon_s": "s", "nearest_min_offset_m": "m"}
 
 @dataclass(frozen=True)
 class GTConfig:
+    """Everything ``gen-gt`` computes and how (reference/hipad-gt.md): the temporal and spatial granularities,
+    the spatial mode, the output frame, the style bins, command and agent-future settings. Every field is checked on
+    construction (a bad one raises :class:`HipadInputError` naming it); ``preset`` selects a published convention."""
     temporal: tuple[TemporalSpec, ...] = (TemporalSpec("temporal_2hz", 2.0, 6), TemporalSpec("temporal_5hz", 5.0, 6))
     spatial: tuple[SpatialSpec, ...] = (SpatialSpec("spatial_2m", 2.0, 6), SpatialSpec("spatial_5m", 5.0, 6))
     spatial_mode: SpatialMode = SpatialMode.ARC
@@ -251,9 +255,11 @@ class GTConfig:
         return Frame.LIDAR if self.preset else self.frame
 
     def style_bin_edges(self) -> tuple[float, ...]:
+        """Upper edges of the style bins in m/s (the last one infinite)."""
         return (*self.style_bins_mps[1:], math.inf)
 
     def to_json(self) -> str:
+        """This config as canonical JSON (sorted keys; enums as their values), as written into GT.parquet's metadata."""
         return json.dumps(asdict(self), sort_keys=True)  # str enums serialise as their values
 
 

@@ -72,6 +72,9 @@ EGO_HALF_HEIGHT_M = 0.76
 
 @dataclass
 class B2DClipSpec:
+    """The analytic truth behind one synthetic Bench2Drive clip: its folder and town, the scene (right-handed),
+    the boxes with their CARLA classes, the parked car, the frames with deliberately bad fields, and the ground
+    plane."""
     folder: str
     town: str
     spec: SceneSpec  # the analytic truth (right-handed); positions on the ground plane below
@@ -83,6 +86,7 @@ class B2DClipSpec:
     origin_xy: tuple[float, float]
 
     def ground_z(self, xy: F64) -> F64:
+        """Height of the ground plane at world points ``xy`` (..., 2), metres."""
         d = np.asarray(xy, dtype=np.float64)[..., :2] - np.asarray(self.origin_xy)
         return np.asarray(d @ np.asarray(self.gradient))
 
@@ -108,6 +112,7 @@ class B2DClipSpec:
         return _ego_from_sensor_rh(CAMERA_MOUNTS[name]) @ _optical()
 
     def lidar_truth(self) -> F64:
+        """The true ego-from-lidar transform (4, 4) of the synthetic LIDAR_TOP mount, right-handed."""
         return _ego_from_sensor_rh(LIDAR_MOUNT)
 
 
@@ -168,6 +173,7 @@ def _ego_truth(cs: B2DClipSpec, t: F64) -> dict[str, F64]:
 
 
 def intrinsic() -> list[list[float]]:
+    """The pinhole intrinsic matrix (3, 3) of every synthetic camera (pixels): 1600 × 900 with a 70° horizontal FOV."""
     f = W / (2.0 * math.tan(math.radians(FOV) / 2))
     return [[f, 0.0, W / 2], [0.0, f, H / 2], [0.0, 0.0, 1.0]]
 
@@ -189,6 +195,8 @@ def _actor_lh(position_rh: F64, rot_rh: F64) -> F64:
 
 def generate(root: str | Path, maps: str | Path, n_frames: int = 30, seed: int = 0, images: bool = True,
              n_clips: int = 3) -> list[B2DClipSpec]:
+    """Write ``n_clips`` synthetic Bench2Drive clip folders of ``n_frames`` 10 Hz frames under ``root`` (annotations,
+    calibration, optional camera JPEGs) and their towns' HD maps under ``maps``; returns each clip's analytic truth."""
     root, maps = Path(root), Path(maps)
     root.mkdir(parents=True, exist_ok=True)
     maps.mkdir(parents=True, exist_ok=True)

@@ -40,16 +40,20 @@ def _from_axis_images(x_img: list[float], y_img: list[float], z_img: list[float]
 
 
 def yaw_lh(deg: float) -> F64:
+    """CARLA's rotation (3, 3) for a yaw of ``deg`` degrees in its left-handed frame (x forward turns to +y)."""
     c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
     return _from_axis_images([c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0])  # x -> +y for positive yaw
 
 
 def pitch_lh(deg: float) -> F64:
+    """CARLA's rotation (3, 3) for a pitch of ``deg`` degrees in its left-handed frame (nose up for positive pitch)."""
     c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
     return _from_axis_images([c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c])  # nose (x) up for positive pitch
 
 
 def roll_lh(deg: float) -> F64:
+    """CARLA's rotation (3, 3) for a roll of ``deg`` degrees in its left-handed frame (right side down for a
+    positive roll)."""
     c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
     return _from_axis_images([1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c])  # right side (y) down for positive roll
 

@@ -16,6 +16,8 @@ from hipad_data.testing.clips import make_clip
 
 @dataclass(frozen=True, slots=True)
 class SeedUnit:
+    """One conversion unit of the synthetic source used by the driver tests; ``fail`` / ``crash`` / ``sleep_s``
+    make it raise an input error, kill its process, or take time."""
     seed: int
     sleep_s: float = 0.0
     fail: bool = False
@@ -24,14 +26,17 @@ class SeedUnit:
 
     @property
     def clip_id(self) -> str:
+        """The clip id this unit produces."""
         return f"synthetic-{self.seed:04d}"
 
     @property
     def fingerprint(self) -> str:
+        """The fingerprint that decides whether a cached clip of this unit is up to date."""
         return f"seed={self.seed};frames={self.n_frames}"
 
 
 def convert_seed(unit: SeedUnit) -> Clip:
+    """Convert one synthetic unit into a small random clip (or fail / crash as the unit asks)."""
     time.sleep(unit.sleep_s)
     if unit.fail:
         raise HipadInputError("synthetic failure", file=f"seed{unit.seed}.json", record=unit.clip_id, field="x")

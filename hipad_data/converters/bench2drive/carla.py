@@ -35,6 +35,8 @@ def to_right_handed(m_lh: F64) -> F64:
 
 
 def point_to_right_handed(p: F64) -> F64:
+    """CARLA's left-handed (x forward, y right, z up) points (..., 3) to the right-handed frame (y left): y
+    negated, metres."""
     return np.asarray(np.asarray(p, dtype=np.float64) * np.array([1.0, -1.0, 1.0]))
 
 

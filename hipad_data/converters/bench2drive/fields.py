@@ -32,16 +32,20 @@ class Fields:
         self.doc: dict[str, Any] = doc
 
     def error(self, reason: str, key: str) -> HipadInputError:
+        """A :class:`HipadInputError` for field ``key`` (dotted under this object's prefix) of this file and record."""
         name = f"{self.prefix}.{key}" if self.prefix and key else self.prefix or key
         return HipadInputError(reason, file=self.file, record=self.record, field=name)
 
     def child(self, doc: Any, name: str) -> Fields:
+        """The nested object ``doc`` (found at field ``name``), with ``name`` appended to the field prefix."""
         return Fields(doc, self.file, self.record, f"{self.prefix}.{name}" if self.prefix else name)
 
     def has(self, key: str) -> bool:
+        """Whether the object has the field ``key``."""
         return key in self.doc
 
     def get(self, key: str, default: Any = _MISSING) -> Any:
+        """The raw value of ``key``; ``default`` when it is absent, else a missing-field error."""
         if key not in self.doc:
             if default is _MISSING:
                 raise self.error("missing field", key)
@@ -58,6 +62,7 @@ class Fields:
         return float(v)
 
     def optional_number(self, key: str) -> float | None:
+        """``key`` as a float, or None when it is absent or null; a non-number is an error naming the field."""
         v = self.get(key, None)
         if v is None:
             return None
@@ -66,12 +71,14 @@ class Fields:
         return float(v)
 
     def integer(self, key: str, default: Any = _MISSING) -> int:
+        """``key`` as an int (an integral JSON number); anything else is an error naming the field."""
         v = self.get(key, default)
         if not is_number(v) or not float(v).is_integer():
             raise self.error(f"expected an integer, got {v!r}", key)
         return int(v)
 
     def string(self, key: str, default: Any = _MISSING) -> str:
+        """``key`` as a str; anything else is an error naming the field."""
         v = self.get(key, default)
         if not isinstance(v, str):
             raise self.error(f"expected a string, got {v!r}", key)

@@ -22,6 +22,9 @@ LH_TO_RH = np.array([1.0, -1.0, 1.0])
 
 
 def read_hd_map(path: str | Path) -> MapElements:
+    """Read a Bench2Drive ``<Town>_HD_map.npz`` (through the restricted unpickler: numpy arrays and plain
+    containers only) into the cache's map elements: lane lines with their ``Type`` as subtype and the stop-sign /
+    traffic-light trigger volumes as polygons, in CARLA's world frame turned right-handed (metres; y negated)."""
     p = Path(path)
     data = restricted_load_npz(p)
     if "arr" not in data:

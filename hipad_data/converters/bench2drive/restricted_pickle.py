@@ -35,11 +35,14 @@ class UnsafePickleError(HipadInputError):
 
 
 class RestrictedUnpickler(pickle.Unpickler):
+    """An unpickler that resolves only the globals of :data:`ALLOWED_GLOBALS` (numpy array reconstruction and
+    plain containers); any other global raises :class:`UnsafePickleError` naming ``source``."""
     def __init__(self, data: bytes, source: str) -> None:
         super().__init__(io.BytesIO(data), encoding="latin1")
         self._source = source
 
     def find_class(self, module: str, name: str) -> Any:
+        """Resolve ``module.name`` if it is allowed; refuse anything else (no code runs from the file)."""
         if (module, name) in ALLOWED_GLOBALS:
             return super().find_class(module, name)
         raise UnsafePickleError(f"refused to unpickle {module}.{name}: only numpy arrays and plain containers are "

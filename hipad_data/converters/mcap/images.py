@@ -67,6 +67,8 @@ class ImageExtraction:
     wanted: tuple[tuple[tuple[str, int], Path], ...]
 
     def files(self) -> Iterator[tuple[Path, bytes]]:
+        """Yield ``(destination path, encoded image bytes)`` for every wanted image, read in one pass over the log;
+        an image that is absent from the log is a :class:`HipadInputError` naming the log, topic and time."""
         dest = dict(self.wanted)
         read = _protobuf_images if self.kind == "protobuf" else _ros_images
         done: set[tuple[str, int]] = set()

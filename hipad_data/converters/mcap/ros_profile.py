@@ -35,6 +35,8 @@ BUILTIN = ("ros2", "ros1")
 
 @dataclass(frozen=True)
 class RosProfile:
+    """Which topics and frames of a ROS bag hold the ego pose, the boxes and the cameras (``--profile``: a builtin
+    name of :data:`BUILTIN` or a JSON file with these fields)."""
     name: str = "ros2"
     ego_source: str = "odometry"
     ego_topic: str = "/odom"

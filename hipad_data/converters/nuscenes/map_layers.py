@@ -37,6 +37,8 @@ class PreparedMap:
 
 @dataclass(frozen=True)
 class CroppedMap:
+    """The map elements near one scene, flattened: element ids and kinds (E,), ``is_polygon`` (E,), CSR
+    ``point_offsets`` (E + 1,) into ``points_m`` (P, 2), global frame, metres."""
     element_id: NDArray[np.str_]
     kind: NDArray[np.str_]
     is_polygon: NDArray[np.bool_]
@@ -85,6 +87,8 @@ def lane_centerline(arclines: list[dict[str, Any]],
 
 
 def prepare_map(path: Path, location: str) -> PreparedMap:
+    """Parse one nuScenes map-expansion JSON (``maps/expansion/<location>.json``) into shapely geometries with an
+    STRtree, ready for cropping around each scene; bad JSON is a one-line error naming the file."""
     try:
         doc = orjson.loads(path.read_bytes())
     except orjson.JSONDecodeError as e:

@@ -21,11 +21,14 @@ VERSION_SPLITS = {
 
 @cache
 def official_splits() -> dict[str, tuple[str, ...]]:
+    """The official nuScenes scene splits (``train``, ``val``, ``mini_train``, ...) -> scene names, shipped with
+    the package."""
     data = json.loads(_OFFICIAL.read_text())
     return {k: tuple(v) for k, v in data.items() if not k.startswith("_")}
 
 
 def custom_splits(table_root: Path) -> dict[str, tuple[str, ...]]:
+    """User splits from ``<table_root>/splits.json`` (split name -> scene names); empty when the file is absent."""
     path = table_root / "splits.json"
     if not path.is_file():
         return {}

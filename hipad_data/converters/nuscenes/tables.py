@@ -23,6 +23,7 @@ TABLES = ("category", "attribute", "visibility", "instance", "sensor", "calibrat
 
 
 def table_path(table_root: Path, name: str) -> Path:
+    """The path of nuScenes table ``<name>.json`` under ``table_root``; a missing table is an error naming it."""
     path = table_root / f"{name}.json"
     if not path.is_file():
         raise HipadInputError(f"missing nuScenes table {name}.json", file=str(path))

@@ -121,6 +121,8 @@ def _arclines(spec: SceneSpec, s0: float, s1: float, d: float, direction: int) -
 
 
 def write_map_expansion(path: Path, scenes: list[SceneSpec], tok: Callable[[], str]) -> None:
+    """Write a nuScenes map-expansion JSON at ``path`` holding the roads, lanes, dividers and crossings along every
+    scene of ``scenes`` (one location); ``tok`` makes the record tokens."""
     L = _Layers(tok)
     max_xy = np.array([1000.0, 1000.0])
     for spec in scenes:

@@ -52,6 +52,7 @@ class Motion:
         return np.asarray(np.where(t_raw < kt[0], before, np.where(last, s_last, s)))
 
     def speed(self, t: F64) -> F64:
+        """Speed at times ``t`` (s), m/s: piecewise linear between the knots."""
         return np.asarray(np.interp(t, self.knots_t, self.knots_v))
 
     def speed_rate(self, t: F64) -> F64:
@@ -106,10 +107,12 @@ class Motion:
         return out
 
     def pose(self, t: F64) -> tuple[F64, F64]:
+        """Position (..., 2) in metres and heading (...,) in radians at times ``t`` (s), global frame."""
         return self.pose_at_s(self.arc_length(t))
 
     @property
     def path_length_m(self) -> float:
+        """Total length of the path, metres."""
         return float(sum(p.length_m for p in self.pieces))
 
 

@@ -97,6 +97,8 @@ _EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4)
 
 
 def render_shot(spec: SceneSpec, shot: CameraShot) -> NDArray[np.uint8]:
+    """Render one camera image (H, W, 3) uint8 BGR of the scene at the shot's time and pose: ground, lane markings
+    and the boxes drawn by projecting their corners through the shot's calibration."""
     import cv2
 
     w, h = IMAGE_SIZE

@@ -57,6 +57,8 @@ class Track:
 
 @dataclass
 class SceneSpec:
+    """The analytic truth of one synthetic nuScenes scene: its ego motion, sample and sweep timestamps (µs), the
+    agent tracks and whether it has CAN bus data."""
     index: int
     name: str
     kind: str
@@ -69,6 +71,7 @@ class SceneSpec:
     has_can_bus: bool
 
     def t_s(self, us: NDArray[np.int64] | int) -> F64:
+        """Microsecond timestamps to seconds since the scene start."""
         return np.asarray((np.asarray(us, dtype=np.int64) - self.t0_us) * 1e-6)
 
 
@@ -86,6 +89,8 @@ def _attribute(category: str, moving: bool, rng: np.random.Generator) -> str:
 
 def make_scene(index: int, name: str, location: str, n_samples: int, n_tracks: int, rng: np.random.Generator,
                origin_xy: tuple[float, float], t0_us: int, has_can_bus: bool) -> SceneSpec:
+    """Draw one synthetic scene: an ego motion of the scene's kind (straight, turn, stop, ...) from ``origin_xy``,
+    ``n_samples`` 2 Hz samples with 20 Hz sweeps from ``t0_us``, and ``n_tracks`` agent tracks clear of the ego."""
     kind = SCENE_KINDS[index % len(SCENE_KINDS)]
     duration = (n_samples - 1) * 0.5
     motion = make_motion(kind, duration, origin_xy, float(rng.uniform(-np.pi, np.pi)))
