@@ -6,6 +6,7 @@ import copy
 import json
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -276,3 +277,20 @@ def test_modes_are_enums_and_accept_their_values() -> None:
     assert cfg.comfort_mode is ComfortMode.CORRECTED and cfg.metric_dir == "m"
     assert [m.value for m in ComfortMode] == ["official", "corrected"] and ComfortMode.OFFICIAL == "official"
     assert [d.value for d in Dedupe] == ["error", "last"]
+
+
+def _lon_ramp(per_step_mps2: float, n: int = 7) -> Any:
+    # Longitudinal acceleration rising linearly from 0.5 - 3 * step: its jerk is per_step / dt (a quadratic
+    # Savitzky-Golay fit reproduces a line exactly); lateral and yaw are 0, |acc| = lon (all positive).
+    lon = np.arange(n) * per_step_mps2 - 3 * per_step_mps2 + 0.5
+    acc = np.stack([lon, 0 * lon, 0 * lon], 1)
+    return trace_from_arrays(acc, 0 * acc, np.tile([1.0, 0.0, 0.0], (n, 1)), np.tile([0.0, 1.0, 0.0], (n, 1)))
+
+
+def test_comfort_jerk_is_per_second() -> None:
+    # lon_jerk bound 4.13 m/s^3. Official: the script's dt of 0.1 s, so a rise of 0.3 m/s^2 per step is a jerk
+    # of 3 (within) and 0.5 per step is 5 (out). Corrected: the logged step, 0.05 s by default: 0.3 per step is 6.
+    assert route_comfort(_lon_ramp(0.3), True) == 1.0
+    assert route_comfort(_lon_ramp(0.5), True) == 0.0
+    assert route_comfort(_lon_ramp(0.3), False) == 0.0
+    assert route_comfort(_lon_ramp(0.3), False, dt_s=0.1) == 1.0
