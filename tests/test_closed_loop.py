@@ -294,3 +294,20 @@ def test_comfort_jerk_is_per_second() -> None:
     assert route_comfort(_lon_ramp(0.5), True) == 0.0
     assert route_comfort(_lon_ramp(0.3), False) == 0.0
     assert route_comfort(_lon_ramp(0.3), False, dt_s=0.1) == 1.0
+
+
+@pytest.mark.parametrize(("attrs", "expected"), [
+    (["", "", 'in_junction="true"', 'in_junction="true"'], 2),  # the first flagged waypoint
+    (['in_junction="false"', 'junction="0"', 'is_junction="yes"', ""], 2),  # false / 0 are not flags; any name
+    (['junction="1"', "", "", ""], 0),
+    (['in_junction="no"', "", "", ""], None),
+    (["", "", "", ""], None),
+])
+def test_route_xml_junction_flag(tmp_path: Path, attrs: list[str], expected: int | None) -> None:
+    positions = "".join(f'<position x="{i}" y="0" z="0" {a}/>' for i, a in enumerate(attrs))
+    xml = (f'<routes><route id="7" town="Town01"><waypoints>{positions}</waypoints>'
+           '<scenarios><scenario name="StaticCutIn_1" type="StaticCutIn"/></scenarios></route></routes>')
+    (tmp_path / "r.xml").write_text(xml)
+    info = load_routes(tmp_path / "r.xml")["7"]
+    assert (info.junction_waypoint, info.n_waypoints, info.town, info.scenario_type) == (
+        expected, 4, "Town01", "StaticCutIn")
