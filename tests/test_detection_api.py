@@ -212,3 +212,31 @@ def test_yaw_of_is_the_devkit_quaternion_yaw() -> None:
     """quaternion_yaw of a yaw-only quaternion is the yaw; of a non-normalised one (x2) the same."""
     yaw = np.array([0.0, 0.5, -3.0])
     np.testing.assert_allclose(yaw_of(2 * quat_from_yaw(yaw)), yaw, atol=1e-12)
+
+
+@pytest.mark.parametrize("over", [
+    {"cls": [9]}, {"cls": [0]}, {"attribute": [-1]}, {"attribute": [7]}, {"attribute": [0]}, {"num_pts": [-1]},
+    {"num_pts": [0]}, {"sample": [0]}, {"size_wlh_m": [[1e-6, 1e-6, 1e-6]]},
+    {"velocity_mps": [[np.nan, np.nan]]}, {"score": [0.0]},
+], ids=["last class", "first class", "no attribute", "last attribute", "first attribute", "unknown points",
+        "zero points", "first sample", "tiny size", "no velocity", "zero score"])
+def test_from_arrays_accepts_every_boundary_value(over: dict[str, Any]) -> None:
+    b = DetBoxes.from_arrays(**_one(**over))
+    assert b.problems() == []
+    key = next(iter(over))
+    assert np.array_equal(getattr(b, key), np.asarray(over[key]), equal_nan=True)
+
+
+@pytest.mark.parametrize(("field", "value", "words"), [
+    ("cls", np.array([-1]), "class indices must lie in 0 .. 9 (CLASS_INDEX); row 0 holds -1"),
+    ("attribute", np.array([-2]), "attribute indices must lie in -1 .. 7 (ATTRIBUTE_INDEX, -1: none); row 0 holds -2"),
+    ("num_pts", np.array([-5]), "point counts must be >= 0, or -1 (unknown); row 0 holds -5"),
+    ("size_wlh_m", np.array([[1.0, -1.0, 1.0]]), "sizes must be > 0 m; row 0 holds [1.0, -1.0, 1.0]"),
+    ("velocity_missing", np.array([1]), "expected dtype bool, got int64"),
+])
+def test_problems_of_boxes_built_directly(field: str, value: Any, words: str) -> None:
+    import dataclasses
+
+    b = dataclasses.replace(DetBoxes.from_arrays(**_one()), **{field: value})
+    found = b.problems()
+    assert [(p.field, p.message) for p in found] == [(field, words)]
