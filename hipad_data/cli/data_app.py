@@ -9,6 +9,7 @@ from hipad_data.cli import (
     cache_commands,
     convert_commands,
     demo_command,
+    gltf_command,
     gt_command,
     mcap_command,
     synth_commands,
@@ -24,6 +25,7 @@ app.command()(cache_commands.export)
 app.command("gen-gt")(gt_command.gen_gt)
 app.command()(baseline_command.baseline)
 app.command("export-mcap")(mcap_command.export_mcap)
+app.command("export-3d")(gltf_command.export_3d)
 app.command()(demo_command.demo)
 app.add_typer(convert_commands.app, name="convert")
 app.add_typer(synth_commands.app, name="synth")
