@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import pyarrow.parquet as pq
 import typer
 from rich.table import Table
 
 from hipad_data.cli.common import check_output_dir, handle_errors, out, writing
+
+if TYPE_CHECKING:
+    from hipad_data.cache.store import ClipStore
 
 
 @handle_errors
@@ -88,7 +91,8 @@ def _run_demo(out_dir: Path, scenes: int, samples_per_scene: int, with_images: b
         msg += f"; {len(pngs)} BEV PNGs in {out_dir / 'bev'}"
     out.print(msg)
     n_rows = {t: export_table(store, t, out_dir / f"{t}.parquet") for t in ("frames", "agents", "map")}
-    out.print("[5/6] exported " + ", ".join(f"{t}.parquet ({r} rows)" for t, r in n_rows.items()))
+    out.print("[5/6] exported " + ", ".join(f"{t}.parquet ({r} rows)" for t, r in n_rows.items())
+              + _export_3d(store, gt_path, out_dir))
     scores = _score_baselines(cache, gt_path, out_dir)
     out.print(f"[6/6] scored the baselines with hipad-eval (sparsedrive protocol, detection_cvpr_2019); reports in "
               f"{out_dir / 'eval'}")
@@ -99,6 +103,31 @@ def _run_demo(out_dir: Path, scenes: int, samples_per_scene: int, with_images: b
     for table in info_tables(store):
         out.print(table)
     out.print(f"demo finished in {time.perf_counter() - t0:.1f} s; outputs in {out_dir}")
+
+
+def _export_3d(store: ClipStore, gt_path: Path, out_dir: Path) -> str:
+    """The middle keyframe of the first nuScenes and the first Bench2Drive clip as GLB scenes (export-3d, with
+    the GT waypoints and the camera frustums), or a note when the [3d] extra is missing."""
+    from hipad_data._optional import has_module
+
+    if not has_module("trimesh"):
+        return " (no 3-D scenes: install the \\[3d] extra)"  # escaped: Rich would read [3d] as markup
+    from hipad_data.cli.plan_inputs import read_gt_plans
+    from hipad_data.export.gltf import SceneOptions, middle_frame, write_keyframe_glb
+
+    rows = store.rows()
+    written = []
+    for source in ("nuscenes", "bench2drive"):
+        ids = sorted(c for c, r in rows.items() if r.source == source)
+        if not ids:
+            continue
+        clip = store.read(ids[0])
+        frame = middle_frame(clip)
+        plans = read_gt_plans(gt_path, clip.clip_id).get(str(clip.keyframes.token[frame]))
+        path = out_dir / "3d" / f"{clip.clip_id}.glb"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        written.append(write_keyframe_glb(clip, frame, path, plans, SceneOptions(cameras=True)))
+    return f"; {len(written)} 3-D scenes (GLB) in {out_dir / '3d'}"
 
 
 def _score_baselines(cache: Path, gt_path: Path, out_dir: Path) -> Table:
