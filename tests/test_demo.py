@@ -39,6 +39,21 @@ def _stationary_planning(tmp: Path) -> tuple[int, dict[str, float]]:
     return len(per_sample), {"1s": step[:2].mean(), "2s": step[:4].mean(), "3s": step.mean()}
 
 
+def _check_3d_scenes(folder: Path, anns: list[dict[str, str]]) -> None:
+    """export-3d wrote the middle keyframe of one nuScenes and one Bench2Drive clip; the nuScenes scene has one box
+    node per annotation of its sample in the generator's raw files, and the GT waypoints."""
+    trimesh = pytest.importorskip("trimesh")
+    glbs = sorted(folder.glob("*.glb"))
+    assert [p.name.split("-")[0] for p in glbs] == ["b2d", "nuscenes"], glbs
+    for p in glbs:
+        scene = trimesh.load(p, file_type="glb")
+        assert scene.metadata["clip_id"] == p.stem
+        boxes = scene.graph.transforms.children["boxes"]
+        if p.name.startswith("nuscenes"):
+            assert len(boxes) == sum(a["sample_token"] == scene.metadata["token"] for a in anns) > 0
+        assert "plan/gt/temporal_2hz" in scene.graph.transforms.children["plan"]
+
+
 def test_demo_end_to_end(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     r = CliRunner().invoke(app, ["demo", "--out", str(out), "--scenes", str(SCENES), "--samples-per-scene",
@@ -84,6 +99,7 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
     assert pq.read_table(out / "agents.parquet").num_rows == len(anns) + b2d + mcap
     assert pq.read_table(out / "map.parquet").num_rows > 0
     assert (out / "eval" / "stationary.report.json").exists()
+    _check_3d_scenes(out / "3d", anns)
     # A second run resumes: the converted clips are already complete.
     r = CliRunner().invoke(app, ["demo", "--out", str(out), "--scenes", str(SCENES), "--samples-per-scene",
                                  str(SAMPLES), "--workers", "1", "--no-with-images"])
