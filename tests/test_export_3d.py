@@ -113,6 +113,9 @@ def test_boxes_match_the_clip(data: dict[str, Any], source: str, tmp_path: Path)
         dyaw = (np.arctan2(m[1, 0], m[0, 0]) - want_yaw[j] + np.pi) % (2 * np.pi) - np.pi
         assert abs(dyaw) < 1e-6, name
         assert extras["track_id"] == a.track_id[r] and extras["token"] == a.token[r]
+        np.testing.assert_allclose(extras["center_m"], want_centre[j], atol=1e-6)
+        np.testing.assert_allclose(extras["size_m"], a.size_m[r], atol=0)
+        assert abs((extras["yaw_rad"] - want_yaw[j] + np.pi) % (2 * np.pi) - np.pi) < 1e-6
         state = str(a.extra["state"][r]) if "state" in a.extra else ""
         want_rgba = st.LIGHT_STATE_RGBA.get(state, st.CATEGORY_RGBA[str(a.category[r])]) if (
             a.category[r] == "traffic_light") else st.CATEGORY_RGBA[str(a.category[r])]
@@ -292,3 +295,41 @@ def test_readme_documents_every_colour() -> None:
     section = text[text.index("## 3-D scenes"):]
     for name, rgba in [*st.CATEGORY_RGBA.items(), *st.LIGHT_STATE_RGBA.items(), *st.MAP_RGBA.items()]:
         assert f"`{name}`" in section and str(tuple(rgba)) in section, name
+
+
+def test_python_api_edge_cases() -> None:
+    """A made-up clip: a bow-tie polygon (self-intersecting: made valid, two triangles of area 1 each), a
+    two-point polygon (skipped), a one-point line (skipped), an unknown kind (default colour), an all-masked plan
+    (no node) and a (n, 3) plan."""
+    import dataclasses
+
+    from hipad_data._arrays import strings
+    from hipad_data.clip import MapElements
+    from hipad_data.export.gltf import glb_bytes, keyframe_scene
+    from hipad_data.testing.clips import make_clip
+
+    clip = make_clip(1)
+    k = clip.keyframes
+    q = k.ego_rotation_wxyz[0]
+    r_we = Rotation.from_quat([q[1], q[2], q[3], q[0]])
+    local = np.array([[0, 0, 0], [2, 2, 0], [2, 0, 0], [0, 2, 0],  # bow-tie
+                      [5, 5, 0], [6, 5, 0],  # two-point polygon
+                      [9, 9, 0],  # one-point line
+                      [1, -3, 0], [4, -3, 0]], float)  # a line of an unknown kind
+    world = r_we.apply(local) + k.ego_translation_m[0]
+    mp = MapElements(strings(["bow", "two", "one", "odd"]), strings(["ped_crossing", "ped_crossing", "lane_divider",
+                                                                     "mystery"]),
+                     strings(["", "", "", ""]), np.array([True, True, False, False]),
+                     np.array([0, 4, 6, 7, 9], np.int64), world)
+    clip = dataclasses.replace(clip, map=mp)
+    scene = keyframe_scene(clip, 0, {"gt/empty": np.zeros((0, 2)), "pred/xyz": [[1.0, 2.0, 3.0]]})
+    back = trimesh.load(io.BytesIO(glb_bytes(scene)), file_type="glb")
+    assert sorted(_children(back, st.MAP_NODE)) == ["map/mystery", "map/ped_crossing"]
+    _, mesh, extras = _node(back, "map/ped_crossing")
+    assert extras["element_id"] == ["bow"] and mesh.area == pytest.approx(2.0, rel=1e-6)
+    _, path, extras = _node(back, "map/mystery")
+    assert extras["rgba"] == list(st.MAP_DEFAULT_RGBA)
+    _f32_close(np.asarray(path.vertices), local[7:9] + [0, 0, 0])
+    assert sorted(_children(back, st.PLAN_NODE)) == [st.EGO_PAST_NODE, "plan/pred/xyz"]
+    m, _, _ = _node(back, "plan/pred/xyz/0")
+    np.testing.assert_allclose(m[:3, 3], [1, 2, 3], atol=1e-12)

@@ -234,6 +234,8 @@ def _add_plans(b: _Builder, plans: Mapping[str, ArrayLike], radius_m: float) -> 
         xy = np.asarray(value, np.float64)
         if xy.ndim != 2 or xy.shape[1] not in (2, 3):
             raise HipadInputError(f"waypoints must be (n, 2) or (n, 3), got {xy.shape}", field=key)
+        if not len(xy):  # every point masked: nothing to draw (no node)
+            continue
         pts = np.column_stack([xy[:, :2], xy[:, 2] if xy.shape[1] == 3 else np.zeros(len(xy))])
         kind = "pred" if key.startswith("pred/") else "gt"
         rgba = st.plan_rgba(key, counts[kind])
