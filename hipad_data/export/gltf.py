@@ -99,20 +99,21 @@ def _lines(tm: Any, polylines: list[F64], rgba: st.RGBA) -> Any:
 
 
 def _flat_polygons(tm: Any, outlines: list[F64]) -> Any | None:
-    """Triangulated flat polygons (constrained Delaunay, shapely/GEOS), each at the mean height of its outline."""
-    verts, faces = [], []
-    n = 0
-    for ring in outlines:
-        poly = shapely.make_valid(shapely.Polygon(ring[:, :2]))
-        tris = shapely.get_parts(shapely.constrained_delaunay_triangles(poly)) if not poly.is_empty else []
-        for tri in tris:
-            xy = np.asarray(tri.exterior.coords)[:3]
-            verts.append(np.column_stack([xy, np.full(3, ring[:, 2].mean())]))
-            faces.append([n, n + 1, n + 2])
-            n += 3
-    if not faces:
+    """Triangulated flat polygons (constrained Delaunay, shapely/GEOS, vectorised over the polygons), each at the
+    mean height of its outline. Self-intersecting outlines are made valid first (a bow-tie becomes its two
+    triangles); outlines without area are left out."""
+    coords = np.concatenate(outlines)
+    owner = np.repeat(np.arange(len(outlines)), [len(r) for r in outlines])
+    polys = shapely.make_valid(shapely.polygons(shapely.linearrings(coords[:, :2], indices=owner)))
+    parts, part_owner = shapely.get_parts(polys, return_index=True)
+    is_area = shapely.get_type_id(parts) == 3  # Polygon: make_valid may also return lines or points
+    tris, tri_part = shapely.get_parts(shapely.constrained_delaunay_triangles(parts[is_area]), return_index=True)
+    if not len(tris):
         return None
-    return tm.Trimesh(vertices=np.concatenate(verts), faces=np.asarray(faces), process=False)
+    xy = shapely.get_coordinates(shapely.get_exterior_ring(tris)).reshape(-1, 4, 2)[:, :3]  # closed rings
+    heights = np.array([r[:, 2].mean() for r in outlines])[part_owner[is_area][tri_part]]
+    verts = np.concatenate([xy, np.broadcast_to(heights[:, None, None], (len(xy), 3, 1))], axis=2).reshape(-1, 3)
+    return tm.Trimesh(vertices=verts, faces=np.arange(len(verts)).reshape(-1, 3), process=False)
 
 
 def _frustum(intrinsics: F64, size: NDArray[np.int32], depth_m: float) -> F64:
