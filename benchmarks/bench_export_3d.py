@@ -49,7 +49,7 @@ def _clip(n_boxes: int, n_lines: int, n_polys: int) -> Clip:
             ang = np.sort(rng.uniform(0, 2 * np.pi, n))
             xy = rng.uniform(-60, 60, 2) + np.column_stack([np.cos(ang), np.sin(ang)]) * rng.uniform(2, 5)
         else:
-            xy = rng.uniform(-60, 60, 2) + np.cumsum(rng.normal(0, 1, (n, 2)) + [1.0, 0.0], axis=0)
+            xy = rng.uniform(-60, 60, 2) + np.cumsum(rng.normal(0, 1, (n, 2)) + np.array([1.0, 0.0]), axis=0)
         pts.append(np.column_stack([xy + centre[:2], np.full(n, centre[2])]))
         offs.append(offs[-1] + n)
         kinds.append("ped_crossing" if is_poly else ("lane_divider", "road_boundary", "lane_centerline")[i % 3])
@@ -88,7 +88,7 @@ def _straightforward(clip: Clip, frame: int, plans: dict[str, np.ndarray]) -> by
     for key, xy in plans.items():
         p = np.column_stack([xy, np.zeros(len(xy))])
         scene.add_geometry(trimesh.load_path(np.concatenate([np.zeros((1, 3)), p])), node_name=f"plan/{key}")
-    return bytes(scene.export(file_type="glb"))
+    return bytes(scene.export(file_type="glb"))  # type: ignore[no-untyped-call]
 
 
 def _best(fn: Callable[[], Any], repeat: int) -> float:

@@ -54,7 +54,9 @@ def render(glb: bytes, size: tuple[int, int], eye: np.ndarray, target: np.ndarra
     r = cv2.Rodrigues(rvec)[0]
     img = np.zeros((h, w, 3), np.uint8)
     img[:] = BACKGROUND
-    flat, solid, lines = [], [], []
+    flat: list[tuple[np.ndarray, np.ndarray, tuple[int, ...]]] = []
+    solid: list[tuple[np.ndarray, np.ndarray, tuple[int, ...]]] = []
+    lines: list[tuple[np.ndarray, tuple[int, ...], int]] = []
     for node, geom, m, rgba in _items(scene):
         if isinstance(geom, trimesh.Trimesh):
             tri = trimesh.transform_points(geom.vertices, m)[geom.faces]  # (F, 3, 3)

@@ -329,7 +329,7 @@ def test_python_api_edge_cases() -> None:
     assert extras["element_id"] == ["bow"] and mesh.area == pytest.approx(2.0, rel=1e-6)
     _, path, extras = _node(back, "map/mystery")
     assert extras["rgba"] == list(st.MAP_DEFAULT_RGBA)
-    _f32_close(np.asarray(path.vertices), local[7:9] + [0, 0, 0])
+    _f32_close(np.asarray(path.vertices), local[7:9])
     assert sorted(_children(back, st.PLAN_NODE)) == [st.EGO_PAST_NODE, "plan/pred/xyz"]
     m, _, _ = _node(back, "plan/pred/xyz/0")
     np.testing.assert_allclose(m[:3, 3], [1, 2, 3], atol=1e-12)
