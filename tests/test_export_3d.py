@@ -333,3 +333,26 @@ def test_python_api_edge_cases() -> None:
     assert sorted(_children(back, st.PLAN_NODE)) == [st.EGO_PAST_NODE, "plan/pred/xyz"]
     m, _, _ = _node(back, "plan/pred/xyz/0")
     np.testing.assert_allclose(m[:3, 3], [1, 2, 3], atol=1e-12)
+
+
+def test_glb_is_valid_gltf_2(data: dict[str, Any], tmp_path: Path) -> None:
+    """The GLB container (magic, version 2, total length, a JSON and a BIN chunk) and its JSON against Khronos'
+    glTF 2.0 JSON schema (the copy trimesh ships, checked with jsonschema)."""
+    import struct
+
+    pytest.importorskip("jsonschema")
+    from trimesh.exchange.gltf import validate
+
+    glb = tmp_path / "s.glb"
+    _export(data, data["clips"]["bench2drive"], glb, "--cameras", "--gt", str(data["gt"]), "--y-up")
+    raw = glb.read_bytes()
+    magic, version, length = struct.unpack("<4sII", raw[:12])
+    assert (magic, version, length) == (b"glTF", 2, len(raw))
+    json_len, json_type = struct.unpack("<II", raw[12:20])
+    assert json_type == 0x4E4F534A  # "JSON"
+    header = json.loads(raw[20:20 + json_len])
+    bin_len, bin_type = struct.unpack("<II", raw[20 + json_len:28 + json_len])
+    assert bin_type == 0x004E4942 and 28 + json_len + bin_len == len(raw)  # "BIN\0"
+    validate(header)  # raises on any schema violation
+    assert header["asset"]["version"] == "2.0"
+    assert all(len(n.get("matrix", [0] * 16)) == 16 for n in header["nodes"])
