@@ -170,7 +170,7 @@ def test_export_rejects_unknown_table(small_cache: ClipStore, tmp_path: Path) ->
 def _documented_commands() -> set[str]:
     """The ``hipad-data`` commands that the README's CLI reference documents (``### `hipad-data CMD ...`)."""
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    return {m.group(1) for m in re.finditer(r"^### `hipad-data ([a-z-]+)", readme, re.M)}
+    return {m.group(1) for m in re.finditer(r"^### `hipad-data ([a-z0-9-]+)", readme, re.M)}
 
 
 @pytest.mark.parametrize("script", ["hipad-data", "hipad-eval"])
@@ -179,7 +179,7 @@ def test_console_scripts_help(script: str) -> None:
     r = subprocess.run([str(exe), "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.lstrip().startswith(f"Usage: {script} "), r.stdout
     if script == "hipad-data":  # every command the README documents is installed, and nothing undocumented
-        listed = {m.group(1) for m in re.finditer(r"^│ ([a-z][a-z-]+) ", r.stdout, re.M)}
+        listed = {m.group(1) for m in re.finditer(r"^│ ([a-z][a-z0-9-]+) ", r.stdout, re.M)}
         assert listed == _documented_commands(), (listed, _documented_commands())
     else:  # one command: its options are listed directly
         assert "--closed-loop" in r.stdout and "--pred" in r.stdout
