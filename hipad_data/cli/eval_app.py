@@ -68,7 +68,26 @@ def _open_loop_tables(report: dict[str, Any]) -> list[Table]:
             t.add_row(cls, *("nan" if math.isnan(row[c]) else f"{row[c]:.3f}" for c in cols))
         t.add_row("[bold]mean", f"{d['mAP']:.3f}", *(f"{d['m' + c]:.3f}" for c in cols[1:]))
         tables.append(t)
+    if "tracking" in report:
+        tables.append(_tracking_table(report["tracking"]))
     return tables
+
+
+def _tracking_table(d: dict[str, Any]) -> Table:
+    """The Rich table of ``report["tracking"]``: per class and over classes."""
+    t = Table(title=f"tracking: AMOTA {d['amota']:.4f}  AMOTP {d['amotp']:.4f} m")
+    cols = ("amota", "amotp", "mota", "motp", "recall", "ids", "frag", "tid", "lgd")
+    t.add_column("class")
+    for c in cols:
+        t.add_column(c.upper(), justify="right")
+
+    def fmt(v: float) -> str:
+        return "nan" if math.isnan(v) else f"{v:.3f}"
+
+    for cls, row in d["per_class"].items():
+        t.add_row(cls, *(fmt(row[c]) for c in cols))
+    t.add_row("[bold]all", *(fmt(d[c]) for c in cols))
+    return t
 
 
 @app.command(help="Score predictions: open-loop planning and nuScenes detection against a cache, or Bench2Drive "
@@ -79,7 +98,8 @@ def evaluate(
     cache: Annotated[Path | None, typer.Option(help="Clip cache with the ground truth (open loop).")] = None,
     gt: Annotated[Path | None, typer.Option(help="GT.parquet from gen-gt (positions); computed when absent.")] = None,
     metrics: Annotated[str, typer.Option(
-        help="planning, detection, or both (comma-separated).")] = "planning,detection",
+        help="planning, detection, tracking (comma-separated; tracking scores boxes with tracking_id).")
+    ] = "planning,detection",
     protocol: Annotated[Protocol, typer.Option(help="sparsedrive, stp3 (VAD), uniad or bevplanner.")] = (
         Protocol.SPARSEDRIVE),
     plan_key: Annotated[str, typer.Option(help="Granularity of the plan to score.")] = "temporal_2hz",
@@ -127,7 +147,7 @@ def evaluate(
 
     chosen = tuple(m.strip() for m in metrics.split(",") if m.strip())
     if not chosen or set(chosen) - {m.value for m in OpenLoopMetric}:
-        raise typer.BadParameter("choose planning, detection or both", param_hint="--metrics")
+        raise typer.BadParameter(f"choose from {', '.join(m.value for m in OpenLoopMetric)}", param_hint="--metrics")
     opts = OpenLoopOptions(metrics=tuple(OpenLoopMetric(m) for m in chosen), protocol=protocol, plan_key=plan_key,
                            pred_frame=pred_frame, heading=heading, allow_missing=allow_missing,
                            gt_path=str(gt) if gt else None, detection=load_detection_config(config), source=source,

@@ -7,7 +7,11 @@ The plans are in the ego frame (x forward, y left, metres) at every granularity 
 - ``constant-velocity``: extrapolates the ego's speed and yaw rate at the keyframe (a unicycle): temporal points at
   their times, spatial points at their arc lengths.
 - ``gt-noise``: the GT boxes with seeded noise, misses and false positives (it exercises the detection metric),
-  and the GT plans with noise.
+  and the GT plans with noise. Boxes of the tracking classes also carry ``tracking_id`` / ``tracking_name`` /
+  ``tracking_score`` (the tracking metric): the GT track id, switched to a new id with probability 4 % per
+  frame (identity switches), the misses leave gaps (fragments, filled by the interpolation when inside a
+  track), each false positive is a one-frame false track; the tracking score is the detection score. These
+  draws come from a second generator, so the detection fields are those of the earlier versions.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from hipad_data.errors import HipadInputError
 from hipad_data.geometry import quat_from_yaw
 from hipad_data.gt import GTConfig, GTInput, batch_ground_truth
 from hipad_data.metrics.detection.config import ATTRIBUTE_NAMES
+from hipad_data.metrics.tracking.config import TRACKING_CLASSES
 
 KINDS = ("constant-velocity", "stationary", "gt-noise")
 
@@ -74,6 +79,8 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
                               file=str(cache_dir), field="--source")
     rows = _gt_rows(store, gt_path, cfg)
     rng = np.random.default_rng(seed)
+    trk_rng = np.random.default_rng([seed, 16])  # tracking ids: a stream of their own (detection stays as it was)
+    switches: dict[str, int] = {}
     results: dict[str, Any] = {}
     classes = set(DETECTION_CLASSES)
     for clip_id in store.clip_ids():
@@ -124,6 +131,11 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
                                   "size": size.tolist(), "rotation": quat_from_yaw(yaw).tolist(),
                                   "velocity": vel.tolist(), "detection_name": str(a.category[r]),
                                   "detection_score": float(rng.uniform(0.3, 1.0)), "attribute_name": attr})
+                    if a.category[r] in TRACKING_CLASSES:
+                        tid = f"{clip_id}/{a.track_id[r]}"
+                        switches[tid] = switches.get(tid, 0) + int(trk_rng.random() < 0.04)
+                        boxes[-1].update(tracking_id=f"{tid}#{switches[tid]}", tracking_name=str(a.category[r]),
+                                         tracking_score=boxes[-1]["detection_score"])
                 for _ in range(int(rng.poisson(2.0))):  # false positives around the ego
                     cls = DETECTION_CLASSES[int(rng.integers(0, len(DETECTION_CLASSES)))]
                     ang, dist = rng.uniform(-math.pi, math.pi), rng.uniform(2, 45)
@@ -133,6 +145,9 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
                                   "velocity": [0.0, 0.0], "detection_name": cls,
                                   "detection_score": float(rng.uniform(0.0, 0.5)),
                                   "attribute_name": ATTRIBUTE_NAMES[5] if cls in ("car", "truck", "bus") else ""})
+                    if cls in TRACKING_CLASSES:
+                        boxes[-1].update(tracking_id=f"fp/{token}/{len(boxes)}", tracking_name=cls,
+                                         tracking_score=boxes[-1]["detection_score"])
             results[token] = {"boxes": boxes, "plan": plan}
     doc = {"meta": {"baseline": kind, "seed": seed, "frame": "ego", "use_camera": False, "use_lidar": False,
                     "use_radar": False, "use_map": False, "use_external": True}, "results": results}

@@ -35,7 +35,9 @@ class Heading(ModeEnum):
 
 
 class OpenLoopMetric(ModeEnum):
-    """What ``hipad-eval --pred`` scores: the planning metrics, the detection metrics (or both)."""
+    """What ``hipad-eval --pred`` scores: the planning metrics, the detection metrics, the tracking metrics (any
+    combination)."""
 
     PLANNING = "planning"
     DETECTION = "detection"
+    TRACKING = "tracking"

@@ -1,4 +1,4 @@
-"""``hipad-eval --pred``: open-loop planning and nuScenes detection metrics on a cache's ground truth."""
+"""``hipad-eval --pred``: open-loop planning and nuScenes detection / tracking metrics on a cache's ground truth."""
 
 from __future__ import annotations
 
@@ -31,6 +31,7 @@ from hipad_data.metrics.planning import (
     planning_inputs,
 )
 from hipad_data.metrics.predictions import Predictions, check_tokens, load_predictions
+from hipad_data.metrics.tracking import TrackingConfig, TrackingResult, evaluate_tracking, tracking_gt
 
 F64 = NDArray[np.float64]
 
@@ -51,10 +52,12 @@ class OpenLoopOptions:
     boundary: bool = True
     source: str | None = None  # score only the clips of this source (e.g. nuscenes); None: every clip
     tables: bool = False  # also build the per-box / per-sample detection tables (--csv)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
 
     def __post_init__(self) -> None:
         if isinstance(self.metrics, str) or not isinstance(self.metrics, tuple | list) or not self.metrics:
-            raise HipadInputError("metrics must be a non-empty tuple of planning / detection", field="metrics")
+            raise HipadInputError("metrics must be a non-empty tuple of planning / detection / tracking",
+                                  field="metrics")
         chosen = tuple(dict.fromkeys(parse_mode(OpenLoopMetric, m, "metrics") for m in self.metrics))
         object.__setattr__(self, "metrics", chosen)
         for name, cls in (("protocol", Protocol), ("pred_frame", PredFrame), ("heading", Heading)):
@@ -70,6 +73,8 @@ class OpenLoopOptions:
                 raise HipadInputError(f"{name} must be None or a non-empty string, got {v!r}", field=name)
         if not isinstance(self.detection, DetectionConfig):
             raise HipadInputError("detection must be a DetectionConfig", field="detection")
+        if not isinstance(self.tracking, TrackingConfig):
+            raise HipadInputError("tracking must be a TrackingConfig", field="tracking")
 
 
 def _gt_file(clips: list[Clip], opts: OpenLoopOptions, path: str) -> tuple[F64, NDArray[np.bool_]]:
@@ -155,6 +160,18 @@ def _planning(clips: list[Clip], tokens: list[str], preds: Predictions, pred_pat
     return result, notes + [f"planning: {n}" for n in result.notes]
 
 
+def _tracking(clips: list[Clip], preds: Predictions, pred_path: str | Path, opts: OpenLoopOptions) -> TrackingResult:
+    """The tracked boxes of the predictions file scored in memory (:func:`tracking_gt`,
+    :func:`evaluate_tracking`); an input error is named with the file."""
+    gt = tracking_gt(clips, opts.tracking)
+    try:
+        return evaluate_tracking(preds.track_boxes(gt.tokens, pred_path), gt, opts.tracking)
+    except HipadInputError as e:
+        if e.file:
+            raise
+        raise HipadInputError(e.reason, file=str(pred_path), record=e.record, field=e.field) from e
+
+
 def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopOptions) -> tuple[dict[str, Any],
                                                                                                  dict[str, Any]]:
     """The report and the per-sample tables for --csv, by name (``planning_per_sample``; with ``opts.tables``
@@ -185,6 +202,12 @@ def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopO
         if opts.tables:
             tables.update(det.tables())
         notes += [f"detection: {n}" for n in det.notes]
+    if "tracking" in opts.metrics:
+        report["config"]["tracking"] = opts.tracking.to_dict()
+        trk = _tracking(clips, preds, pred_path, opts)
+        report["tracking"] = trk.to_report()
+        if opts.tables:
+            tables.update(trk.tables())
     if "planning" in opts.metrics:
         result, planning_notes = _planning(clips, tokens, preds, pred_path, cache, opts)
         notes += planning_notes

@@ -29,11 +29,14 @@ from numpy.typing import NDArray
 
 from hipad_data._arrow_numpy import as_numpy, buffer_values, valid_mask
 from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX
+from hipad_data.metrics.tracking.boxes import TRACKING_INDEX
 
 BOX_SCHEMA = pa.schema([("sample_token", pa.string()), ("translation", pa.list_(pa.float64())),
                         ("size", pa.list_(pa.float64())), ("rotation", pa.list_(pa.float64())),
                         ("velocity", pa.list_(pa.float64())), ("detection_name", pa.string()),
-                        ("detection_score", pa.float64()), ("attribute_name", pa.string())])
+                        ("detection_score", pa.float64()), ("attribute_name", pa.string()),
+                        ("tracking_id", pa.string()), ("tracking_name", pa.string()), ("tracking_score", pa.float64())])
+TRACKING_COLUMNS = ("tracking_id", "tracking_name", "tracking_score")
 _WHITESPACE = (32, 10, 13, 9)
 CHUNK = 1 << 22  # bytes per vectorised scan step
 MAX_SKELETON_BYTES = 16 << 20  # the byte offsets of the skeleton take 16x its size
@@ -200,6 +203,25 @@ def _velocities(table: pa.Table) -> tuple[NDArray[np.float64], NDArray[np.bool_]
     return out, missing
 
 
+def _tracking(table: pa.Table) -> tuple[NDArray[np.object_], NDArray[np.int64], NDArray[np.float64]] | None | bool:
+    """The tracking columns (ids, class indices, scores) when every box has all three, None when no box has
+    any, False otherwise (a partial or bad box: the slow reader names it)."""
+    n = table.num_rows
+    nulls = [table.column(c).null_count for c in TRACKING_COLUMNS]
+    if all(k == n for k in nulls):
+        return None
+    if any(nulls):
+        return False
+    ids = table.column("tracking_id").to_numpy(zero_copy_only=False).astype(object)
+    if (ids == "").any():
+        return False
+    cls = _codes(table.column("tracking_name"), TRACKING_INDEX)
+    score = as_numpy(table.column("tracking_score")).astype(np.float64, copy=False)
+    if cls is None or not np.isfinite(score).all():
+        return False
+    return ids, cls, score
+
+
 def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, Any] | None:
     """The :class:`~hipad_data.metrics.predictions.Predictions` fields of a submission, by name (boxes in file
     order), or None (see the module docstring). At most ``max_boxes`` boxes per sample.
@@ -232,7 +254,19 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     n = table.num_rows
     if n != len(s):
         return None
-    for name in ("sample_token", "detection_name", "detection_score"):
+    tracking = _tracking(table)
+    if tracking is False:
+        return None
+    detection = ("detection_name", "detection_score")
+    if tracking and all(table.column(c).null_count == n for c in detection):
+        table = table.set_column(table.schema.get_field_index("detection_name"), "detection_name",
+                                 table.column("tracking_name"))
+        table = table.set_column(table.schema.get_field_index("detection_score"), "detection_score",
+                                 table.column("tracking_score"))
+        if table.column("attribute_name").null_count == n:  # a tracking submission has no attributes
+            table = table.set_column(table.schema.get_field_index("attribute_name"), "attribute_name",
+                                     pa.array([""] * n, pa.string()))
+    for name in ("sample_token", *detection):
         if table.column(name).null_count:
             return None
     box_sample = np.repeat(np.arange(len(tokens), dtype=np.int64), counts)
@@ -251,6 +285,8 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     attr = _codes(table.column("attribute_name"), {"": -1, **ATTRIBUTE_INDEX})
     if cls is None or attr is None:
         return None
-    return {"tokens": tokens, "box_sample": box_sample, "translation_m": tr, "size_wlh_m": sz, "rotation_wxyz": rot,
+    extra = {} if not tracking else {"tracking_id": tracking[0], "tracking_cls": tracking[1],
+                                     "tracking_score": tracking[2]}
+    return {**extra, "tokens": tokens, "box_sample": box_sample, "translation_m": tr, "size_wlh_m": sz, "rotation_wxyz": rot,
             "velocity_mps": vel, "velocity_missing": no_vel, "cls": cls, "score": score, "attribute": attr,
             "plans": plans, "meta": meta, "has_boxes": n > 0}

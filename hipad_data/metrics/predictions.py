@@ -13,6 +13,12 @@ data); ``Predictions.velocity_missing`` marks these boxes and the report counts 
 rejects such a file with a KeyError.) A plain nuScenes detection submission
 (``results[token]`` is a list of boxes) is accepted as is. Every problem names the token and the field.
 
+Tracking (nuScenes tracking submission fields): a box may carry ``tracking_id`` (a string, unique within its
+sample; an integer is read as its decimal string), ``tracking_name`` (one of the 7 tracking classes) and
+``tracking_score`` (finite), all three or none. A box with them may leave out ``detection_name`` /
+``detection_score``: its tracking class and score then stand for them, so a plain nuScenes tracking
+submission is accepted as is (and scores detection too, without attributes).
+
 Files with boxes go through the fast columnar reader (:mod:`hipad_data.metrics.prediction_scan`); it declines
 anything unusual or wrong, and those files (and plan-only ones) are read here record by record.
 """
@@ -24,7 +30,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import orjson
@@ -38,6 +44,10 @@ from hipad_data.metrics.detection.boxes import UNKNOWN_POINTS, DetBoxes
 from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX
 from hipad_data.metrics.detection.ground_truth import yaw_of
 from hipad_data.metrics.prediction_scan import read_writable, scan_boxes
+from hipad_data.metrics.tracking.boxes import TRACKING_INDEX
+
+if TYPE_CHECKING:
+    from hipad_data.metrics.tracking.boxes import TrackBoxes
 
 SCHEMA_PATH = Path(__file__).resolve().parents[1] / "schemas" / "predictions.schema.json"
 MAX_BOXES_PER_SAMPLE = 500
@@ -58,7 +68,10 @@ class Predictions:
       :data:`ATTRIBUTE_INDEX`, -1 for none;
     - ``plans``: token -> granularity (e.g. ``temporal_2hz``) -> (n, 2) plan points in the prediction frame
       (ego: x forward, y left; or lidar), metres;
-    - ``meta``: the file's ``meta`` object; ``has_boxes``: at least one box.
+    - ``meta``: the file's ``meta`` object; ``has_boxes``: at least one box;
+    - ``tracking_id`` (N,) str (object) ids, '' for a box without tracking fields; ``tracking_cls`` (N,) int64
+      :data:`CLASS_INDEX` of the tracking class, -1 for none; ``tracking_score`` (N,), NaN for none. All three
+      are empty (length 0) when no box carries tracking fields.
 
     Build one from a file with :func:`load_predictions` or from arrays with :meth:`from_arrays`; both validate
     with the same rules and name the token and the field of the first problem.
@@ -77,6 +90,9 @@ class Predictions:
     plans: dict[str, dict[str, NDArray[np.float64]]] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
     has_boxes: bool = False
+    tracking_id: NDArray[np.object_] = field(default_factory=lambda: np.zeros(0, object))
+    tracking_cls: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    tracking_score: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
     @staticmethod
     def from_arrays(tokens: Sequence[str], *, box_sample: ArrayLike | None = None,
@@ -117,6 +133,26 @@ class Predictions:
         found = self.problems()
         if found:
             raise HipadInputError(found[0].message, field=f"Predictions.{found[0].field}")
+
+    def track_boxes(self, tokens: Sequence[str], path: str | Path = "") -> TrackBoxes:
+        """The boxes with tracking fields as :class:`~hipad_data.metrics.tracking.TrackBoxes` (file order) whose
+        ``sample`` indexes ``tokens``; an error (naming ``path``) when no box carries them."""
+        from hipad_data.metrics.tracking.boxes import TrackBoxes
+
+        tracked = np.flatnonzero(self.tracking_cls >= 0) if len(self.tracking_cls) else np.zeros(0, np.int64)
+        if not len(tracked):
+            raise HipadInputError("no box carries tracking_id / tracking_name / tracking_score (--metrics "
+                                  "tracking scores tracked boxes)", file=str(path), field="boxes.tracking_id")
+        index = {t: i for i, t in enumerate(tokens)}
+        unknown = next((t for t in self.tokens if t not in index), None)
+        if unknown is not None:
+            raise HipadInputError("unknown sample token (not a sample of the evaluation)", record=unknown,
+                                  field="results")
+        to_eval = np.array([index[t] for t in self.tokens], np.int64)
+        uniq, inv = np.unique(self.tracking_id[tracked].astype(str), return_inverse=True)
+        return TrackBoxes(to_eval[self.box_sample[tracked]], self.tracking_cls[tracked],
+                          inv.astype(np.int64).reshape(-1), self.translation_m[tracked], self.tracking_score[tracked],
+                          np.full(len(tracked), UNKNOWN_POINTS, np.int64), tuple(uniq.tolist()))
 
     def det_boxes(self, tokens: Sequence[str]) -> DetBoxes:
         """The predicted boxes as :class:`DetBoxes` (file order) whose ``sample`` indexes ``tokens`` (the
@@ -205,6 +241,9 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
     tokens = list(doc["results"])
     tr, sz, rot, vel, cls, score, attr, btok = [], [], [], [], [], [], [], []
     no_vel: list[bool] = []
+    tid: list[str] = []
+    tcls: list[int] = []
+    tscore: list[float] = []
     plans: dict[str, dict[str, NDArray[np.float64]]] = {}
     has_boxes = False
     for token, entry in doc["results"].items():
@@ -229,9 +268,13 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
                 raise _err(p, token, f, "expected an object")
             if b.get("sample_token", token) != token:
                 raise _err(p, token, f"{f}.sample_token", f"says {b.get('sample_token')!r}")
+            trk = _tracking_fields(p, token, f, b)
             for key in ("translation", "size", "rotation", "detection_name", "detection_score"):
-                if key not in b:
+                if key not in b and not (trk and key.startswith("detection_")):
                     raise _err(p, token, f"{f}.{key}", "missing")
+            tid.append(trk[0] if trk else "")
+            tcls.append(trk[1] if trk else -1)
+            tscore.append(trk[2] if trk else math.nan)
             tr.append(_vector(p, token, f"{f}.translation", b["translation"], 3))
             size = _vector(p, token, f"{f}.size", b["size"], 3)
             if min(size) <= 0:
@@ -244,11 +287,11 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
             v = b.get("velocity")  # absent or null: no velocity (NaN), never [0, 0]
             no_vel.append(v is None)
             vel.append([math.nan, math.nan] if v is None else _vector(p, token, f"{f}.velocity", v, 2, allow_nan=True))
-            name = b["detection_name"]
+            name = b["detection_name"] if "detection_name" in b else b["tracking_name"]
             if name not in CLASS_INDEX:
                 raise _err(p, token, f"{f}.detection_name", unknown_class(name))
             cls.append(CLASS_INDEX[name])
-            s = b["detection_score"]
+            s = b["detection_score"] if "detection_score" in b else b["tracking_score"]
             if not is_number(s) or not math.isfinite(float(s)):
                 raise _err(p, token, f"{f}.detection_score", f"expected a finite number, got {s!r}")
             score.append(float(s))
@@ -272,8 +315,36 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
         boxes_of = {"translation_m": np.asarray(tr), "size_wlh_m": np.asarray(sz), "rotation_wxyz": np.asarray(rot),
                     "velocity_mps": np.asarray(vel), "cls": np.asarray(cls, np.int64), "score": np.asarray(score),
                     "attribute": np.asarray(attr, np.int64), "velocity_missing": np.asarray(no_vel, bool)}
+        if any(c >= 0 for c in tcls):
+            boxes_of.update(tracking_id=np.asarray(tid, dtype=object), tracking_cls=np.asarray(tcls, np.int64),
+                            tracking_score=np.asarray(tscore, np.float64))
     return Predictions(tokens=tokens, box_sample=np.asarray([where[t] for t in btok], np.int64), plans=plans,
                        meta=dict(doc.get("meta") or {}), has_boxes=has_boxes, **boxes_of)
+
+
+TRACKING_FIELDS = ("tracking_id", "tracking_name", "tracking_score")
+
+
+def _tracking_fields(p: Path, token: str, f: str, b: dict[str, Any]) -> tuple[str, int, float] | None:
+    """A box's (tracking_id, tracking class index, tracking_score), or None without tracking fields; all three
+    or none, each checked (one error naming the field)."""
+    have = [k for k in TRACKING_FIELDS if k in b]
+    if not have:
+        return None
+    for k in TRACKING_FIELDS:
+        if k not in b:
+            raise _err(p, token, f"{f}.{k}", f"missing (a box with {have[0]} needs all of {', '.join(TRACKING_FIELDS)})")
+    tid = b["tracking_id"]
+    if isinstance(tid, bool) or not isinstance(tid, str | int) or tid == "":
+        raise _err(p, token, f"{f}.tracking_id", f"expected a non-empty string, got {tid!r}")
+    name = b["tracking_name"]
+    if name not in TRACKING_INDEX:
+        raise _err(p, token, f"{f}.tracking_name", f"unknown tracking class {name!r} (expected one of "
+                                                    f"{', '.join(TRACKING_INDEX)})")
+    score = b["tracking_score"]
+    if not is_number(score) or not math.isfinite(float(score)):
+        raise _err(p, token, f"{f}.tracking_score", f"expected a finite number, got {score!r}")
+    return str(tid), TRACKING_INDEX[name], float(score)
 
 
 def check_tokens(preds: Predictions, known: list[str], path: str | Path, allow_missing: bool) -> None:
