@@ -18,7 +18,7 @@ not a problem: it is no velocity, NaN, in both readers.)
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Literal
 
 import numpy as np
 import orjson
@@ -203,7 +203,8 @@ def _velocities(table: pa.Table) -> tuple[NDArray[np.float64], NDArray[np.bool_]
     return out, missing
 
 
-def _tracking(table: pa.Table) -> tuple[NDArray[np.object_], NDArray[np.int64], NDArray[np.float64]] | None | bool:
+def _tracking(table: pa.Table) -> tuple[NDArray[np.object_], NDArray[np.int64], NDArray[np.float64]] | Literal[False] | \
+        None:
     """The tracking columns (ids, class indices, scores) when every box has all three, None when no box has
     any, False otherwise (a partial or bad box: the slow reader names it)."""
     n = table.num_rows
@@ -287,6 +288,7 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
         return None
     extra = {} if not tracking else {"tracking_id": tracking[0], "tracking_cls": tracking[1],
                                      "tracking_score": tracking[2]}
-    return {**extra, "tokens": tokens, "box_sample": box_sample, "translation_m": tr, "size_wlh_m": sz, "rotation_wxyz": rot,
+    return {**extra, "tokens": tokens, "box_sample": box_sample, "translation_m": tr, "size_wlh_m": sz,
+            "rotation_wxyz": rot,
             "velocity_mps": vel, "velocity_missing": no_vel, "cls": cls, "score": score, "attribute": attr,
             "plans": plans, "meta": meta, "has_boxes": n > 0}

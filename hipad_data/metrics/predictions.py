@@ -333,7 +333,8 @@ def _tracking_fields(p: Path, token: str, f: str, b: dict[str, Any]) -> tuple[st
         return None
     for k in TRACKING_FIELDS:
         if k not in b:
-            raise _err(p, token, f"{f}.{k}", f"missing (a box with {have[0]} needs all of {', '.join(TRACKING_FIELDS)})")
+            raise _err(p, token, f"{f}.{k}",
+                       f"missing (a box with {have[0]} needs all of {', '.join(TRACKING_FIELDS)})")
     tid = b["tracking_id"]
     if isinstance(tid, bool) or not isinstance(tid, str | int) or tid == "":
         raise _err(p, token, f"{f}.tracking_id", f"expected a non-empty string, got {tid!r}")

@@ -18,8 +18,13 @@ from numpy.typing import NDArray
 from hipad_data.metrics.tracking.boxes import TrackBoxes
 from hipad_data.metrics.tracking.config import TrackingConfig
 from hipad_data.metrics.tracking.matching import Frame, SceneOutcome, match_scene, pairwise_distances
-from hipad_data.metrics.tracking.summary import TrackLayout, class_values, compute_thresholds, threshold_values, \
-    track_layout
+from hipad_data.metrics.tracking.summary import (
+    TrackLayout,
+    class_values,
+    compute_thresholds,
+    threshold_values,
+    track_layout,
+)
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -106,9 +111,8 @@ def evaluate_class(gt: TrackBoxes, pred: TrackBoxes, scene_of_sample: I64, cfg: 
         fps, frames_n = [], 0
         for k, (lo, hi, frames) in enumerate(scenes):
             key = (k, int(len(uniq[k]) - np.searchsorted(uniq[k], t, "left")))
-            res = cache.get(key)
-            if res is None:
-                res = cache[key] = match_scene(frames, lo, hi, t)
+            res = cache.get(key) or match_scene(frames, lo, hi, t)
+            cache[key] = res
             kind[lo:hi], dist[lo:hi], partner[lo:hi] = res.kind, res.dist, res.partner
             fps.append(res.fp_rows)
             frames_n += res.frames

@@ -30,7 +30,8 @@ class TrackingResult:
     MOTA, recall in [0, 1]; AMOTP, MOTP metres; TID, LGD seconds; FAF false alarms per 100 frames; counts);
     ``classes``: per class the full evaluation (curves over the thresholds, the events at the best-MOTA
     threshold); the counts: GT boxes after the filters and how many the interpolation added, predicted boxes,
-    kept by the filters, added; ``tokens``: (S,) the samples."""
+    kept by the filters, added; ``tokens``: (S,) the samples, ``scene_of_sample`` (S,) their scenes and
+    ``scene_names`` the scenes' (clips') names."""
 
     label_metrics: dict[str, dict[str, float]]
     config: TrackingConfig
@@ -42,6 +43,7 @@ class TrackingResult:
     pred_interpolated: int
     tokens: list[str]
     scene_of_sample: np.ndarray
+    scene_names: tuple[str, ...] = ()
 
     def metric(self, name: str) -> float:
         """The over-class value of ``name`` as the devkit's ``compute_metric``: nansum for mt, ml, tp, fp, fn,
@@ -62,7 +64,7 @@ class TrackingResult:
 
     @cached_property
     def _tables(self) -> dict[str, Table]:
-        return tracking_tables(self.classes, self.tokens, self.scene_of_sample)
+        return tracking_tables(self.classes, self.tokens, self.scene_of_sample, self.scene_names)
 
     def tables(self) -> dict[str, Table]:
         """The ``hipad-eval --csv`` tables by name, each a dict of columns, at each class's best-MOTA threshold:
@@ -113,4 +115,4 @@ def evaluate_tracking(pred: TrackBoxes, gt: TrackingGT, config: TrackingConfig,
         for m in TRACKING_METRICS:
             label[m][c] = float(ev.values[m])
     return TrackingResult(label, config, classes, len(gt.boxes), int(g_new.sum()), len(pred), int(kept.sum()),
-                          int(p_new.sum()), gt.tokens, gt.scene_of_sample)
+                          int(p_new.sum()), gt.tokens, gt.scene_of_sample, gt.scene_names)

@@ -23,10 +23,11 @@ if TYPE_CHECKING:
 Table = dict[str, Any]
 
 
-def tracking_tables(classes: dict[str, ClassEvaluation], tokens: list[str],
-                    scene_of_sample: NDArray[np.int64]) -> dict[str, Table]:
+def tracking_tables(classes: dict[str, ClassEvaluation], tokens: list[str], scene_of_sample: NDArray[np.int64],
+                    scene_names: tuple[str, ...] = ()) -> dict[str, Table]:
     """``{"tracking_per_sample": ..., "tracking_per_track": ...}`` (module docstring) from the per-class
-    evaluations; ``tokens`` (S,) the sample tokens, ``scene_of_sample`` (S,) their scenes."""
+    evaluations; ``tokens`` (S,) the sample tokens, ``scene_of_sample`` (S,) their scenes, ``scene_names`` the
+    scenes' (clips') names (indices when empty)."""
     tok = np.asarray(tokens, dtype=object)
     rows: dict[str, list[Any]] = {k: [] for k in ("token", "class", "gt", "pred", "tp", "ids", "fn", "fp")}
     tracks: dict[str, list[Any]] = {k: [] for k in ("scene", "track", "class", "frames", "tp", "ids", "fn",
@@ -53,9 +54,12 @@ def tracking_tables(classes: dict[str, ClassEvaluation], tokens: list[str],
             scene, track = np.divmod(uniq, int(g.track.max()) + 1)
             names = np.asarray(g.track_names, dtype=object)[track] if g.track_names else track
             cov = (per["tp"] + per["ids"]) / frames
-            for k, v in (("scene", scene), ("track", names), ("class", np.full(len(uniq), c, dtype=object)),
-                         ("frames", frames), ("tp", per["tp"]), ("ids", per["ids"]), ("fn", per["fn"]),
-                         ("covered", cov), ("mt", cov >= 0.8), ("ml", cov < 0.2)):
+            scene_col = np.asarray(scene_names, dtype=object)[scene] if scene_names else scene
+            cols: tuple[tuple[str, Any], ...] = (
+                ("scene", scene_col), ("track", names), ("class", np.full(len(uniq), c, dtype=object)),
+                ("frames", frames), ("tp", per["tp"]), ("ids", per["ids"]), ("fn", per["fn"]), ("covered", cov),
+                ("mt", cov >= 0.8), ("ml", cov < 0.2))
+            for k, v in cols:
                 tracks[k].append(np.asarray(v))
     return {"tracking_per_sample": {k: np.concatenate(v) if v else np.zeros(0) for k, v in rows.items()},
             "tracking_per_track": {k: np.concatenate(v) if v else np.zeros(0) for k, v in tracks.items()}}
