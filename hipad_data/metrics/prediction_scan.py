@@ -203,8 +203,10 @@ def _velocities(table: pa.Table) -> tuple[NDArray[np.float64], NDArray[np.bool_]
     return out, missing
 
 
-def _tracking(table: pa.Table) -> tuple[NDArray[np.object_], NDArray[np.int64], NDArray[np.float64]] | Literal[False] | \
-        None:
+TrackingColumns = tuple[NDArray[np.object_], NDArray[np.int64], NDArray[np.float64]]
+
+
+def _tracking(table: pa.Table) -> TrackingColumns | Literal[False] | None:
     """The tracking columns (ids, class indices, scores) when every box has all three, None when no box has
     any, False otherwise (a partial or bad box: the slow reader names it)."""
     n = table.num_rows
