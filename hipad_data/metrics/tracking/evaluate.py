@@ -63,7 +63,7 @@ def class_frames(gt: TrackBoxes, pred: TrackBoxes, scene_of_sample: I64,
     scene = scene_of_sample[samples]
     out: list[tuple[int, int, list[Frame]]] = []
     current = -1
-    g_track, p_track, p_score = gt.track.tolist(), pred.track, pred.score
+    g_track, p_track, p_score = gt.track.tolist(), pred.track.tolist(), pred.score.tolist()
     for k, s in enumerate(scene.tolist()):
         a, b, c, d = int(g_lo[k]), int(g_hi[k]), int(p_lo[k]), int(p_hi[k])
         if s != current:
@@ -74,10 +74,13 @@ def class_frames(gt: TrackBoxes, pred: TrackBoxes, scene_of_sample: I64,
         if b > a and d > c:
             dist = pairwise_distances(gxy[a:b], pxy[c:d])
             dist[dist >= dist_th] = np.nan
+            ri, ci = np.nonzero(~np.isnan(dist))
+            pairs = list(zip(ri.tolist(), ci.tolist(), dist[ri, ci].tolist(), strict=True))
         else:
-            dist = np.zeros((b - a, d - c))
-        out[-1][2].append(Frame(a, b, g_track[a:b], p_track[c:d], p_score[c:d], np.arange(c, d, dtype=np.int64),
-                                dist))
+            dist, pairs = np.zeros((b - a, d - c)), []
+        ids = p_track[c:d]
+        out[-1][2].append(Frame(a, b, g_track[a:b], ids, p_score[c:d], list(range(c, d)),
+                                {h: j for j, h in enumerate(ids)}, pairs, dist))
     return out
 
 
@@ -93,8 +96,7 @@ def evaluate_class(gt: TrackBoxes, pred: TrackBoxes, scene_of_sample: I64, cfg: 
     scenes = class_frames(gt, pred, scene_of_sample, cfg.dist_th_tp)
     layout: TrackLayout = track_layout(scene_of_sample[gt.sample], gt.track, gt.sample)
     n_tracks = len(layout.starts)
-    uniq = [np.unique(np.concatenate([f.pred_scores for f in frames])) if frames else np.zeros(0)
-            for _, _, frames in scenes]
+    uniq = [np.unique(np.array([s for f in frames for s in f.pred_scores], np.float64)) for _, _, frames in scenes]
     cache: dict[tuple[int, int], SceneOutcome] = {}
     first = []
     for k, (lo, hi, frames) in enumerate(scenes):

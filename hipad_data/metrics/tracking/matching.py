@@ -25,11 +25,11 @@ differently, changing MATCH / SWITCH / FP counts in such frames only.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import linear_sum_assignment
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -38,16 +38,20 @@ MISS, MATCH, SWITCH = 0, 1, 2
 
 @dataclass(frozen=True)
 class Frame:
-    """One sample of one class: GT rows ``gt_lo:gt_hi`` of the class's GT arrays (frame order), their ids
+    """One sample of one class: GT rows ``gt_lo:gt_hi`` of the class's GT arrays (frame order) and their ids
     ``gt_ids``; the predictions' ids ``pred_ids`` (K,), scores ``pred_scores`` (K,) and rows ``pred_rows`` (K,)
-    into the class's prediction arrays; ``dist`` (G, K) centre distances in metres, NaN at ``>= dist_th_tp``."""
+    into the class's prediction arrays (Python lists: the loop reads them one by one); ``col_of_id`` each
+    prediction id's column; ``pairs`` the (row, column, metres) of every pair closer than ``dist_th_tp``, row
+    major; ``dist`` (G, K) all centre distances in metres, NaN at ``>= dist_th_tp`` (the solver's matrix)."""
 
     gt_lo: int
     gt_hi: int
     gt_ids: list[int]
-    pred_ids: I64
-    pred_scores: F64
-    pred_rows: I64
+    pred_ids: list[int]
+    pred_scores: list[float]
+    pred_rows: list[int]
+    col_of_id: dict[int, int]
+    pairs: list[tuple[int, int, float]]
     dist: F64
 
 
@@ -64,7 +68,10 @@ def pairwise_distances(x: F64, y: F64) -> F64:
 
 
 def motmetrics_lsa(costs: F64) -> tuple[I64, I64]:
-    """motmetrics 1.4.0 ``lsa_solve_scipy``: NaN / inf -> the large constant, scipy, non-finite pairs dropped."""
+    """motmetrics 1.4.0 ``lsa_solve_scipy``: NaN / inf -> the large constant, scipy, non-finite pairs dropped.
+    ``costs`` (G, K) metres, NaN for a forbidden pair; returns the assigned rows and columns (finite pairs)."""
+    from scipy.optimize import linear_sum_assignment  # imported when first needed: it costs about a second
+
     valid = np.isfinite(costs)
     if valid.all():
         finite = costs.copy()
@@ -95,73 +102,75 @@ class SceneOutcome:
 
 def match_scene(frames: list[Frame], lo: int, hi: int, threshold: float | None) -> SceneOutcome:
     """Run the accumulator over one scene's frames, keeping predictions with score ``>= threshold`` (all for
-    None). ``lo:hi``: the scene's GT rows."""
-    kind = np.zeros(hi - lo, np.int8)
-    dist = np.full(hi - lo, np.nan)
-    partner = np.full(hi - lo, -1, np.int64)
-    fps: list[I64] = []
+    None). ``lo:hi``: the scene's GT rows. Pure Python over the few close pairs of each frame; the solver runs
+    only where two pairs compete for a row or a column."""
+    n = hi - lo
+    kind = [MISS] * n
+    dist = [math.nan] * n
+    partner = [-1] * n
+    fps: list[int] = []
     scores: list[float] = []
     m: dict[int, int] = {}
     n_frames = 0
     for f in frames:
-        if threshold is None or len(f.pred_scores) == 0:
-            keep = None
-            pids, prow, psc, d = f.pred_ids, f.pred_rows, f.pred_scores, f.dist
-        else:
-            keep = f.pred_scores >= threshold
-            if keep.all():
-                pids, prow, psc, d = f.pred_ids, f.pred_rows, f.pred_scores, f.dist
-            else:
-                pids, prow, psc, d = f.pred_ids[keep], f.pred_rows[keep], f.pred_scores[keep], f.dist[:, keep]
-        ng, nk = f.gt_hi - f.gt_lo, len(pids)
+        kept: list[bool] | None = None
+        if threshold is not None:
+            kept = [s >= threshold for s in f.pred_scores]
+            if all(kept):
+                kept = None
+        nk = len(f.pred_scores) if kept is None else sum(kept)
+        ng = f.gt_hi - f.gt_lo
         if ng == 0 and nk == 0:
             continue
         n_frames += 1
-        if ng == 0:
-            fps.append(prow)
-            continue
         if nk == 0:
             continue
-        base = f.gt_lo - lo
-        pid_list = pids.tolist()
-        col = {h: j for j, h in enumerate(pid_list)}
-        omask = np.zeros(ng, bool)
-        hmask = np.zeros(nk, bool)
-        for i, o in enumerate(f.gt_ids):
-            h = m.get(o)
-            if h is None:
-                continue
-            j = col.get(h)
-            if j is None or hmask[j]:
-                continue
-            v = float(d[i, j])
-            if v == v:
-                omask[i] = hmask[j] = True
-                kind[base + i] = MATCH
-                dist[base + i] = v
-                partner[base + i] = prow[j]
-                if threshold is None:
-                    scores.append(float(psc[j]))
-        fin = ~np.isnan(d)
-        fin[omask] = False
-        fin[:, hmask] = False
-        if fin.any():
-            if fin.sum(axis=1).max() <= 1 and fin.sum(axis=0).max() <= 1:
-                rids, cids = np.nonzero(fin)
-            else:
-                rids, cids = motmetrics_lsa(np.where(fin, d, np.nan))
-            for i, j in zip(rids.tolist(), cids.tolist(), strict=True):
-                o, h = f.gt_ids[i], pid_list[j]
-                prev = m.get(o)
-                switch = prev is not None and prev != h
-                kind[base + i] = SWITCH if switch else MATCH
-                dist[base + i] = d[i, j]
-                partner[base + i] = prow[j]
-                m[o] = h
-                hmask[j] = True
-                if threshold is None and not switch:
-                    scores.append(float(psc[j]))
-        if not hmask.all():
-            fps.append(prow[~hmask])
-    return SceneOutcome(kind, dist, partner, np.concatenate(fps) if fps else np.zeros(0, np.int64), n_frames,
-                        scores)
+        hmask: set[int] = set()
+        pairs = f.pairs if kept is None else [p for p in f.pairs if kept[p[1]]]
+        if ng and pairs:
+            base = f.gt_lo - lo
+            close = {(i, j): d for i, j, d in pairs}
+            omask: set[int] = set()
+            for i, o in enumerate(f.gt_ids):  # 1. previous partners first
+                h = m.get(o)
+                if h is None:
+                    continue
+                j = f.col_of_id.get(h)
+                if j is None or j in hmask or (kept is not None and not kept[j]):
+                    continue
+                d = close.get((i, j))
+                if d is not None:
+                    omask.add(i)
+                    hmask.add(j)
+                    kind[base + i], dist[base + i], partner[base + i] = MATCH, d, f.pred_rows[j]
+                    if threshold is None:
+                        scores.append(f.pred_scores[j])
+            rest = [p for p in pairs if p[0] not in omask and p[1] not in hmask]
+            if rest:  # 2. the optimal assignment of the rest
+                if len({p[0] for p in rest}) == len(rest) == len({p[1] for p in rest}):
+                    assigned = [(i, j) for i, j, _ in rest]  # a partial matching: the unique optimum
+                else:
+                    assigned = _solve(f, kept, omask, hmask)
+                for i, j in assigned:
+                    o, h = f.gt_ids[i], f.pred_ids[j]
+                    prev = m.get(o)
+                    switch = prev is not None and prev != h
+                    kind[base + i] = SWITCH if switch else MATCH
+                    dist[base + i], partner[base + i] = close[(i, j)], f.pred_rows[j]
+                    m[o] = h
+                    hmask.add(j)
+                    if threshold is None and not switch:
+                        scores.append(f.pred_scores[j])
+        fps.extend(r for j, r in enumerate(f.pred_rows) if j not in hmask and (kept is None or kept[j]))
+    return SceneOutcome(np.array(kind, np.int8), np.array(dist, np.float64), np.array(partner, np.int64),
+                        np.array(fps, np.int64), n_frames, scores)
+
+
+def _solve(f: Frame, kept: list[bool] | None, omask: set[int], hmask: set[int]) -> list[tuple[int, int]]:
+    """Step 2 on motmetrics' matrix: the frame's distances over the kept columns, matched rows and columns NaN."""
+    cols = list(range(len(f.pred_ids))) if kept is None else [j for j, k in enumerate(kept) if k]
+    d = f.dist[:, cols].copy()
+    d[sorted(omask)] = np.nan
+    d[:, [c for c, j in enumerate(cols) if j in hmask]] = np.nan
+    rids, cids = motmetrics_lsa(d)
+    return [(i, cols[c]) for i, c in zip(rids.tolist(), cids.tolist(), strict=True)]
