@@ -67,6 +67,12 @@ def test_demo_end_to_end(tmp_path: Path) -> None:
     det = json.loads((out / "eval" / "gt-noise.report.json").read_text())["detection"]
     tp = [det[k] for k in ("mATE", "mASE", "mAOE", "mAVE", "mAAE")]
     assert det["NDS"] == pytest.approx((5 * det["mAP"] + sum(1 - min(1.0, e) for e in tp)) / 10)
+    # gt-noise is scored for tracking too; MOTAR is algebraically max(0, 1 - FP / TP) (perception-metrics.md).
+    trk = json.loads((out / "eval" / "gt-noise.report.json").read_text())["tracking"]
+    assert 0 < trk["amota"] <= 1
+    for row in trk["per_class"].values():
+        if row["tp"]:
+            assert row["motar"] == pytest.approx(max(0.0, 1 - row["fp"] / row["tp"]), abs=1e-12)
 
     # Exported rows, counted in the generator's raw files: one frame per keyframe; one agent row per nuScenes
     # annotation, per Bench2Drive box (the first box of a frame is the ego), and again per annotation of the scene

@@ -227,15 +227,21 @@ def test_devkit_golden_numbers(golden_run) -> None:  # type: ignore[no-untyped-d
 def test_fast_and_slow_readers_agree_on_tracking_fields(golden_run, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     """The columnar reader and the record reader give the same tracking columns (a backslash in the file sends
     it to the record reader)."""
-    _, _, preds = golden_run
-    doc = json.loads(preds[0].read_text())
-    doc["meta"]["note"] = "a\\b"  # a backslash: the fast reader declines
-    slow_path = tmp_path / "slow.json"
-    slow_path.write_text(json.dumps(doc))
-    assert scan_boxes(slow_path, 500) is None
-    fast, slow = load_predictions(preds[0]), load_predictions(slow_path)
-    for f in ("tracking_id", "tracking_cls", "tracking_score", "cls", "score", "translation_m"):
-        assert np.array_equal(getattr(fast, f), getattr(slow, f)), f
+    from hipad_data.metrics.baselines import make_baseline
+
+    _, cache, preds = golden_run
+    mixed = tmp_path / "gt_noise.json"  # detection boxes, some with tracking fields, some without
+    make_baseline("gt-noise", cache, mixed, seed=2)
+    for path in (preds[0], mixed):
+        doc = json.loads(path.read_text())
+        doc["meta"]["note"] = "a\\b"  # a backslash: the fast reader declines
+        slow_path = tmp_path / "slow.json"
+        slow_path.write_text(json.dumps(doc))
+        assert scan_boxes(path, 500) is not None and scan_boxes(slow_path, 500) is None
+        fast, slow = load_predictions(path), load_predictions(slow_path)
+        for f in ("tracking_id", "tracking_cls", "tracking_score", "cls", "score", "attribute", "translation_m"):
+            assert np.array_equal(getattr(fast, f), getattr(slow, f), equal_nan=f == "tracking_score"), f
+        assert (fast.tracking_cls >= 0).any() and (path == preds[0]) == bool((fast.tracking_cls >= 0).all())
 
 
 BAD: dict[str, tuple[dict[str, Any], str, str]] = {

@@ -206,23 +206,45 @@ def _velocities(table: pa.Table) -> tuple[NDArray[np.float64], NDArray[np.bool_]
 TrackingColumns = tuple[NDArray[np.object_], NDArray[np.int64], NDArray[np.float64]]
 
 
-def _tracking(table: pa.Table) -> TrackingColumns | Literal[False] | None:
-    """The tracking columns (ids, class indices, scores) when every box has all three, None when no box has
-    any, False otherwise (a partial or bad box: the slow reader names it)."""
+def _valid(table: pa.Table, name: str) -> NDArray[np.bool_]:
+    return valid_mask(table.column(name).combine_chunks())
+
+
+def _tracking(table: pa.Table) -> tuple[TrackingColumns, pa.Table] | Literal[False] | None:
+    """The tracking columns (ids, '' for none; class indices, -1 for none; scores, NaN for none) and the table
+    with the tracking class and score standing in for a tracked box's absent detection fields (and '' for its
+    absent attribute); None when no box has tracking fields; False when a box has some of the three, or some of
+    the two detection fields, or a bad value (the slow reader names it)."""
     n = table.num_rows
-    nulls = [table.column(c).null_count for c in TRACKING_COLUMNS]
-    if all(k == n for k in nulls):
+    has = [_valid(table, c) for c in TRACKING_COLUMNS]
+    if not any(h.any() for h in has):
         return None
-    if any(nulls):
+    tracked = has[0]
+    det = _valid(table, "detection_name")
+    if not (np.array_equal(tracked, has[1]) and np.array_equal(tracked, has[2])) or \
+            not np.array_equal(det, _valid(table, "detection_score")) or not (det | tracked).all():
         return False
     ids = table.column("tracking_id").to_numpy(zero_copy_only=False).astype(object)
-    if (ids == "").any():
+    ids[~tracked] = ""
+    if (ids[tracked] == "").any():
         return False
-    cls = _codes(table.column("tracking_name"), TRACKING_INDEX)
-    score = as_numpy(table.column("tracking_score")).astype(np.float64, copy=False)
-    if cls is None or not np.isfinite(score).all():
+    cls = np.full(n, -1, np.int64)
+    score = np.full(n, np.nan)
+    rows = pa.array(np.flatnonzero(tracked))
+    codes = _codes(table.column("tracking_name").take(rows), TRACKING_INDEX)
+    tscore = as_numpy(table.column("tracking_score").take(rows)).astype(np.float64)
+    if codes is None or not np.isfinite(tscore).all():
         return False
-    return ids, cls, score
+    cls[tracked], score[tracked] = codes, tscore
+    if not det.all():  # tracking-only boxes: their tracking class and score stand in (no attribute)
+        fill = pa.array(~det)
+        for dst, src in (("detection_name", "tracking_name"), ("detection_score", "tracking_score")):
+            table = table.set_column(table.schema.get_field_index(dst), dst,
+                                     pc.if_else(fill, table.column(src), table.column(dst)))
+        attr = table.column("attribute_name")
+        table = table.set_column(table.schema.get_field_index("attribute_name"), "attribute_name",
+                                 pc.if_else(pc.and_(fill, pc.is_null(attr)), pa.scalar(""), attr))
+    return (ids, cls, score), table
 
 
 def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, Any] | None:
@@ -260,15 +282,9 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     tracking = _tracking(table)
     if tracking is False:
         return None
+    if tracking is not None:
+        columns, table = tracking
     detection = ("detection_name", "detection_score")
-    if tracking and all(table.column(c).null_count == n for c in detection):
-        table = table.set_column(table.schema.get_field_index("detection_name"), "detection_name",
-                                 table.column("tracking_name"))
-        table = table.set_column(table.schema.get_field_index("detection_score"), "detection_score",
-                                 table.column("tracking_score"))
-        if table.column("attribute_name").null_count == n:  # a tracking submission has no attributes
-            table = table.set_column(table.schema.get_field_index("attribute_name"), "attribute_name",
-                                     pa.array([""] * n, pa.string()))
     for name in ("sample_token", *detection):
         if table.column(name).null_count:
             return None
@@ -288,8 +304,8 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     attr = _codes(table.column("attribute_name"), {"": -1, **ATTRIBUTE_INDEX})
     if cls is None or attr is None:
         return None
-    extra = {} if not tracking else {"tracking_id": tracking[0], "tracking_cls": tracking[1],
-                                     "tracking_score": tracking[2]}
+    extra = {} if tracking is None else {"tracking_id": columns[0], "tracking_cls": columns[1],
+                                         "tracking_score": columns[2]}
     return {**extra, "tokens": tokens, "box_sample": box_sample, "translation_m": tr, "size_wlh_m": sz,
             "rotation_wxyz": rot,
             "velocity_mps": vel, "velocity_missing": no_vel, "cls": cls, "score": score, "attribute": attr,
