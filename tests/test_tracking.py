@@ -93,7 +93,8 @@ def test_t5_gap_in_prediction_is_interpolated() -> None:
     """A track on frames 1, 2, 4 of a 6-frame GT track. The devkit interpolates the prediction's gap at frame 3
     (``create_tracks`` interpolates predictions too), so TP 4, FN 2: MOTA 2/3, 25 of 40 thresholds achieved
     (recall <= 4/6) at MOTAR 1 -> AMOTA 0.625, FRAG 0, TID 0.5 s (frame 1), LGD 0.5 s. (The T5 row of
-    perception-metrics.md, TP 3 FN 3, leaves the interpolation of the prediction out.)"""
+    perception-metrics.md, TP 3 FN 3, leaves the interpolation of the prediction out; the devkit's own code gives
+    these numbers: tests/golden/tracking_toys_devkit.json.)"""
     r = _run(6, [(k, "A", 0.0) for k in range(6)], [(k, "a", 0, .7) for k in (1, 2, 4)])["per_class"]["car"]
     assert r["mota"] == pytest.approx(2 / 3, abs=1e-12) and r["amota"] == 0.625
     assert (r["frag"], r["tid"], r["lgd"], r["mt"], r["ml"], r["tp"], r["fn"]) == (0.0, 0.5, 0.5, 0.0, 0.0, 4.0, 2.0)
@@ -290,3 +291,19 @@ def test_cli_tracking_report_tables_and_duplicate_ids(nuscenes_cache: ClipStore,
     r = CliRunner().invoke(eval_app, ["--pred", str(bad), "--cache", str(nuscenes_cache.root), "--metrics",
                                       "tracking"])
     assert_one_error_line(r, "unique per sample", file=bad, record=token, field="tracking_id")
+
+
+TOYS = Path(__file__).parent / "golden" / "tracking_toys_devkit.json"
+
+
+@pytest.mark.parametrize("case", sorted(json.loads(TOYS.read_text())["cases"]))
+def test_devkit_toy_cases(case: str) -> None:
+    """The small cases run through the devkit's own ``interpolate_tracks`` + ``TrackingEvaluation``
+    (tests/golden/make_tracking_toys.py): every number equal to 1e-12 (the cases skip only the dataset filters,
+    and every box here is in range)."""
+    c = json.loads(TOYS.read_text())["cases"][case]
+    gt = [(r[0], r[1], r[2]) for r in c["gt"]]
+    pred = [(r[0], r[1], r[2], r[3]) for r in c["pred"]]
+    got = _run(c["samples"], gt, pred)["per_class"]["car"]
+    for k, v in c["devkit"].items():
+        assert got[k] == pytest.approx(v, abs=1e-12), (k, got[k], v)
