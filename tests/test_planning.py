@@ -363,9 +363,9 @@ def test_open_loop_options_validate() -> None:
     o = OpenLoopOptions(metrics=("planning",), protocol="uniad", pred_frame="lidar", heading="corrected")
     assert (o.metrics, o.protocol, o.pred_frame, o.heading) == ((OpenLoopMetric.PLANNING,), Protocol.UNIAD,
                                                                 PredFrame.LIDAR, Heading.CORRECTED)
-    bad = {"metrics": ("planning", "tracking"), "protocol": "vad", "pred_frame": "camera", "heading": "up",
+    bad = {"metrics": ("planning", "occupancy"), "protocol": "vad", "pred_frame": "camera", "heading": "up",
            "plan_key": "", "allow_missing": 1, "boundary": "yes", "tables": None, "gt_path": 3, "source": "",
-           "detection": {}}
+           "detection": {}, "tracking": {}}
     for name, value in bad.items():
         with pytest.raises(HipadInputError) as e:
             OpenLoopOptions(**{name: value})

@@ -210,12 +210,25 @@ def _valid(table: pa.Table, name: str) -> NDArray[np.bool_]:
     return valid_mask(table.column(name).combine_chunks())
 
 
-def _tracking(table: pa.Table) -> tuple[TrackingColumns, pa.Table] | Literal[False] | None:
-    """The tracking columns (ids, '' for none; class indices, -1 for none; scores, NaN for none) and the table
-    with the tracking class and score standing in for a tracked box's absent detection fields (and '' for its
-    absent attribute); None when no box has tracking fields; False when a box has some of the three, or some of
-    the two detection fields, or a bad value (the slow reader names it)."""
-    n = table.num_rows
+def _nullable_codes(col: pa.ChunkedArray, lookup: dict[str, Any], missing: Any) -> NDArray[Any] | None:
+    """Per-row value of ``lookup`` (``missing`` for a null row), through the dictionary encoding (no Arrow array is
+    built from Python objects, which would import pandas); None when a non-null value is not in ``lookup``."""
+    enc = pc.dictionary_encode(col).combine_chunks()
+    values = enc.dictionary.to_pylist()
+    if any(v not in lookup for v in values):
+        return None
+    table = np.array([lookup[v] for v in values] + [missing], dtype=object if isinstance(missing, str) else None)
+    idx = buffer_values(enc.indices).astype(np.int64)
+    if enc.indices.null_count:
+        idx = np.where(valid_mask(enc.indices), idx, len(values))
+    return table[idx]
+
+
+def _tracking(table: pa.Table) -> tuple[TrackingColumns, NDArray[np.bool_]] | Literal[False] | None:
+    """The tracking columns (ids, '' for none; class indices, -1 for none; scores, NaN for none) and which boxes
+    lack the detection fields (tracked boxes only: their tracking class and score stand in); None when no box
+    has tracking fields; False when a box has some of the three, or one of the two detection fields, or a bad
+    value (the slow reader names it)."""
     has = [_valid(table, c) for c in TRACKING_COLUMNS]
     if not any(h.any() for h in has):
         return None
@@ -224,27 +237,13 @@ def _tracking(table: pa.Table) -> tuple[TrackingColumns, pa.Table] | Literal[Fal
     if not (np.array_equal(tracked, has[1]) and np.array_equal(tracked, has[2])) or \
             not np.array_equal(det, _valid(table, "detection_score")) or not (det | tracked).all():
         return False
-    ids = table.column("tracking_id").to_numpy(zero_copy_only=False).astype(object)
-    ids[~tracked] = ""
-    if (ids[tracked] == "").any():
+    ids_col = table.column("tracking_id")
+    ids = _nullable_codes(ids_col, {v: v for v in pc.unique(ids_col.combine_chunks()).to_pylist() if v}, "")
+    cls = _nullable_codes(table.column("tracking_name"), TRACKING_INDEX, -1)
+    score = as_numpy(table.column("tracking_score"), null=np.nan).astype(np.float64)
+    if ids is None or cls is None or (ids[tracked] == "").any() or not np.isfinite(score[tracked]).all():
         return False
-    cls = np.full(n, -1, np.int64)
-    score = np.full(n, np.nan)
-    rows = pa.array(np.flatnonzero(tracked))
-    codes = _codes(table.column("tracking_name").take(rows), TRACKING_INDEX)
-    tscore = as_numpy(table.column("tracking_score").take(rows)).astype(np.float64)
-    if codes is None or not np.isfinite(tscore).all():
-        return False
-    cls[tracked], score[tracked] = codes, tscore
-    if not det.all():  # tracking-only boxes: their tracking class and score stand in (no attribute)
-        fill = pa.array(~det)
-        for dst, src in (("detection_name", "tracking_name"), ("detection_score", "tracking_score")):
-            table = table.set_column(table.schema.get_field_index(dst), dst,
-                                     pc.if_else(fill, table.column(src), table.column(dst)))
-        attr = table.column("attribute_name")
-        table = table.set_column(table.schema.get_field_index("attribute_name"), "attribute_name",
-                                 pc.if_else(pc.and_(fill, pc.is_null(attr)), pa.scalar(""), attr))
-    return (ids, cls, score), table
+    return (ids.astype(object), cls.astype(np.int64), score), ~det
 
 
 def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, Any] | None:
@@ -282,30 +281,36 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     tracking = _tracking(table)
     if tracking is False:
         return None
-    if tracking is not None:
-        columns, table = tracking
-    detection = ("detection_name", "detection_score")
-    for name in ("sample_token", *detection):
-        if table.column(name).null_count:
-            return None
+    no_det = np.zeros(n, bool) if tracking is None else tracking[1]
+    if table.column("sample_token").null_count or table.column("detection_name").null_count != no_det.sum():
+        return None
     box_sample = np.repeat(np.arange(len(tokens), dtype=np.int64), counts)
     said = _codes(table.column("sample_token"), {t: i for i, t in enumerate(tokens)})
     if said is None or not np.array_equal(said, box_sample):
         return None
     tr, sz = _vectors(table, "translation", 3, False), _vectors(table, "size", 3, False)
     rot, velocities = _vectors(table, "rotation", 4, False), _velocities(table)
-    score = as_numpy(table.column("detection_score")).astype(np.float64, copy=False)
+    score = as_numpy(table.column("detection_score"), null=np.nan).astype(np.float64, copy=False)
+    if tracking is not None and no_det.any():  # a tracked box without detection fields: its tracking score
+        score = np.where(no_det, tracking[0][2], score)
     if tr is None or sz is None or rot is None or velocities is None or not np.isfinite(score).all() or \
             not (sz > 0).all() or not ((rot * rot).sum(axis=1) > 0).all():
         return None
     vel, no_vel = velocities
-    cls = _codes(table.column("detection_name"), CLASS_INDEX)
-    # A null attribute is missing ('') or null (an error): the two look alike here, so the slow reader decides.
-    attr = _codes(table.column("attribute_name"), {"": -1, **ATTRIBUTE_INDEX})
+    cls = _nullable_codes(table.column("detection_name"), CLASS_INDEX, _UNKNOWN)
+    # A null attribute is missing ('') or null (an error): the two look alike here, so the slow reader decides
+    # (a box with tracking fields only has no attribute: '').
+    attr = _nullable_codes(table.column("attribute_name"), {"": -1, **ATTRIBUTE_INDEX}, _UNKNOWN)
     if cls is None or attr is None:
         return None
-    extra = {} if tracking is None else {"tracking_id": columns[0], "tracking_cls": columns[1],
-                                         "tracking_score": columns[2]}
+    if tracking is not None and no_det.any():
+        cls = np.where(no_det, tracking[0][1], cls)
+        attr = np.where(no_det & (attr == _UNKNOWN), -1, attr)
+    cls, attr = cls.astype(np.int64), attr.astype(np.int64)
+    if (cls == _UNKNOWN).any() or (attr == _UNKNOWN).any():
+        return None
+    extra = {} if tracking is None else {"tracking_id": tracking[0][0], "tracking_cls": tracking[0][1],
+                                         "tracking_score": tracking[0][2]}
     return {**extra, "tokens": tokens, "box_sample": box_sample, "translation_m": tr, "size_wlh_m": sz,
             "rotation_wxyz": rot,
             "velocity_mps": vel, "velocity_missing": no_vel, "cls": cls, "score": score, "attribute": attr,
