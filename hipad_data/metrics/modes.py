@@ -35,8 +35,10 @@ class Heading(ModeEnum):
 
 
 class OpenLoopMetric(ModeEnum):
-    """What ``hipad-eval --pred`` scores: the planning metrics, the detection metrics (or both)."""
+    """What ``hipad-eval --pred`` scores: the planning metrics, the detection metrics, the tracking metrics (any
+    combination)."""
 
     PLANNING = "planning"
     DETECTION = "detection"
+    TRACKING = "tracking"
     PDMS = "pdms"  # NAVSIM's PDM score of the plans (hipad_data.sim.pdm_eval; the CLI adds it to the report)

@@ -18,7 +18,7 @@ not a problem: it is no velocity, NaN, in both readers.)
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Literal
 
 import numpy as np
 import orjson
@@ -29,11 +29,14 @@ from numpy.typing import NDArray
 
 from hipad_data._arrow_numpy import as_numpy, buffer_values, valid_mask
 from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX
+from hipad_data.metrics.tracking.boxes import TRACKING_INDEX
 
 BOX_SCHEMA = pa.schema([("sample_token", pa.string()), ("translation", pa.list_(pa.float64())),
                         ("size", pa.list_(pa.float64())), ("rotation", pa.list_(pa.float64())),
                         ("velocity", pa.list_(pa.float64())), ("detection_name", pa.string()),
-                        ("detection_score", pa.float64()), ("attribute_name", pa.string())])
+                        ("detection_score", pa.float64()), ("attribute_name", pa.string()),
+                        ("tracking_id", pa.string()), ("tracking_name", pa.string()), ("tracking_score", pa.float64())])
+TRACKING_COLUMNS = ("tracking_id", "tracking_name", "tracking_score")
 _WHITESPACE = (32, 10, 13, 9)
 CHUNK = 1 << 22  # bytes per vectorised scan step
 MAX_SKELETON_BYTES = 16 << 20  # the byte offsets of the skeleton take 16x its size
@@ -200,6 +203,49 @@ def _velocities(table: pa.Table) -> tuple[NDArray[np.float64], NDArray[np.bool_]
     return out, missing
 
 
+TrackingColumns = tuple[NDArray[np.object_], NDArray[np.int64], NDArray[np.float64]]
+
+
+def _valid(table: pa.Table, name: str) -> NDArray[np.bool_]:
+    return valid_mask(table.column(name).combine_chunks())
+
+
+def _nullable_codes(col: pa.ChunkedArray, lookup: dict[str, Any], missing: Any) -> NDArray[Any] | None:
+    """Per-row value of ``lookup`` (``missing`` for a null row), through the dictionary encoding (no Arrow array is
+    built from Python objects, which would import pandas); None when a non-null value is not in ``lookup``."""
+    enc = pc.dictionary_encode(col).combine_chunks()
+    values = enc.dictionary.to_pylist()
+    if any(v not in lookup for v in values):
+        return None
+    table = np.array([lookup[v] for v in values] + [missing], dtype=object if isinstance(missing, str) else None)
+    idx = buffer_values(enc.indices).astype(np.int64)
+    if enc.indices.null_count:
+        idx = np.where(valid_mask(enc.indices), idx, len(values))
+    return table[idx]
+
+
+def _tracking(table: pa.Table) -> tuple[TrackingColumns, NDArray[np.bool_]] | Literal[False] | None:
+    """The tracking columns (ids, '' for none; class indices, -1 for none; scores, NaN for none) and which boxes
+    lack the detection fields (tracked boxes only: their tracking class and score stand in); None when no box
+    has tracking fields; False when a box has some of the three, or one of the two detection fields, or a bad
+    value (the slow reader names it)."""
+    has = [_valid(table, c) for c in TRACKING_COLUMNS]
+    if not any(h.any() for h in has):
+        return None
+    tracked = has[0]
+    det = _valid(table, "detection_name")
+    if not (np.array_equal(tracked, has[1]) and np.array_equal(tracked, has[2])) or \
+            not np.array_equal(det, _valid(table, "detection_score")) or not (det | tracked).all():
+        return False
+    ids_col = table.column("tracking_id")
+    ids = _nullable_codes(ids_col, {v: v for v in pc.unique(ids_col.combine_chunks()).to_pylist() if v}, "")
+    cls = _nullable_codes(table.column("tracking_name"), TRACKING_INDEX, -1)
+    score = as_numpy(table.column("tracking_score"), null=np.nan).astype(np.float64)
+    if ids is None or cls is None or (ids[tracked] == "").any() or not np.isfinite(score[tracked]).all():
+        return False
+    return (ids.astype(object), cls.astype(np.int64), score), ~det
+
+
 def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, Any] | None:
     """The :class:`~hipad_data.metrics.predictions.Predictions` fields of a submission, by name (boxes in file
     order), or None (see the module docstring). At most ``max_boxes`` boxes per sample.
@@ -232,25 +278,40 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     n = table.num_rows
     if n != len(s):
         return None
-    for name in ("sample_token", "detection_name", "detection_score"):
-        if table.column(name).null_count:
-            return None
+    tracking = _tracking(table)
+    if tracking is False:
+        return None
+    no_det = np.zeros(n, bool) if tracking is None else tracking[1]
+    if table.column("sample_token").null_count or table.column("detection_name").null_count != no_det.sum():
+        return None
     box_sample = np.repeat(np.arange(len(tokens), dtype=np.int64), counts)
     said = _codes(table.column("sample_token"), {t: i for i, t in enumerate(tokens)})
     if said is None or not np.array_equal(said, box_sample):
         return None
     tr, sz = _vectors(table, "translation", 3, False), _vectors(table, "size", 3, False)
     rot, velocities = _vectors(table, "rotation", 4, False), _velocities(table)
-    score = as_numpy(table.column("detection_score")).astype(np.float64, copy=False)
+    score = as_numpy(table.column("detection_score"), null=np.nan).astype(np.float64, copy=False)
+    if tracking is not None and no_det.any():  # a tracked box without detection fields: its tracking score
+        score = np.where(no_det, tracking[0][2], score)
     if tr is None or sz is None or rot is None or velocities is None or not np.isfinite(score).all() or \
             not (sz > 0).all() or not ((rot * rot).sum(axis=1) > 0).all():
         return None
     vel, no_vel = velocities
-    cls = _codes(table.column("detection_name"), CLASS_INDEX)
-    # A null attribute is missing ('') or null (an error): the two look alike here, so the slow reader decides.
-    attr = _codes(table.column("attribute_name"), {"": -1, **ATTRIBUTE_INDEX})
+    cls = _nullable_codes(table.column("detection_name"), CLASS_INDEX, _UNKNOWN)
+    # A null attribute is missing ('') or null (an error): the two look alike here, so the slow reader decides
+    # (a box with tracking fields only has no attribute: '').
+    attr = _nullable_codes(table.column("attribute_name"), {"": -1, **ATTRIBUTE_INDEX}, _UNKNOWN)
     if cls is None or attr is None:
         return None
-    return {"tokens": tokens, "box_sample": box_sample, "translation_m": tr, "size_wlh_m": sz, "rotation_wxyz": rot,
+    if tracking is not None and no_det.any():
+        cls = np.where(no_det, tracking[0][1], cls)
+        attr = np.where(no_det & (attr == _UNKNOWN), -1, attr)
+    cls, attr = cls.astype(np.int64), attr.astype(np.int64)
+    if (cls == _UNKNOWN).any() or (attr == _UNKNOWN).any():
+        return None
+    extra = {} if tracking is None else {"tracking_id": tracking[0][0], "tracking_cls": tracking[0][1],
+                                         "tracking_score": tracking[0][2]}
+    return {**extra, "tokens": tokens, "box_sample": box_sample, "translation_m": tr, "size_wlh_m": sz,
+            "rotation_wxyz": rot,
             "velocity_mps": vel, "velocity_missing": no_vel, "cls": cls, "score": score, "attribute": attr,
             "plans": plans, "meta": meta, "has_boxes": n > 0}
