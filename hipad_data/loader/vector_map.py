@@ -43,27 +43,22 @@ def clip_polyline(points: F64, box: tuple[float, float, float, float]) -> list[F
         t0 = np.where(~parallel & (p < 0), np.maximum(t0, r), t0)
         t1 = np.where(~parallel & (p > 0), np.minimum(t1, r), t1)
     ok &= t0 <= t1
-    pieces: list[F64] = []
-    current: list[F64] = []
-    for i in range(len(a)):
-        if not ok[i]:
-            if current:
-                pieces.append(np.array(current))
-                current = []
-            continue
-        pa, pb = a[i] + t0[i] * d[i], a[i] + t1[i] * d[i]
-        if current and (t0[i] > 0 or np.any(current[-1] != pa)):
-            pieces.append(np.array(current))
-            current = []
-        if not current:
-            current.append(pa)
-        current.append(pb)
-        if t1[i] < 1:
-            pieces.append(np.array(current))
-            current = []
-    if current:
-        pieces.append(np.array(current))
-    return [p for p in pieces if len(p) >= 2 and np.linalg.norm(np.diff(p, axis=0), axis=1).sum() > MIN_PIECE_M]
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return []
+    # A piece starts at an inside segment that enters the box (t0 > 0) or follows a gap or an exit (t1 < 1).
+    prev_ok = np.concatenate([[False], ok[:-1]])
+    prev_exit = np.concatenate([[True], t1[:-1] < 1])
+    new = (~prev_ok | prev_exit | (t0 > 0))[idx]
+    entry = a[idx] + t0[idx, None] * d[idx]
+    ends = a[idx] + t1[idx, None] * d[idx]
+    starts = np.flatnonzero(new)
+    pieces = []
+    for lo, hi in zip(starts, [*starts[1:], len(idx)], strict=True):
+        p = np.concatenate([entry[lo:lo + 1], ends[lo:hi]])
+        if len(p) >= 2 and np.linalg.norm(np.diff(p, axis=0), axis=1).sum() > MIN_PIECE_M:
+            pieces.append(p)
+    return pieces
 
 
 def clip_polygon(points: F64, box: tuple[float, float, float, float]) -> F64:

@@ -8,8 +8,10 @@ exactly where their boxes are.
 from __future__ import annotations
 
 import itertools
+import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -96,7 +98,40 @@ def _box_corners(center: F64, wlh: tuple[float, float, float], yaw: float) -> F6
 _EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
 
 
+def _cam_from_world(spec: SceneSpec, shot: CameraShot) -> F64:
+    """Camera <- world at the image's own timestamp (the ego pose then, not at the keyframe)."""
+    xy, yaw = spec.motion.pose(spec.t_s(np.array([shot.timestamp_us])))
+    world_from_ego = matrix_from_pose(np.array([xy[0, 0], xy[0, 1], 0.0]), quat_from_yaw(yaw[0]))
+    return invert_rigid(world_from_ego @ shot.ego_from_camera)
+
+
+def _boxes_in_camera(spec: SceneSpec, shot: CameraShot, cam_from_world: F64) -> list[tuple[Any, F64]]:
+    """(track, (8, 3) corners in the camera frame) of every box annotated at the shot's keyframe (the box where
+    the keyframe's annotation puts it)."""
+    t_s = spec.t_s(np.array([spec.sample_us[shot.sample_index]]))
+    out = []
+    for tr in spec.tracks:
+        if shot.sample_index in tr.samples:
+            corners = _box_corners(tr.position(t_s)[0], tr.size_wlh, tr.yaw_rad)
+            out.append((tr, corners @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]))
+    return out
+
+
+def box_corner_pixels(spec: SceneSpec, shot: CameraShot) -> list[F64]:
+    """(8, 2) pixel positions (OpenCV convention, quarter-pixel precision) at which :func:`render_shot` draws the
+    corners of each box that lies wholly in front of the camera and inside the image (no near-plane clipping)."""
+    w, h = IMAGE_SIZE
+    out = []
+    for _, corners in _boxes_in_camera(spec, shot, _cam_from_world(spec, shot)):
+        if (corners[:, 2] >= NEAR_M).all():
+            uv = _project(shot.intrinsic, corners) / 4.0
+            if ((uv >= 0) & (uv <= [w - 1, h - 1])).all():
+                out.append(uv)
+    return out
+
+
 def render_shot(spec: SceneSpec, shot: CameraShot) -> NDArray[np.uint8]:
+    """One keyframe camera image (H, W, 3) BGR: sky, ground, road, lane lines and the annotated boxes."""
     import cv2
 
     w, h = IMAGE_SIZE
@@ -104,9 +139,7 @@ def render_shot(spec: SceneSpec, shot: CameraShot) -> NDArray[np.uint8]:
     horizon = round(float(shot.intrinsic[1, 2]))
     img[:horizon] = (235, 206, 135)  # sky (BGR)
     img[horizon:] = (90, 120, 100)  # ground
-    xy, yaw = spec.motion.pose(spec.t_s(np.array([shot.timestamp_us])))
-    world_from_ego = matrix_from_pose(np.array([xy[0, 0], xy[0, 1], 0.0]), quat_from_yaw(yaw[0]))
-    cam_from_world = invert_rigid(world_from_ego @ shot.ego_from_camera)
+    cam_from_world = _cam_from_world(spec, shot)
     k = shot.intrinsic
 
     def to_cam(p: F64) -> F64:
@@ -130,12 +163,8 @@ def render_shot(spec: SceneSpec, shot: CameraShot) -> NDArray[np.uint8]:
             if seg is not None:
                 uv = _project(k, np.stack(seg))
                 cv2.line(img, tuple(uv[0]), tuple(uv[1]), color, 3, cv2.LINE_AA, shift=2)
-    t_s = spec.t_s(np.array([spec.sample_us[shot.sample_index]]))
-    boxes = []
-    for tr in spec.tracks:
-        if shot.sample_index in tr.samples:
-            corners = to_cam(_box_corners(tr.position(t_s)[0], tr.size_wlh, tr.yaw_rad))
-            boxes.append((float(np.mean(corners[:, 2])), corners, _COLORS[CATEGORIES[tr.category][1]]))
+    boxes = [(float(np.mean(corners[:, 2])), corners, _COLORS[CATEGORIES[tr.category][1]])
+             for tr, corners in _boxes_in_camera(spec, shot, cam_from_world)]
     for _, corners, color in sorted(boxes, key=lambda b: -b[0]):  # far to near
         if (corners[:, 2] < NEAR_M).all():
             continue
@@ -151,13 +180,18 @@ def render_shot(spec: SceneSpec, shot: CameraShot) -> NDArray[np.uint8]:
     return img
 
 
+#: Beside the images: image path -> the (8, 2) corner pixels of every box drawn whole (``box_corner_pixels``).
+RENDER_TRUTH_FILE = "synth_render_truth.json"
+
+
 def render_images(root: Path, specs: list[SceneSpec], shots: dict[int, list[CameraShot]]) -> int:
-    """Write every keyframe camera image; return how many."""
+    """Write every keyframe camera image and ``RENDER_TRUTH_FILE``; return how many images."""
     try:
         import cv2
     except ImportError as e:  # pragma: no cover - depends on the environment
         raise RuntimeError("--with-images needs OpenCV: pip install 'hipad-data[images]'") from e
     n = 0
+    truth: dict[str, list[list[list[float]]]] = {}
     for spec in specs:
         for shot in shots.get(spec.index, []):
             img = render_shot(spec, shot)
@@ -167,5 +201,7 @@ def render_images(root: Path, specs: list[SceneSpec], shots: dict[int, list[Came
             if not ok:  # pragma: no cover
                 raise RuntimeError(f"JPEG encoding failed for {path}")
             path.write_bytes(buf.tobytes())
+            truth[str(shot.path)] = [c.tolist() for c in box_corner_pixels(spec, shot)]
             n += 1
+    (root / RENDER_TRUTH_FILE).write_text(json.dumps(truth))
     return n
