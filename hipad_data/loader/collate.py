@@ -27,7 +27,7 @@ def collate(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
         if any(v is None for v in values) or any(isinstance(v, str) for v in values):
             out[key] = [torch.from_numpy(np.asarray(v)) if isinstance(v, np.ndarray) else v for v in values]
             continue
-        tensors = [torch.from_numpy(np.ascontiguousarray(v)) for v in values]
+        tensors = [torch.as_tensor(np.asarray(v)) for v in values]
         if key in VARIABLE_KEYS or len({t.shape for t in tensors}) > 1:
             out[key] = tensors
         else:
