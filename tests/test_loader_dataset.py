@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import itertools
 import shutil
 from pathlib import Path
 
@@ -40,7 +41,7 @@ def _check_slots(ds: ClipDataset, batches: list[list[tuple[int, int]]]) -> None:
     starts = {int(s[0]) for s in ds.sequences}
     for slot in range(len(batches[0])):
         idx = [b[slot][0] for b in batches]
-        for a, b in zip(idx[:-1], idx[1:], strict=True):
+        for a, b in itertools.pairwise(idx):
             same_seq = ds.sample_sequence[a] == ds.sample_sequence[b] and b == a + 1
             assert same_seq or b in starts, (slot, a, b)
 
@@ -116,7 +117,7 @@ def test_dataloader_two_persistent_workers(nus: tuple[Path, ClipStore]) -> None:
     assert isinstance(batch["clip_id"], list) and batch["is_first"].shape == (2,)
     # deterministic: the same (index, epoch) gives the same sample in the main process
     sampler.set_epoch(0)
-    idx = list(sampler)[0][0]
+    idx = next(iter(sampler))[0]
     again = ds[idx]
     first = next(iter(DataLoader(ds, batch_sampler=sampler, collate_fn=collate, num_workers=2)))
     np.testing.assert_array_equal(first["images"][0].numpy(), again["images"])

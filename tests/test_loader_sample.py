@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from loader_fixtures import box_corners_ego, nuscenes_with_images, pose_loop
 
-from hipad_data.categories import UNIFIED_CATEGORIES
 from hipad_data.cache import ClipStore
+from hipad_data.categories import UNIFIED_CATEGORIES
 from hipad_data.clip import Clip
 from hipad_data.gt import GTConfig, generate_gt
 from hipad_data.loader import GTFile, LoaderConfig, build_sample, compute_clip_gt
@@ -206,7 +206,7 @@ def _project(image_from_ego: np.ndarray, corners: np.ndarray) -> np.ndarray:
 
 
 def test_box_filters_and_labels(data: tuple[Path, ClipStore, list[Clip]]) -> None:
-    root, _, clips = data
+    _root, _, clips = data
     clip = clips[0]
     k = 2
     sl = clip.agents_at(k)

@@ -54,6 +54,7 @@ def draw_photo(rng: np.random.Generator) -> PhotoParams:
     """One image's photometric draws (brightness +-32, contrast and saturation x[0.5, 1.5], hue +-18 degrees,
     each with probability 0.5; contrast before or after HSV; channel swap with probability 0.5)."""
     def maybe(lo: float, hi: float) -> float | None:
+        """uniform(lo, hi) with probability 0.5, else None."""
         return float(rng.uniform(lo, hi)) if rng.integers(2) else None
 
     brightness = maybe(-32.0, 32.0)

@@ -9,6 +9,7 @@ their ground truth; images are read through one :class:`~hipad_data.loader.image
 
 from __future__ import annotations
 
+import itertools
 import os
 from collections import OrderedDict
 from pathlib import Path
@@ -74,7 +75,7 @@ class ClipDataset(Dataset[dict[str, Any]]):
         bounds = [*starts, n]
         #: Dataset indices of each sequence, in time order.
         self.sequences: list[NDArray[np.int64]] = [np.arange(a, b, dtype=np.int64)
-                                                   for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+                                                   for a, b in itertools.pairwise(bounds)]
         self.epoch = 0
         self._store: ClipStore | None = None
         self._pid = -1
@@ -82,7 +83,7 @@ class ClipDataset(Dataset[dict[str, Any]]):
         self._reader: ImageReader | None = None
 
     def __len__(self) -> int:
-        return int(len(self.sample_clip))
+        return len(self.sample_clip)
 
     def set_epoch(self, epoch: int) -> None:
         """Draw the augmentation of ``epoch`` for bare indices (set it before the workers start; indices from

@@ -156,6 +156,7 @@ class GTFile:
         valid = {k: _bools(t.column(f"{k}_valid"), n, sizes[k]) for k in names}
 
         def num(name: str) -> F64:
+            """A float column of this clip's rows (nulls -> NaN)."""
             return np.asarray(as_numpy(t.column(name).combine_chunks(), null=np.nan), np.float64)
 
         m = len(clip.agents)

@@ -44,8 +44,8 @@ def reduction_for(resize: float, enabled: bool = True) -> int:
 
 
 def _flag(cv2: Any, f: int) -> int:
-    return {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
-            8: cv2.IMREAD_REDUCED_COLOR_8}[f]
+    return int({1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
+            8: cv2.IMREAD_REDUCED_COLOR_8}[f])
 
 
 class ImageReader:
@@ -100,12 +100,14 @@ class _McapLog:
         self._reader = make_reader(self._f)
 
     def message(self, topic: str, ns: int) -> bytes:
+        """The compressed image of the message on ``topic`` logged at ``ns``; KeyError when there is none."""
         for _, channel, msg in self._reader.iter_messages(topics=[topic], start_time=ns, end_time=ns + 1):
             if msg.log_time == ns:
                 return _image_payload(channel.message_encoding, msg.data)
         raise KeyError(f"no message on {topic} at {ns}")
 
     def close(self) -> None:
+        """Close the file."""
         self._f.close()
 
 
@@ -117,9 +119,10 @@ def _image_payload(encoding: str, data: bytes) -> bytes:
         msg = CompressedImage()
         msg.ParseFromString(data)
         return bytes(msg.data)
-    from rosbags.serde import deserialize_cdr
+    from hipad_data.converters.mcap.ros import typestore
 
-    return bytes(np.asarray(deserialize_cdr(data, "sensor_msgs/msg/CompressedImage").data, np.uint8).tobytes())
+    ros: Any = typestore(False).deserialize_cdr(data, "sensor_msgs/msg/CompressedImage")
+    return bytes(np.asarray(ros.data, np.uint8).tobytes())
 
 
 def decode(data: bytes, reduction: int) -> U8 | None:
