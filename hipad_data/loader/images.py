@@ -101,7 +101,7 @@ class _McapLog:
 
     def message(self, topic: str, ns: int) -> bytes:
         """The compressed image of the message on ``topic`` logged at ``ns``; KeyError when there is none."""
-        for _, channel, msg in self._reader.iter_messages(topics=[topic], start_time=ns, end_time=ns + 1):
+        for _, channel, msg in self._reader.iter_messages(topics=[topic], starting_at=ns, ending_at=ns):
             if msg.log_time == ns:
                 return _image_payload(channel.message_encoding, msg.data)
         raise KeyError(f"no message on {topic} at {ns}")
