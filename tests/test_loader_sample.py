@@ -322,3 +322,35 @@ def test_gt_file_equals_computed(data: tuple[Path, ClipStore, list[Clip]], tmp_p
                 np.testing.assert_allclose(a[key], v, atol=1e-6, err_msg=key)
             else:
                 assert a[key] == v
+
+
+def test_batched_map_vectors_equal_per_element_loop(data: tuple[Path, ClipStore, list[Clip]]) -> None:
+    """map_vectors (all elements at once) against a plain loop over elements with clip_polyline / clip_polygon."""
+    from hipad_data.loader.config import NUSCENES_MAP_CLASSES
+    from hipad_data.loader.targets import ego_from_world_at
+    from hipad_data.loader.vector_map import clip_polygon, map_vectors
+
+    _, _, clips = data
+    box = (-30.0, -15.0, 30.0, 15.0)
+    for clip in clips:
+        for k in (0, clip.n_frames // 2):
+            m = ego_from_world_at(clip, k)
+            got, labels = map_vectors(clip.map, m, NUSCENES_MAP_CLASSES, box, 20)
+            want, want_labels = [], []
+            for label, (_, kinds, closed) in enumerate(NUSCENES_MAP_CLASSES):
+                for e in range(len(clip.map)):
+                    if str(clip.map.kind[e]) not in kinds:
+                        continue
+                    p = clip.map.points(e)
+                    xy = (p @ m[:3, :3].T + m[:3, 3])[:, :2]
+                    if closed:
+                        ring = clip_polygon(xy, box)
+                        pieces = [np.concatenate([ring, ring[:1]])] if len(ring) >= 3 else []
+                    else:
+                        pieces = clip_polyline(np.concatenate([xy, xy[:1]]) if clip.map.is_polygon[e] else xy, box)
+                    for piece in pieces:
+                        want.append(resample_polyline(piece, 20))
+                        want_labels.append(label)
+            assert len(got) == len(want) > 0
+            np.testing.assert_array_equal(labels, want_labels)
+            np.testing.assert_allclose(got, np.stack(want), atol=1e-9)
