@@ -23,6 +23,7 @@ from hipad_data._atomic import TMP_MARKER as TMP_MARKER
 from hipad_data._atomic import atomic_write_bytes as atomic_write_bytes
 from hipad_data._atomic import fsync_dir
 from hipad_data.cache.clip_file import clip_header, clip_to_bytes, read_clip, read_clip_header
+from hipad_data.cache.lazy_clip import open_clip
 from hipad_data.clip import Clip
 from hipad_data.errors import CacheError
 from hipad_data.version import CACHE_SCHEMA_VERSION
@@ -165,14 +166,27 @@ class ClipStore:
         """The indexed clip ids, sorted."""
         return sorted(self.rows())
 
-    def read(self, clip_id: str, *, validate: bool = True) -> Clip:
+    def read(self, clip_id: str, *, validate: bool = False) -> Clip:
         """The clip ``clip_id``, memory-mapped from its Arrow IPC file (arrays in the clip's world frame, metres,
-        radians, int64 ns; see :class:`~hipad_data.clip.Clip`). ``validate`` checks the data model on the way
-        in (off: trust the file, for speed). Raises ``CacheError`` for an id the index lacks or a bad file."""
+        radians, int64 ns; see :class:`~hipad_data.clip.Clip`). By default the clip is opened lazily
+        (:meth:`open`: clips are validated when written and by ``hipad-data validate``, not on every read);
+        ``validate`` reads every array and checks the data model on the way in. Raises ``CacheError`` for an id
+        the index lacks or a bad file."""
+        if not validate:
+            return self.open(clip_id)
+        return read_clip(self._path_of(clip_id), validate=True)
+
+    def open(self, clip_id: str) -> Clip:
+        """The clip ``clip_id`` for random access, in microseconds: lazy (each array is read from the memory map
+        the first time it is used), zero-copy for numbers, not validated (clips are validated when built, before
+        they are written, and by ``hipad-data validate``). See :mod:`hipad_data.cache.lazy_clip`."""
+        return open_clip(self._path_of(clip_id))
+
+    def _path_of(self, clip_id: str) -> Path:
         row = self.rows().get(clip_id)
         if row is None:
             raise CacheError(f"no clip {clip_id!r} in the index", file=str(self.index_path), record=clip_id)
-        return read_clip(self.root / row.file, validate=validate)
+        return self.root / row.file
 
     def __iter__(self) -> Iterator[Clip]:
         for clip_id in self.clip_ids():

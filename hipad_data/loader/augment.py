@@ -110,13 +110,14 @@ def sparsedrive_matrix(aug: ImageAug) -> F64:
     ``u -> cw - u``, rotation about (cw / 2, ch / 2). It ignores that the image is resized to integer sizes with
     pixel-centre alignment and flipped ``u -> cw - 1 - u`` (the quirk, up to ~1.3 px)."""
     x0, y0, x1, y1 = aug.crop
-    m = np.eye(3)
-    m[:2, :2] *= aug.resize
-    m[:2, 2] -= np.array([x0, y0], np.float64)
+    r = aug.resize
     cw, ch = x1 - x0, y1 - y0
-    if aug.flip:
-        m = np.array([[-1.0, 0.0, cw], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]) @ m
-    return _rotation_about(aug.rotate_deg, (cw / 2, ch / 2)) @ m
+    if aug.flip:  # [[-1, 0, cw], [0, 1, 0]] @ [[r, 0, -x0], [0, r, -y0]]
+        m = np.array([[-r, 0.0, cw + x0], [0.0, r, -y0], [0.0, 0.0, 1.0]])
+    else:
+        m = np.array([[r, 0.0, -x0], [0.0, r, -y0], [0.0, 0.0, 1.0]])
+    # the reference multiplies by its rotation matrix always; at 0 degrees that matrix is the identity exactly
+    return _rotation_about(aug.rotate_deg, (cw / 2, ch / 2)) @ m if aug.rotate_deg else m
 
 
 def image_aug_matrix(aug: ImageAug, width: int, height: int, mode: AugMatrix) -> F64:

@@ -107,7 +107,7 @@ class ClipDataset(Dataset[dict[str, Any]]):
         if hit is not None:
             self._cache.move_to_end(clip_index)
             return hit
-        clip = store.read(self.clip_ids[clip_index], validate=False)  # validated when written
+        clip = store.open(self.clip_ids[clip_index])  # lazy, zero-copy; validated when it was written
         cgt = self._gt_file.clip_gt(clip) if self._gt_file is not None else compute_clip_gt(clip)
         self._cache[clip_index] = (clip, cgt)
         while len(self._cache) > self.config.clip_cache_size:

@@ -190,7 +190,8 @@ def map_vectors(elements: MapElements, ego_from_world: F64, classes: tuple[tuple
     if chosen.size == 0:
         return empty
     counts = lens[chosen]
-    idx = np.repeat(off[chosen], counts) + (np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts))
+    within = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+    idx = np.repeat(off[chosen], counts) + within
     elem = np.repeat(chosen, counts)
     p = pts[idx]
     xy = p @ r[:2].T + ego_from_world[:2, 3]

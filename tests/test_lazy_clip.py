@@ -1,0 +1,44 @@
+"""ClipStore.open / read: a lazy, zero-copy, unvalidated clip equal to the validated full read."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hipad_data.cache import ClipStore
+from hipad_data.cache.lazy_clip import open_clip
+from hipad_data.clip import Agents, CameraRig, Clip, clip_differences
+from hipad_data.errors import CacheError
+
+
+def test_open_equals_validated_read(small_cache: ClipStore) -> None:
+    for cid in small_cache.clip_ids():
+        full = small_cache.read(cid, validate=True)
+        lazy = small_cache.open(cid)
+        assert isinstance(lazy, Clip) and isinstance(lazy.agents, Agents) and isinstance(lazy.cameras, CameraRig)
+        assert clip_differences(full, lazy) == []
+        assert lazy.problems() == []
+        assert small_cache.read(cid).clip_id == cid  # the default read is the lazy one
+
+
+def test_lazy_arrays_are_zero_copy_and_cached(small_cache: ClipStore) -> None:
+    clip = small_cache.open(small_cache.clip_ids()[0])
+    a = clip.agents.center_m
+    assert not a.flags.writeable and not a.flags.owndata  # a view of the memory map
+    assert clip.agents.center_m is a  # loaded once, then kept
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        clip.agents.center_m = np.zeros((0, 3))  # type: ignore[misc]
+    # dataclasses.replace builds an ordinary, validated part from the lazy one
+    moved = dataclasses.replace(clip.agents, center_m=np.asarray(a) + 1.0)
+    np.testing.assert_allclose(moved.center_m, a + 1.0)
+
+
+def test_open_checks_the_file(small_cache: ClipStore, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    bad = tmp_path / "x.arrow"
+    bad.write_bytes(b"not arrow")
+    with pytest.raises(CacheError, match="unreadable clip file"):
+        open_clip(bad)
+    with pytest.raises(CacheError, match="no clip"):
+        small_cache.open("nope")
