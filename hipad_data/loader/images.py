@@ -135,8 +135,23 @@ def decode(data: bytes, reduction: int) -> U8 | None:
 
 def warp(img: U8, aug: ImageAug, width: int, height: int, reduction: int, final_wh: tuple[int, int]) -> U8:
     """(final H, final W, 3): resize, crop, flip, rotate of a full-size (width x height) image decoded at
-    1/``reduction``, in one bilinear ``warpAffine`` (pixels outside the source are 0)."""
+    1/``reduction``; pixels outside the source are 0. Without rotation: one ``cv2.resize`` (bilinear, pixel-centre
+    aligned) of the decoded image to int(W r) x int(H r), the crop as a view and ``cv2.flip``; with rotation one
+    ``cv2.warpAffine`` of the same matrix. Both give the geometry of :func:`exact_matrix`."""
     cv2 = _cv2()
+    if aug.rotate_deg == 0:
+        new_w, new_h = aug.resized_wh(width, height)
+        resized = img if (img.shape[1], img.shape[0]) == (new_w, new_h) else \
+            cv2.resize(img, (new_w, new_h), interpolation=cv2.INTER_LINEAR)
+        x0, y0, x1, y1 = aug.crop
+        if 0 <= x0 and 0 <= y0 and x1 <= new_w and y1 <= new_h:
+            out = resized[y0:y1, x0:x1]
+        else:  # the crop reaches outside the resized image: zeros there (PIL's crop pads so)
+            out = np.zeros((y1 - y0, x1 - x0, 3), np.uint8)
+            sx0, sy0, sx1, sy1 = max(x0, 0), max(y0, 0), min(x1, new_w), min(y1, new_h)
+            if sx1 > sx0 and sy1 > sy0:
+                out[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = resized[sy0:sy1, sx0:sx1]
+        return np.asarray(cv2.flip(out, 1)) if aug.flip else out
     f = float(reduction)
     full_from_decoded = np.array([[f, 0.0, 0.5 * f - 0.5], [0.0, f, 0.5 * f - 0.5], [0.0, 0.0, 1.0]])
     m = exact_matrix(aug, width, height) @ full_from_decoded
@@ -178,7 +193,7 @@ def load_images(refs: list[str], valid: NDArray[np.bool_], sizes: NDArray[np.int
     ``on_missing_image = "black"``, gives zeros and counts ``reader.missing`` with a warning.
     """
     fw, fh = cfg.final_wh
-    out = np.zeros((len(refs), 3, fh, fw), np.float32 if cfg.image_dtype == "float32" else np.uint8)
+    out = np.empty((len(refs), 3, fh, fw), np.float32 if cfg.image_dtype == "float32" else np.uint8)
     clip_id, frame, cams = where
     for c, ref in enumerate(refs):
         img, problem = None, ""
@@ -204,27 +219,30 @@ def load_images(refs: list[str], valid: NDArray[np.bool_], sizes: NDArray[np.int
             if cfg.on_missing_image == OnMissingImage.ERROR:
                 raise HipadInputError(msg, file=str(reader.path_of(ref)) if ref else "",
                                       record=f"{clip_id} frame {frame}", field=f"camera {cams[c]}")
+            out[c] = 0
             reader.missing += 1
             log.warning("black image for %s frame %d camera %s (%s); %d so far", clip_id, frame, cams[c], msg,
                         reader.missing)
             continue
-        out[c] = _finish(img, augs[c], cfg)
+        _finish(img, augs[c], cfg, out[c])
     return out
 
 
-def _finish(img: U8, aug: ImageAug, cfg: LoaderConfig) -> NDArray[Any]:
-    """(3, H, W) from an (H, W, 3) BGR uint8 image: photometric, channel order, dtype / normalisation."""
+def _finish(img: U8, aug: ImageAug, cfg: LoaderConfig, out: NDArray[Any]) -> None:
+    """Write (3, H, W) ``out`` from an (H, W, 3) BGR uint8 image: photometric, channel order, dtype /
+    normalisation (uint8 planes are split by ``cv2.split``, much faster than a strided transpose)."""
     if aug.photo is not None:
         f = photometric(img.astype(np.float32), aug.photo)
-        if cfg.image_dtype == "uint8":
-            img = np.clip(np.rint(f), 0, 255).astype(np.uint8)
-        else:
-            return _normalise(f, cfg)
+        if cfg.image_dtype == "float32":
+            out[:] = _normalise(f, cfg)
+            return
+        img = np.clip(np.rint(f), 0, 255).astype(np.uint8)
     if cfg.image_dtype == "float32":
-        return _normalise(img.astype(np.float32), cfg)
-    if cfg.channel_order == "rgb":
-        img = img[..., ::-1]
-    return np.ascontiguousarray(img.transpose(2, 0, 1))
+        out[:] = _normalise(img.astype(np.float32), cfg)
+        return
+    planes = _cv2().split(np.ascontiguousarray(img))
+    for ch, plane in enumerate(planes[::-1] if cfg.channel_order == "rgb" else planes):
+        out[ch] = plane
 
 
 def _normalise(bgr: NDArray[np.float32], cfg: LoaderConfig) -> NDArray[np.float32]:
