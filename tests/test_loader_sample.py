@@ -84,27 +84,36 @@ def test_test_time_augmentation_matrix(data: tuple[Path, ClipStore, list[Clip]])
     np.testing.assert_allclose(e["intrinsics"], e["image_aug"] @ clips[0].cameras.intrinsics, atol=1e-9)
 
 
-def _expected_pixels(uv: np.ndarray, r: float, crop: tuple[int, int, int, int], flip: bool) -> np.ndarray:
-    """Where a full-resolution pixel lands after OpenCV-style resize to int(1600 r) x int(900 r), crop and flip,
-    computed independently of the loader."""
+def _expected_pixels(uv: np.ndarray, r: float, crop: tuple[int, int, int, int], flip: bool,
+                     rotate_deg: float = 0.0) -> np.ndarray:
+    """Where a full-resolution pixel lands after OpenCV-style resize to int(1600 r) x int(900 r), crop, flip and
+    a counter-clockwise (on screen) rotation about the crop's centre pixel, computed independently of the loader."""
     sx, sy = int(1600 * r) / 1600, int(900 * r) / 900
     u = (uv[..., 0] + 0.5) * sx - 0.5 - crop[0]
     v = (uv[..., 1] + 0.5) * sy - 0.5 - crop[1]
+    cw, ch = crop[2] - crop[0], crop[3] - crop[1]
     if flip:
-        u = (crop[2] - crop[0]) - 1 - u
+        u = cw - 1 - u
+    if rotate_deg:
+        a = math.radians(rotate_deg)
+        du, dv = u - (cw - 1) / 2, v - (ch - 1) / 2
+        # v points down: counter-clockwise on screen moves a point right of centre up
+        u = (cw - 1) / 2 + math.cos(a) * du + math.sin(a) * dv
+        v = (ch - 1) / 2 - math.sin(a) * du + math.cos(a) * dv
     return np.stack([u, v], axis=-1)
 
 
-@pytest.mark.parametrize("mode, tol_px", [("exact", 0.2), ("sparsedrive", 1.5)], ids=["exact", "sparsedrive"])
+@pytest.mark.parametrize("mode, tol_px, rot", [("exact", 0.2, 0.0), ("sparsedrive", 1.5, 0.0), ("exact", 0.2, 5.4)],
+                         ids=["exact", "sparsedrive", "exact-rotated"])
 def test_rendered_box_corners_within_1px_under_random_augmentation(data: tuple[Path, ClipStore, list[Clip]],
-                                                                   mode: str, tol_px: float) -> None:
+                                                                   mode: str, tol_px: float, rot: float) -> None:
     """Every box the renderer drew whole: its corners, projected with image_from_ego from the loader's gt_boxes,
     land where the renderer drew them (mapped through the drawn resize / crop / flip) -- within 0.2 px in the
     exact mode; SparseDrive's own matrix is off by up to ~1.3 px (its quirk), bounded here."""
     root, _, clips = data
     truth = json.loads((root / "synth_render_truth.json").read_text())
     cfg = LoaderConfig(image_root=str(root), train=True, flip=True, aug_matrix=mode, class_names=ALL_CLASSES,
-                       min_points=0, box_range_m=1000.0, load_images=False, seed=11)
+                       min_points=0, box_range_m=1000.0, load_images=False, seed=11, rotate_deg_range=(-rot, rot))
     checked, flips = 0, 0
     for clip in clips:
         for k in range(0, clip.n_frames, 2):
@@ -126,7 +135,7 @@ def test_rendered_box_corners_within_1px_under_random_augmentation(data: tuple[P
                 flips += aug.flip
                 r, crop, flip = aug.resize, aug.crop, aug.flip
                 for box in drawn:
-                    want = _expected_pixels(box, r, crop, flip)
+                    want = _expected_pixels(box, r, crop, flip, aug.rotate_deg)
                     err = np.abs(uv - want[None]).max(axis=(1, 2))
                     assert err.min() < tol_px, (clip.clip_id, k, c, err.min())
                     checked += 1
@@ -354,3 +363,20 @@ def test_batched_map_vectors_equal_per_element_loop(data: tuple[Path, ClipStore,
             assert len(got) == len(want) > 0
             np.testing.assert_array_equal(labels, want_labels)
             np.testing.assert_allclose(got, np.stack(want), atol=1e-9)
+
+
+def test_photometric_distortion_is_seeded(data: tuple[Path, ClipStore, list[Clip]]) -> None:
+    root, _, clips = data
+    base = dict(image_root=str(root), train=True, seed=4)
+    plain = build_sample(clips[0], 1, None, LoaderConfig(**base))  # type: ignore[arg-type]
+    photo = build_sample(clips[0], 1, None, LoaderConfig(**base, photometric=True))  # type: ignore[arg-type]
+    again = build_sample(clips[0], 1, None, LoaderConfig(**base, photometric=True))  # type: ignore[arg-type]
+    np.testing.assert_array_equal(photo["images"], again["images"])
+    assert (photo["images"] != plain["images"]).any()
+    np.testing.assert_array_equal(photo["image_from_ego"], plain["image_from_ego"])  # geometry unchanged
+    norm = build_sample(clips[0], 1, None, LoaderConfig(**base, image_dtype="float32"))  # type: ignore[arg-type]
+    rgb = plain["images"].astype(np.float32)
+    mean = np.array((123.675, 116.28, 103.53), np.float32)[:, None, None]  # mmdet's ImageNet RGB img_norm_cfg
+    std = np.array((58.395, 57.12, 57.375), np.float32)[:, None, None]
+    want = (rgb - mean) / std
+    np.testing.assert_allclose(norm["images"], want, atol=1e-5)

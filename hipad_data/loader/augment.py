@@ -66,8 +66,11 @@ def draw_photo(rng: np.random.Generator) -> PhotoParams:
     return PhotoParams(brightness, contrast, contrast_first, saturation, hue, perm)  # type: ignore[arg-type]
 
 
-def draw_image_aug(cfg: LoaderConfig, width: int, height: int, rng: np.random.Generator | None) -> ImageAug:
-    """The augmentation of one (width x height) image: random in training (``rng``), fixed at test."""
+def draw_image_aug(cfg: LoaderConfig, width: int, height: int, rng: np.random.Generator | None,
+                   photo_rng: np.random.Generator | None = None) -> ImageAug:
+    """The augmentation of one (width x height) image: random in training (``rng``), fixed at test. The
+    photometric draws come from ``photo_rng`` (default ``rng``), so that switching them on need not change the
+    geometry."""
     fw, fh = cfg.final_wh
     if not cfg.train or rng is None:
         return ImageAug(float(cfg.test_resize), tuple(cfg.test_crop), False, 0.0)  # type: ignore[arg-type]
@@ -77,7 +80,7 @@ def draw_image_aug(cfg: LoaderConfig, width: int, height: int, rng: np.random.Ge
     crop_w = int(rng.uniform(0, max(0, new_w - fw)))
     flip = bool(cfg.flip and rng.integers(2))
     rot = float(rng.uniform(*cfg.rotate_deg_range))
-    photo = draw_photo(rng) if cfg.photometric else None
+    photo = draw_photo(photo_rng if photo_rng is not None else rng) if cfg.photometric else None
     return ImageAug(r, (crop_w, crop_h, crop_w + fw, crop_h + fh), flip, rot, photo)
 
 

@@ -128,6 +128,7 @@ def build_sample(clip: Clip, frame_index: int, gt: ClipGT | GTFile | str | Path 
     cgt = _clip_gt(clip, gt)
     key = frame_index if sample_key is None else sample_key
     rng = sample_rng(cfg.seed, epoch, 0, key) if cfg.train else None
+    photo_rng = sample_rng(cfg.seed, epoch, 2, key) if cfg.train and cfg.photometric else None
     bev_rng = sample_rng(cfg.seed, epoch, 1, frame_index if sequence_key is None else sequence_key) \
         if cfg.train else None
     bev = draw_bev_aug(cfg, bev_rng)
@@ -137,7 +138,8 @@ def build_sample(clip: Clip, frame_index: int, gt: ClipGT | GTFile | str | Path 
     sizes = np.array(rig.image_size, np.int32)
     if cfg.load_images and (sizes == 0).any():
         sizes = _image_sizes(clip, frame_index, reader)
-    augs: list[ImageAug] = [draw_image_aug(cfg, int(sizes[c, 0]), int(sizes[c, 1]), rng) for c in range(n_cam)]
+    augs: list[ImageAug] = [draw_image_aug(cfg, int(sizes[c, 0]), int(sizes[c, 1]), rng, photo_rng)
+                            for c in range(n_cam)]
     aug_m = np.stack([image_aug_matrix(a, int(sizes[c, 0]), int(sizes[c, 1]), cfg.aug_matrix)
                       for c, a in enumerate(augs)]) if n_cam else np.zeros((0, 3, 3))
     cam_from_ego = camera_from_keyframe_ego(clip, frame_index)
