@@ -9,6 +9,9 @@ A polygon element of an open class (nuScenes ``road_boundary`` outlines) is clip
 
 from __future__ import annotations
 
+import weakref
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -158,6 +161,35 @@ def _resample_pieces(pts: F64, piece: NDArray[np.int64], n_pieces: int, n: int) 
     return out, length > MIN_PIECE_M
 
 
+_INDEX: weakref.WeakKeyDictionary[Any, dict[Any, tuple[F64, F64, NDArray[np.int64], NDArray[np.bool_]]]] = \
+    weakref.WeakKeyDictionary()
+
+
+def _element_index(elements: MapElements, classes: tuple[tuple[str, tuple[str, ...], bool], ...]) -> tuple[
+        F64, F64, NDArray[np.int64], NDArray[np.bool_]]:
+    """Per element (computed once per map object and class list): the (K, 2) world bounding box corners, the
+    class index (-1: no class, or fewer than 2 points) and whether the class is closed."""
+    per_map = _INDEX.setdefault(elements, {})
+    hit = per_map.get(classes)
+    if hit is not None:
+        return hit
+    pts, off = elements.points_m, elements.point_offsets
+    lens = np.diff(off)
+    nonempty = lens > 0
+    lo = np.full((len(elements), 2), np.inf)
+    hi = np.full((len(elements), 2), -np.inf)
+    lo[nonempty] = np.minimum.reduceat(pts[:, :2], off[:-1][nonempty], axis=0)
+    hi[nonempty] = np.maximum.reduceat(pts[:, :2], off[:-1][nonempty], axis=0)
+    label = np.full(len(elements), -1, np.int64)
+    closed = np.zeros(len(elements), bool)
+    for i, (_, selectors, is_closed) in enumerate(classes):
+        m = (lens >= 2) & (label < 0) & _selector_mask(elements.kind, elements.subtype, selectors)
+        label[m] = i
+        closed[m] = is_closed
+    per_map[classes] = (lo, hi, label, closed)
+    return lo, hi, label, closed
+
+
 def map_vectors(elements: MapElements, ego_from_world: F64, classes: tuple[tuple[str, tuple[str, ...], bool], ...],
                 box: tuple[float, float, float, float], n_points: int) -> tuple[F64, NDArray[np.int64]]:
     """(K, n_points, 2) vectors in the keyframe's ego frame (metres) and their (K,) class indices, class after
@@ -172,20 +204,12 @@ def map_vectors(elements: MapElements, ego_from_world: F64, classes: tuple[tuple
     r = ego_from_world[:3, :3]
     centre_w = r.T @ (np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0]) - ego_from_world[:3, 3])
     radius = 0.5 * float(np.hypot(x1 - x0, y1 - y0))
+    lo, hi, class_label, class_closed = _element_index(elements, classes)
     lens = np.diff(off)
-    nonempty = lens > 0
-    lo = np.full((len(elements), 2), np.inf)
-    hi = np.full((len(elements), 2), -np.inf)
-    lo[nonempty] = np.minimum.reduceat(pts[:, :2], off[:-1][nonempty], axis=0)
-    hi[nonempty] = np.maximum.reduceat(pts[:, :2], off[:-1][nonempty], axis=0)
     gap = np.maximum(0.0, np.maximum(lo - centre_w[:2], centre_w[:2] - hi))
-    near = (np.sum(gap**2, axis=1) <= radius**2) & (lens >= 2)
-    label = np.full(len(elements), -1, np.int64)
-    closed = np.zeros(len(elements), bool)
-    for i, (_, selectors, is_closed) in enumerate(classes):
-        m = near & (label < 0) & _selector_mask(elements.kind, elements.subtype, selectors)
-        label[m] = i
-        closed[m] = is_closed
+    near = np.sum(gap**2, axis=1) <= radius**2
+    label = np.where(near, class_label, -1)
+    closed = class_closed
     chosen = np.flatnonzero(label >= 0)
     if chosen.size == 0:
         return empty
