@@ -29,7 +29,7 @@ from hipad_data.loader.sample import build_sample
 from hipad_data.loader.sequences import clip_sequences
 
 try:
-    from torch.utils.data import Dataset, get_worker_info
+    from torch.utils.data import Dataset
 except ImportError as e:  # pragma: no cover - depends on the environment
     raise ImportError("hipad_data.loader.dataset needs torch: pip install 'hipad-data[model]'") from e
 
@@ -95,14 +95,15 @@ class ClipDataset(Dataset[dict[str, Any]]):
         if self._pid != pid or self._store is None or self._reader is None:
             # First use in this process (or a fresh worker after fork): nothing opened in the parent is reused.
             self._pid = pid
-            if get_worker_info() is not None:
-                # One OpenCV thread per worker: the workers are the parallelism (as mmcv sets for its workers).
-                from hipad_data._optional import has_module
+            # One OpenCV thread per process, the main process included: the workers are the parallelism (as mmcv
+            # sets for its workers), and an OpenCV thread pool started in the main process (a sample read there)
+            # is inherited broken by the workers that DataLoader forks later, which then hang in cv2.resize.
+            from hipad_data._optional import has_module
 
-                if has_module("cv2"):
-                    import cv2
+            if has_module("cv2"):
+                import cv2
 
-                    cv2.setNumThreads(1)
+                cv2.setNumThreads(1)
             self._store = ClipStore(self.cache)
             self._cache = OrderedDict()
             self._reader = ImageReader(self.config.image_root)
