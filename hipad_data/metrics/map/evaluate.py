@@ -1,0 +1,176 @@
+"""Chamfer-distance AP of vector maps, vectorised, reproducing MapTR's and SparseDrive's evaluation.
+
+Steps (reference/perception-metrics.md section 2): resample every line to N points; for each prediction, the
+Chamfer distance to every GT line of its sample and class (``maptr``: only pairs whose 2 m buffers intersect;
+the others can never match); each prediction looks at its nearest GT only (first on ties); in descending score
+order per sample (numpy's default argsort, as both references), it is a TP iff that distance <= threshold and the
+GT is still free. Then per class and threshold, over all samples: cumulative TP / FP in descending score,
+recall = TP / max(#GT, eps), precision = TP / max(TP + FP, eps), VOC area AP.
+
+Exactness: a pair whose sampled points' bounding boxes lie more than the largest threshold apart has a Chamfer
+distance above it (every point-to-line distance is at least that gap), so it can neither match nor be the
+nearest GT of a prediction that matches; such pairs are skipped, which changes no TP / FP decision.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+from hipad_data.metrics.map.config import MAP_CLASSES, MapConfig, MapVariant
+from hipad_data.metrics.map.polylines import MapPolylines
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+_PAIR_BLOCK = 1 << 22  # point pairs per distance step
+
+
+@dataclass(frozen=True)
+class MapMatching:
+    """What the matching found for every prediction (rows in the given order): ``nearest_gt`` (N,) int64 row of
+    its nearest GT line (-1: none within reach), ``chamfer_m`` (N,) the Chamfer distance to it (inf: none),
+    ``tp`` threshold -> (N,) bool."""
+
+    nearest_gt: I64
+    chamfer_m: F64
+    tp: dict[float, NDArray[np.bool_]]
+
+
+def candidate_pairs(pred: MapPolylines, gt: MapPolylines, pred_box: F64, gt_box: F64,
+                    reach_m: float) -> tuple[I64, I64]:
+    """(K,) prediction rows and (K,) GT rows of the same sample and class whose point bounding boxes
+    (``*_box``: (N, 4) min x, min y, max x, max y) are at most ``reach_m`` apart."""
+    n_cls = len(MAP_CLASSES)
+    key_p = pred.sample * n_cls + pred.cls
+    key_g = gt.sample * n_cls + gt.cls
+    order_g = np.argsort(key_g, kind="stable")
+    sorted_g = key_g[order_g]
+    lo = np.searchsorted(sorted_g, key_p, side="left")
+    hi = np.searchsorted(sorted_g, key_p, side="right")
+    count = hi - lo
+    p_rows = np.repeat(np.arange(len(pred), dtype=np.int64), count)
+    start = np.repeat(lo - (np.cumsum(count) - count), count)
+    g_rows = order_g[start + np.arange(int(count.sum()), dtype=np.int64)] if len(p_rows) else np.zeros(0, np.int64)
+    pb, gb = pred_box[p_rows], gt_box[g_rows]
+    gap_x = np.maximum(0.0, np.maximum(pb[:, 0] - gb[:, 2], gb[:, 0] - pb[:, 2]))
+    gap_y = np.maximum(0.0, np.maximum(pb[:, 1] - gb[:, 3], gb[:, 1] - pb[:, 3]))
+    near = (gap_x <= reach_m) & (gap_y <= reach_m)
+    return p_rows[near], g_rows[near]
+
+
+def buffers_intersect(pred_pts: F64, gt_pts: F64, p_rows: I64, g_rows: I64, buffer_m: float) -> NDArray[np.bool_]:
+    """(K,) MapTR's gate: do the resampled lines' buffers (``buffer_m``, flat caps, mitre joins) intersect?"""
+    if not len(p_rows):
+        return np.zeros(0, bool)
+    up, inv_p = np.unique(p_rows, return_inverse=True)
+    ug, inv_g = np.unique(g_rows, return_inverse=True)
+    kw = {"cap_style": "flat", "join_style": "mitre"}
+    bp = shapely.buffer(shapely.linestrings(pred_pts[up]), buffer_m, **kw)
+    bg = shapely.buffer(shapely.linestrings(gt_pts[ug]), buffer_m, **kw)
+    return np.asarray(shapely.intersects(bp[inv_p], bg[inv_g]), bool)
+
+
+def chamfer(pred_pts: F64, gt_pts: F64, p_rows: I64, g_rows: I64, variant: MapVariant) -> F64:
+    """(K,) Chamfer distances (m) of the pairs: ``maptr`` as scipy's ``cdist`` + ``min().mean()``, halved sum of
+    both directions; ``sparsedrive`` as ``torch.cdist``'s matrix-product form (|x|^2 + |y|^2 - 2 x.y, clamped at
+    1e-30) and ``(sum + sum) / (2 N)``. ``*_pts``: (L, N, 2) resampled lines."""
+    k = len(p_rows)
+    n = pred_pts.shape[1] if pred_pts.ndim == 3 else 0
+    out = np.empty(k)
+    step = max(1, _PAIR_BLOCK // max(1, n * n))
+    for lo in range(0, k, step):
+        a = pred_pts[p_rows[lo:lo + step]]  # (B, N, 2)
+        b = gt_pts[g_rows[lo:lo + step]]
+        if variant is MapVariant.MAPTR:
+            dx = a[:, :, None, 0] - b[:, None, :, 0]
+            dy = a[:, :, None, 1] - b[:, None, :, 1]
+            d2 = dx * dx + dy * dy
+        else:
+            an = a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1]
+            bn = b[..., 0] * b[..., 0] + b[..., 1] * b[..., 1]
+            d2 = ((-2.0 * a[:, :, None, 0]) * b[:, None, :, 0] + (-2.0 * a[:, :, None, 1]) * b[:, None, :, 1]
+                  + an[:, :, None]) + bn[:, None, :]
+            d2 = np.maximum(d2, 1e-30)
+        ab = np.sqrt(d2.min(axis=2))  # each predicted point to the GT line
+        ba = np.sqrt(d2.min(axis=1))
+        if variant is MapVariant.MAPTR:
+            out[lo:lo + step] = (ba.mean(axis=1) + ab.mean(axis=1)) / 2
+        else:
+            out[lo:lo + step] = (ab.sum(axis=1) + ba.sum(axis=1)) / (2 * n)
+    return out
+
+
+def _processing_rank(pred: MapPolylines) -> I64:
+    """(N,) each prediction's position in its (sample, class)'s visiting order, ``np.argsort(-scores)`` of the
+    group's predictions in the given order, as both references sort each sample's lines."""
+    n_cls = len(MAP_CLASSES)
+    key = pred.sample * n_cls + pred.cls
+    order = np.lexsort((-pred.score, key))  # stable: equal to any sort where a group has no tied scores
+    rank = np.empty(len(pred), np.int64)
+    ks = key[order]
+    first = np.searchsorted(ks, ks, side="left")
+    rank[order] = np.arange(len(pred)) - first
+    tied = (ks[1:] == ks[:-1]) & (pred.score[order][1:] == pred.score[order][:-1])
+    for g in np.unique(ks[1:][tied]).tolist():  # a group with ties: the references' own unstable sort
+        rows = np.flatnonzero(key == g)
+        rank[rows[np.argsort(-pred.score[rows])]] = np.arange(len(rows))
+    return rank
+
+
+def match_lines(pred: MapPolylines, gt: MapPolylines, cfg: MapConfig,
+                pred_pts: F64 | None = None, gt_pts: F64 | None = None) -> MapMatching:
+    """The greedy per-sample matching of the module docstring, for every threshold of ``cfg``. ``pred_pts`` /
+    ``gt_pts``: the lines already resampled to ``cfg.n_points`` ((N, n, 2)), else resampled here."""
+    from hipad_data.metrics.map.resample import resample_polylines
+
+    pp = resample_polylines(pred.points_m, pred.offsets, cfg.n_points) if pred_pts is None else pred_pts
+    gp = resample_polylines(gt.points_m, gt.offsets, cfg.n_points) if gt_pts is None else gt_pts
+    box = (lambda x: np.concatenate([x.min(axis=1), x.max(axis=1)], axis=1) if len(x) else np.zeros((0, 4)))
+    reach = max(cfg.thresholds_m)
+    p_rows, g_rows = candidate_pairs(pred, gt, box(pp), box(gp), reach)
+    if cfg.buffer_m is not None:
+        keep = buffers_intersect(pp, gp, p_rows, g_rows, cfg.buffer_m)
+        p_rows, g_rows = p_rows[keep], g_rows[keep]
+    cd = chamfer(pp, gp, p_rows, g_rows, cfg.variant)
+    n = len(pred)
+    nearest = np.full(n, -1, np.int64)
+    best = np.full(n, np.inf)
+    if len(p_rows):
+        o = np.lexsort((g_rows, cd, p_rows))  # per prediction: smallest distance, then the first GT
+        first = np.ones(len(o), bool)
+        first[1:] = p_rows[o][1:] != p_rows[o][:-1]
+        nearest[p_rows[o][first]] = g_rows[o][first]
+        best[p_rows[o][first]] = cd[o][first]
+    rank = _processing_rank(pred)
+    tp: dict[float, NDArray[np.bool_]] = {}
+    for th in cfg.thresholds_m:
+        hit = np.zeros(n, bool)
+        ok = np.flatnonzero(best <= th)
+        if len(ok):
+            o = ok[np.lexsort((rank[ok], nearest[ok]))]
+            first = np.ones(len(o), bool)
+            first[1:] = nearest[o][1:] != nearest[o][:-1]
+            hit[o[first]] = True
+        tp[th] = hit
+    return MapMatching(nearest, best, tp)
+
+
+def average_precision(tp: NDArray[np.bool_], score: F64, n_gt: int, float32: bool) -> float:
+    """VOC area AP of one class at one threshold: ``tp`` (N,) and ``score`` (N,) of every prediction of the class,
+    in sample order then the given order within a sample (the references' concatenation order), ``n_gt`` GT
+    lines. The arithmetic follows mmdet's ``average_precision`` in float32 (MapTR) or float64 (SparseDrive)."""
+    dt = np.float32 if float32 else np.float64
+    order = np.argsort(-score)
+    t = np.cumsum(tp[order].astype(np.float32), axis=0).astype(dt)
+    f = np.cumsum((~tp[order]).astype(np.float32), axis=0).astype(dt)
+    eps = np.finfo(np.float32).eps
+    recalls = (t / np.maximum(dt(n_gt), dt(eps))).astype(dt)
+    precisions = (t / np.maximum(t + f, dt(eps))).astype(dt)
+    mrec = np.concatenate([np.zeros(1, dt), recalls, np.ones(1, dt)])
+    mpre = np.concatenate([np.zeros(1, dt), precisions, np.zeros(1, dt)])
+    mpre = np.maximum.accumulate(mpre[::-1])[::-1]
+    ind = np.flatnonzero(mrec[1:] != mrec[:-1])
+    return float(dt(np.sum((mrec[ind + 1] - mrec[ind]) * mpre[ind + 1])))
