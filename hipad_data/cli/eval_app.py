@@ -22,7 +22,7 @@ from hipad_data.cli.common import (
     writing,
 )
 from hipad_data.metrics.closed_loop.modes import ComfortMode, Dedupe
-from hipad_data.metrics.modes import Heading, OpenLoopMetric, PredFrame, Protocol
+from hipad_data.metrics.modes import Heading, MapVariant, MotionProtocol, OpenLoopMetric, PredFrame, Protocol
 
 app = typer.Typer(name="hipad-eval", pretty_exceptions_enable=False, add_completion=False)
 
@@ -68,7 +68,9 @@ def _open_loop_tables(report: dict[str, Any]) -> list[Table]:
             t.add_row(cls, *("nan" if math.isnan(row[c]) else f"{row[c]:.3f}" for c in cols))
         t.add_row("[bold]mean", f"{d['mAP']:.3f}", *(f"{d['m' + c]:.3f}" for c in cols[1:]))
         tables.append(t)
-    return tables
+    from hipad_data.cli.perception_tables import perception_tables
+
+    return tables + perception_tables(report)
 
 
 @app.command(help="Score predictions: open-loop planning and nuScenes detection against a cache, or Bench2Drive "
@@ -79,7 +81,7 @@ def evaluate(
     cache: Annotated[Path | None, typer.Option(help="Clip cache with the ground truth (open loop).")] = None,
     gt: Annotated[Path | None, typer.Option(help="GT.parquet from gen-gt (positions); computed when absent.")] = None,
     metrics: Annotated[str, typer.Option(
-        help="planning, detection, or both (comma-separated).")] = "planning,detection",
+        help="planning, detection, map, motion (comma-separated).")] = "planning,detection",
     protocol: Annotated[Protocol, typer.Option(help="sparsedrive, stp3 (VAD), uniad or bevplanner.")] = (
         Protocol.SPARSEDRIVE),
     plan_key: Annotated[str, typer.Option(help="Granularity of the plan to score.")] = "temporal_2hz",
@@ -93,6 +95,12 @@ def evaluate(
         help="Score a missing token as 'no boxes, no plan'; a sample without the plan is left out of planning.")
     ] = False,
     config: Annotated[Path | None, typer.Option(help="A nuscenes-devkit detection config JSON.")] = None,
+    map_variant: Annotated[MapVariant, typer.Option(
+        help="--metrics map: maptr (MapTR / VAD / HiP-AD: 100 points, 2 m buffer gate, float32 AP) or sparsedrive "
+             "(200 points, no gate, GT simplified at 0.2 m).")] = MapVariant.MAPTR,
+    motion_protocol: Annotated[MotionProtocol, typer.Option(
+        help="--metrics motion: sparsedrive (= UniAD, errors through the TP curve), vip3d or vad.")] = (
+        MotionProtocol.SPARSEDRIVE),
     csv: Annotated[Path | None, typer.Option(help="Write per-sample values here (parquet and CSV).")] = None,
     source: Annotated[str | None, typer.Option(
         help="Score only the clips of this source (nuscenes, bench2drive, ...); default: all.")] = None,
@@ -127,11 +135,15 @@ def evaluate(
 
     chosen = tuple(m.strip() for m in metrics.split(",") if m.strip())
     if not chosen or set(chosen) - {m.value for m in OpenLoopMetric}:
-        raise typer.BadParameter("choose planning, detection or both", param_hint="--metrics")
+        raise typer.BadParameter("choose among planning, detection, map, motion", param_hint="--metrics")
+    from hipad_data.metrics.map.config import MapConfig
+    from hipad_data.metrics.motion.config import MotionConfig
+
     opts = OpenLoopOptions(metrics=tuple(OpenLoopMetric(m) for m in chosen), protocol=protocol, plan_key=plan_key,
                            pred_frame=pred_frame, heading=heading, allow_missing=allow_missing,
                            gt_path=str(gt) if gt else None, detection=load_detection_config(config), source=source,
-                           tables=csv is not None)
+                           tables=csv is not None, map=MapConfig.for_variant(map_variant),
+                           motion=MotionConfig.for_protocol(motion_protocol))
     report, tables = evaluate_open_loop(cache, pred, opts)
     for t in _open_loop_tables(report):
         out.print(t)

@@ -7,7 +7,8 @@ The plans are in the ego frame (x forward, y left, metres) at every granularity 
 - ``constant-velocity``: extrapolates the ego's speed and yaw rate at the keyframe (a unicycle): temporal points at
   their times, spatial points at their arc lengths.
 - ``gt-noise``: the GT boxes with seeded noise, misses and false positives (it exercises the detection metric),
-  and the GT plans with noise.
+  the GT plans with noise, noisy GT map lines (``map``, ego frame) and six noisy forecasts per box (``trajs``,
+  world positions; :mod:`hipad_data.metrics.baseline_perception`), so that every open-loop metric scores it.
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
                               file=str(cache_dir), field="--source")
     rows = _gt_rows(store, gt_path, cfg)
     rng = np.random.default_rng(seed)
+    rng_perception = np.random.default_rng([seed, 1])  # its own stream: the boxes and plans of a seed stay put
     results: dict[str, Any] = {}
     classes = set(DETECTION_CLASSES)
     for clip_id in store.clip_ids():
@@ -81,6 +83,11 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
             continue
         clip = store.read(clip_id)
         a = clip.agents
+        if kind == "gt-noise":
+            from hipad_data.metrics.baseline_perception import agent_forecasts, noisy_map, still_forecast
+
+            map_of = noisy_map(clip, rng_perception)
+            forecasts = agent_forecasts(clip, rng_perception)
         for k, token in enumerate(clip.keyframes.token.tolist()):
             row = rows.get(token)
             if row is None:
@@ -123,7 +130,8 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
                                   "translation": (a.center_m[r] + rng.normal(0, 0.25, 3) * [1, 1, 0.2]).tolist(),
                                   "size": size.tolist(), "rotation": quat_from_yaw(yaw).tolist(),
                                   "velocity": vel.tolist(), "detection_name": str(a.category[r]),
-                                  "detection_score": float(rng.uniform(0.3, 1.0)), "attribute_name": attr})
+                                  "detection_score": float(rng.uniform(0.3, 1.0)), "attribute_name": attr,
+                                  "trajs": forecasts[r].tolist()})
                 for _ in range(int(rng.poisson(2.0))):  # false positives around the ego
                     cls = DETECTION_CLASSES[int(rng.integers(0, len(DETECTION_CLASSES)))]
                     ang, dist = rng.uniform(-math.pi, math.pi), rng.uniform(2, 45)
@@ -133,7 +141,10 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
                                   "velocity": [0.0, 0.0], "detection_name": cls,
                                   "detection_score": float(rng.uniform(0.0, 0.5)),
                                   "attribute_name": ATTRIBUTE_NAMES[5] if cls in ("car", "truck", "bus") else ""})
+                    boxes[-1]["trajs"] = still_forecast(np.asarray(boxes[-1]["translation"]))
             results[token] = {"boxes": boxes, "plan": plan}
+            if kind == "gt-noise":
+                results[token]["map"] = map_of[token]
     doc = {"meta": {"baseline": kind, "seed": seed, "frame": "ego", "use_camera": False, "use_lidar": False,
                     "use_radar": False, "use_map": False, "use_external": True}, "results": results}
     atomic_write_bytes(Path(out), orjson.dumps(doc, option=orjson.OPT_SERIALIZE_NUMPY))

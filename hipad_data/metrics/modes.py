@@ -35,7 +35,27 @@ class Heading(ModeEnum):
 
 
 class OpenLoopMetric(ModeEnum):
-    """What ``hipad-eval --pred`` scores: the planning metrics, the detection metrics (or both)."""
+    """What ``hipad-eval --pred`` scores: planning, detection, vector-map mAP, motion forecasting (any of them)."""
 
     PLANNING = "planning"
     DETECTION = "detection"
+    MAP = "map"
+    MOTION = "motion"
+
+
+class MapVariant(ModeEnum):
+    """Which reference the vector-map mAP reproduces: ``maptr`` (MapTR / VAD / HiP-AD: 100 points, 2 m buffer
+    gate, float32 AP) or ``sparsedrive`` (200 points, no gate, GT simplified at 0.2 m); see
+    ``hipad_data.metrics.map.config``."""
+
+    MAPTR = "maptr"
+    SPARSEDRIVE = "sparsedrive"
+
+
+class MotionProtocol(ModeEnum):
+    """Which reference the motion metrics reproduce: ``sparsedrive`` (= UniAD), ``vip3d`` or ``vad``; see
+    ``hipad_data.metrics.motion.config``."""
+
+    SPARSEDRIVE = "sparsedrive"
+    VIP3D = "vip3d"
+    VAD = "vad"

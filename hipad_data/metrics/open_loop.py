@@ -18,7 +18,9 @@ from hipad_data.clip import Clip
 from hipad_data.errors import HipadInputError
 from hipad_data.metrics.detection import evaluate_detection, gt_boxes
 from hipad_data.metrics.detection.config import DetectionConfig
+from hipad_data.metrics.map.config import MapConfig
 from hipad_data.metrics.modes import OpenLoopMetric
+from hipad_data.metrics.motion.config import MotionConfig
 from hipad_data.metrics.notes import nan_notes
 from hipad_data.metrics.planning import (
     N_STEPS,
@@ -51,10 +53,13 @@ class OpenLoopOptions:
     boundary: bool = True
     source: str | None = None  # score only the clips of this source (e.g. nuscenes); None: every clip
     tables: bool = False  # also build the per-box / per-sample detection tables (--csv)
+    map: MapConfig = field(default_factory=MapConfig)  # --metrics map (variant maptr by default)
+    motion: MotionConfig = field(default_factory=MotionConfig)  # --metrics motion (protocol sparsedrive)
 
     def __post_init__(self) -> None:
         if isinstance(self.metrics, str) or not isinstance(self.metrics, tuple | list) or not self.metrics:
-            raise HipadInputError("metrics must be a non-empty tuple of planning / detection", field="metrics")
+            raise HipadInputError("metrics must be a non-empty tuple of planning / detection / map / motion",
+                                  field="metrics")
         chosen = tuple(dict.fromkeys(parse_mode(OpenLoopMetric, m, "metrics") for m in self.metrics))
         object.__setattr__(self, "metrics", chosen)
         for name, cls in (("protocol", Protocol), ("pred_frame", PredFrame), ("heading", Heading)):
@@ -185,6 +190,15 @@ def evaluate_open_loop(cache: str | Path, pred_path: str | Path, opts: OpenLoopO
         if opts.tables:
             tables.update(det.tables())
         notes += [f"detection: {n}" for n in det.notes]
+    if "map" in opts.metrics or "motion" in opts.metrics:
+        from hipad_data.metrics.open_loop_perception import perception_sections
+
+        report["config"]["map"], report["config"]["motion"] = opts.map.to_dict(), opts.motion.to_dict()
+        section, section_tables, section_notes = perception_sections(
+            clips, preds, pred_path, opts.metrics, opts.map, opts.motion, opts.pred_frame.value, opts.tables)
+        report.update(section)
+        tables.update(section_tables)
+        notes += section_notes
     if "planning" in opts.metrics:
         result, planning_notes = _planning(clips, tokens, preds, pred_path, cache, opts)
         notes += planning_notes

@@ -33,7 +33,10 @@ from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX
 BOX_SCHEMA = pa.schema([("sample_token", pa.string()), ("translation", pa.list_(pa.float64())),
                         ("size", pa.list_(pa.float64())), ("rotation", pa.list_(pa.float64())),
                         ("velocity", pa.list_(pa.float64())), ("detection_name", pa.string()),
-                        ("detection_score", pa.float64()), ("attribute_name", pa.string())])
+                        ("detection_score", pa.float64()), ("attribute_name", pa.string()),
+                        # motion forecasts: read record by record (this reader declines boxes that carry them)
+                        ("trajs", pa.list_(pa.list_(pa.list_(pa.float64())))), ("traj_scores", pa.list_(pa.float64())),
+                        ("traj_type", pa.string())])
 _WHITESPACE = (32, 10, 13, 9)
 CHUNK = 1 << 22  # bytes per vectorised scan step
 MAX_SKELETON_BYTES = 16 << 20  # the byte offsets of the skeleton take 16x its size
@@ -235,6 +238,8 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     for name in ("sample_token", "detection_name", "detection_score"):
         if table.column(name).null_count:
             return None
+    if any(table.column(name).null_count != n for name in ("trajs", "traj_scores", "traj_type")):
+        return None
     box_sample = np.repeat(np.arange(len(tokens), dtype=np.int64), counts)
     said = _codes(table.column("sample_token"), {t: i for i, t in enumerate(tokens)})
     if said is None or not np.array_equal(said, box_sample):

@@ -37,6 +37,8 @@ from hipad_data.errors import HipadInputError
 from hipad_data.metrics.detection.boxes import UNKNOWN_POINTS, DetBoxes
 from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX
 from hipad_data.metrics.detection.ground_truth import yaw_of
+from hipad_data.metrics.map.polylines import MapPolylines
+from hipad_data.metrics.prediction_extras import read_map, read_trajs
 from hipad_data.metrics.prediction_scan import read_writable, scan_boxes
 
 SCHEMA_PATH = Path(__file__).resolve().parents[1] / "schemas" / "predictions.schema.json"
@@ -58,7 +60,10 @@ class Predictions:
       :data:`ATTRIBUTE_INDEX`, -1 for none;
     - ``plans``: token -> granularity (e.g. ``temporal_2hz``) -> (n, 2) plan points in the prediction frame
       (ego: x forward, y left; or lidar), metres;
-    - ``meta``: the file's ``meta`` object; ``has_boxes``: at least one box.
+    - ``meta``: the file's ``meta`` object; ``has_boxes``: at least one box;
+    - ``map_lines``: the predicted map polylines (:class:`MapPolylines`, prediction frame, ``sample`` indexing
+      ``tokens``) or None; ``trajs_m``: (N, K, T, 2) each box's forecasts as world x, y positions, or None;
+      ``traj_scores``: (N, K) mode scores (NaN when not given) or None.
 
     Build one from a file with :func:`load_predictions` or from arrays with :meth:`from_arrays`; both validate
     with the same rules and name the token and the field of the first problem.
@@ -77,6 +82,11 @@ class Predictions:
     plans: dict[str, dict[str, NDArray[np.float64]]] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
     has_boxes: bool = False
+    # Map and motion (hipad_data.metrics.prediction_extras): predicted map lines (``sample`` indexes ``tokens``),
+    # and per box (N, K, T, 2) world forecasts and (N, K) mode scores (NaN when not given); None when absent.
+    map_lines: MapPolylines | None = None
+    trajs_m: NDArray[np.float64] | None = None
+    traj_scores: NDArray[np.float64] | None = None
 
     @staticmethod
     def from_arrays(tokens: Sequence[str], *, box_sample: ArrayLike | None = None,
@@ -132,6 +142,16 @@ class Predictions:
         return DetBoxes(sample, self.cls, self.translation_m, self.size_wlh_m, yaw_of(self.rotation_wxyz),
                         self.velocity_mps, self.attribute, self.score, np.full(n, UNKNOWN_POINTS, np.int64),
                         self.velocity_missing)
+
+    def eval_samples(self, tokens: Sequence[str]) -> NDArray[np.int64]:
+        """(S_pred,) the index in ``tokens`` (the evaluation's samples) of each predicted token; a predicted token
+        not among them is an error."""
+        index = {t: i for i, t in enumerate(tokens)}
+        unknown = next((t for t in self.tokens if t not in index), None)
+        if unknown is not None:
+            raise HipadInputError("unknown sample token (not a sample of the evaluation)", record=unknown,
+                                  field="results")
+        return np.array([index[t] for t in self.tokens], np.int64)
 
 
 #: The readers' reasons, shared by the file readers and :meth:`Predictions.from_arrays`.
@@ -207,14 +227,21 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
     no_vel: list[bool] = []
     plans: dict[str, dict[str, NDArray[np.float64]]] = {}
     has_boxes = False
+    map_rows: list[tuple[int, int, float, NDArray[np.float64]]] = []  # (token index, class, score, points)
+    tok_index = {t: i for i, t in enumerate(tokens)}
+    trajs: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
+    traj_shape: tuple[int, int] | None = None
     for token, entry in doc["results"].items():
         if isinstance(entry, list):
             boxes, plan = entry, None
         elif isinstance(entry, dict):
-            unknown = set(entry) - {"boxes", "plan"}
+            unknown = set(entry) - {"boxes", "plan", "map"}
             if unknown:
-                raise _err(p, token, sorted(unknown)[0], 'unknown key (expected "boxes" and "plan")')
+                raise _err(p, token, sorted(unknown)[0], 'unknown key (expected "boxes", "plan" and "map")')
             boxes, plan = entry.get("boxes", []), entry.get("plan")
+            if "map" in entry:
+                for c, sc, pts in read_map(p, token, entry["map"]):
+                    map_rows.append((tok_index[token], c, sc, pts))
         else:
             raise _err(p, token, "results", "expected a list of boxes or an object with boxes / plan")
         if not isinstance(boxes, list):
@@ -257,6 +284,14 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
                 raise _err(p, token, f"{f}.attribute_name", f"unknown attribute {a!r}")
             attr.append(ATTRIBUTE_INDEX.get(a, -1))
             btok.append(token)
+            tr_i = read_trajs(p, token, f, b, traj_shape)
+            if tr_i is None and trajs:
+                raise _err(p, token, f"{f}.trajs", "missing (once a box has trajs, every box needs them)")
+            if tr_i is not None:
+                if len(trajs) != len(btok) - 1:
+                    raise _err(p, token, f"{f}.trajs", "given, but earlier boxes have none (every box or none)")
+                trajs.append(tr_i)
+                traj_shape = (tr_i[0].shape[0], tr_i[0].shape[1])
         if plan is not None:
             if not isinstance(plan, dict):
                 raise _err(p, token, "plan", "expected {granularity: [[x, y], ...]}")
@@ -272,8 +307,16 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
         boxes_of = {"translation_m": np.asarray(tr), "size_wlh_m": np.asarray(sz), "rotation_wxyz": np.asarray(rot),
                     "velocity_mps": np.asarray(vel), "cls": np.asarray(cls, np.int64), "score": np.asarray(score),
                     "attribute": np.asarray(attr, np.int64), "velocity_missing": np.asarray(no_vel, bool)}
+    extras: dict[str, Any] = {}
+    if trajs:
+        extras["trajs_m"] = np.stack([t for t, _ in trajs])
+        extras["traj_scores"] = np.stack([s for _, s in trajs])
+    if any("map" in e for e in doc["results"].values() if isinstance(e, dict)):
+        extras["map_lines"] = MapPolylines.from_lines([r[0] for r in map_rows], [r[1] for r in map_rows],
+                                                      [r[3] for r in map_rows], [r[2] for r in map_rows]) \
+            if map_rows else MapPolylines.empty()
     return Predictions(tokens=tokens, box_sample=np.asarray([where[t] for t in btok], np.int64), plans=plans,
-                       meta=dict(doc.get("meta") or {}), has_boxes=has_boxes, **boxes_of)
+                       meta=dict(doc.get("meta") or {}), has_boxes=has_boxes, **boxes_of, **extras)
 
 
 def check_tokens(preds: Predictions, known: list[str], path: str | Path, allow_missing: bool) -> None:

@@ -12,8 +12,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from hipad_data._enums import ModeEnum, parse_mode
+from hipad_data._enums import parse_mode
 from hipad_data.errors import HipadInputError
+from hipad_data.metrics.modes import MapVariant
 
 #: The map classes, in MapTR's label order (divider 0, ped_crossing 1, boundary 2): ``MapPolylines.cls`` indexes it.
 MAP_CLASSES: tuple[str, ...] = ("divider", "ped_crossing", "boundary")
@@ -27,13 +28,6 @@ DEFAULT_KIND_CLASSES: dict[str, str] = {
     "lane_divider": "divider", "road_divider": "divider", "ped_crossing": "ped_crossing",
     "road_boundary": "boundary", "lane_line:Broken": "divider", "lane_line:Solid": "divider",
     "lane_line:SolidSolid": "divider"}
-
-
-class MapVariant(ModeEnum):
-    """Which reference implementation the map metric reproduces (see the module docstring)."""
-
-    MAPTR = "maptr"
-    SPARSEDRIVE = "sparsedrive"
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from hipad_data._enums import ModeEnum, parse_mode
+from hipad_data._enums import parse_mode
 from hipad_data.errors import HipadInputError
+from hipad_data.metrics.modes import MotionProtocol
 
 #: The reported motion classes and which detection classes each gathers, per protocol.
 SPARSEDRIVE_CLASSES: dict[str, tuple[str, ...]] = {
@@ -23,14 +24,6 @@ SPARSEDRIVE_CLASSES: dict[str, tuple[str, ...]] = {
 VAD_CLASSES: dict[str, tuple[str, ...]] = {"car": ("car", "truck", "bus", "trailer"), "pedestrian": ("pedestrian",)}
 #: The dynamic classes that ViP3D scores (class-agnostic) and VAD matches pooled.
 DYNAMIC_CLASSES = ("car", "truck", "bus", "trailer", "motorcycle", "bicycle", "pedestrian")
-
-
-class MotionProtocol(ModeEnum):
-    """Which reference implementation the motion metrics reproduce (see the module docstring)."""
-
-    SPARSEDRIVE = "sparsedrive"
-    VIP3D = "vip3d"
-    VAD = "vad"
 
 
 @dataclass(frozen=True)
