@@ -62,4 +62,5 @@ def agent_forecasts(clip: Clip, rng: np.random.Generator, steps: int = 12) -> di
 
 def still_forecast(xy: F64, steps: int = 12) -> list[Any]:
     """(6, steps, 2) forecasts that stay at ``xy`` (world x, y), as a JSON list."""
-    return np.broadcast_to(np.asarray(xy, np.float64)[:2], (N_MODES, steps, 2)).tolist()
+    out: list[Any] = np.broadcast_to(np.asarray(xy, np.float64)[:2], (N_MODES, steps, 2)).tolist()
+    return out

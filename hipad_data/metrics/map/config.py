@@ -16,6 +16,8 @@ from hipad_data._enums import parse_mode
 from hipad_data.errors import HipadInputError
 from hipad_data.metrics.modes import MapVariant
 
+__all__ = ["DEFAULT_KIND_CLASSES", "MAP_CLASSES", "MAP_CLASS_INDEX", "MapConfig", "MapVariant"]
+
 #: The map classes, in MapTR's label order (divider 0, ped_crossing 1, boundary 2): ``MapPolylines.cls`` indexes it.
 MAP_CLASSES: tuple[str, ...] = ("divider", "ped_crossing", "boundary")
 MAP_CLASS_INDEX = {n: i for i, n in enumerate(MAP_CLASSES)}

@@ -15,6 +15,7 @@ nearest GT of a prediction that matches; such pairs are skipped, which changes n
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import shapely
@@ -120,6 +121,11 @@ def _processing_rank(pred: MapPolylines) -> I64:
     return rank
 
 
+def _bounds(x: F64) -> F64:
+    """(L, 4) min x, min y, max x, max y of each resampled line ((L, n, 2))."""
+    return np.concatenate([x.min(axis=1), x.max(axis=1)], axis=1) if len(x) else np.zeros((0, 4))
+
+
 def match_lines(pred: MapPolylines, gt: MapPolylines, cfg: MapConfig,
                 pred_pts: F64 | None = None, gt_pts: F64 | None = None) -> MapMatching:
     """The greedy per-sample matching of the module docstring, for every threshold of ``cfg``. ``pred_pts`` /
@@ -128,9 +134,8 @@ def match_lines(pred: MapPolylines, gt: MapPolylines, cfg: MapConfig,
 
     pp = resample_polylines(pred.points_m, pred.offsets, cfg.n_points) if pred_pts is None else pred_pts
     gp = resample_polylines(gt.points_m, gt.offsets, cfg.n_points) if gt_pts is None else gt_pts
-    box = (lambda x: np.concatenate([x.min(axis=1), x.max(axis=1)], axis=1) if len(x) else np.zeros((0, 4)))
     reach = max(cfg.thresholds_m)
-    p_rows, g_rows = candidate_pairs(pred, gt, box(pp), box(gp), reach)
+    p_rows, g_rows = candidate_pairs(pred, gt, _bounds(pp), _bounds(gp), reach)
     if cfg.buffer_m is not None:
         keep = buffers_intersect(pp, gp, p_rows, g_rows, cfg.buffer_m)
         p_rows, g_rows = p_rows[keep], g_rows[keep]
@@ -162,10 +167,10 @@ def average_precision(tp: NDArray[np.bool_], score: F64, n_gt: int, float32: boo
     """VOC area AP of one class at one threshold: ``tp`` (N,) and ``score`` (N,) of every prediction of the class,
     in sample order then the given order within a sample (the references' concatenation order), ``n_gt`` GT
     lines. The arithmetic follows mmdet's ``average_precision`` in float32 (MapTR) or float64 (SparseDrive)."""
-    dt = np.float32 if float32 else np.float64
+    dt: type[np.floating[Any]] = np.float32 if float32 else np.float64
     order = np.argsort(-score)
-    t = np.cumsum(tp[order].astype(np.float32), axis=0).astype(dt)
-    f = np.cumsum((~tp[order]).astype(np.float32), axis=0).astype(dt)
+    t: NDArray[Any] = np.cumsum(tp[order].astype(np.float32), axis=0).astype(dt)
+    f: NDArray[Any] = np.cumsum((~tp[order]).astype(np.float32), axis=0).astype(dt)
     eps = np.finfo(np.float32).eps
     recalls = (t / np.maximum(dt(n_gt), dt(eps))).astype(dt)
     precisions = (t / np.maximum(t + f, dt(eps))).astype(dt)

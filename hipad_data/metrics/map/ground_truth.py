@@ -152,7 +152,8 @@ def _ped_sparsedrive(polys: list[Polygon], hx: float, hy: float) -> list[LineStr
 def _local(geoms: NDArray[np.object_], xy: F64, yaw: float) -> NDArray[np.object_]:
     c, s = np.cos(yaw), np.sin(yaw)
     rot = np.array([[c, -s], [s, c]])
-    return shapely.transform(geoms, lambda p: (p - xy) @ rot)
+    out: NDArray[np.object_] = shapely.transform(geoms, lambda p: (p - xy) @ rot)
+    return out
 
 
 def _sample_lines(geoms: NDArray[np.object_], cls: NDArray[np.int64], ring: NDArray[np.int64], xy: F64, yaw: float,

@@ -17,6 +17,8 @@ from hipad_data._enums import parse_mode
 from hipad_data.errors import HipadInputError
 from hipad_data.metrics.modes import MotionProtocol
 
+__all__ = ["DYNAMIC_CLASSES", "SPARSEDRIVE_CLASSES", "VAD_CLASSES", "MotionConfig", "MotionProtocol"]
+
 #: The reported motion classes and which detection classes each gathers, per protocol.
 SPARSEDRIVE_CLASSES: dict[str, tuple[str, ...]] = {
     "car": ("car", "truck", "construction_vehicle", "bus", "trailer", "motorcycle", "bicycle"),

@@ -52,7 +52,7 @@ def _dist(pred: MotionPreds, gt: MotionGT, pi: I64, gi: I64, steps: int) -> F64:
 
 def prefix_steps(valid: BOOL) -> I64:
     """(M,) the length of each row's leading run of valid steps."""
-    return np.where(valid.all(axis=1), valid.shape[1], np.argmin(valid, axis=1)).astype(np.int64)
+    return np.asarray(np.where(valid.all(axis=1), valid.shape[1], np.argmin(valid, axis=1)), np.int64)
 
 
 def pair_errors(dist: F64, n_valid: I64, miss_m: float, mr_over_steps: bool) -> tuple[F64, F64, F64]:
@@ -200,6 +200,10 @@ def _in_region(gt: MotionGT, region: tuple[float, float], strict: bool) -> BOOL:
     return np.asarray((np.abs(x) <= region[0]) & (np.abs(y) <= region[1]), bool)
 
 
+def _mean(v: F64) -> float:
+    return float(np.mean(v)) if len(v) else float("nan")
+
+
 def _vip3d(pred: MotionPreds, gt: MotionGT, cfg: MotionConfig) -> dict[str, ClassMotion]:
     dyn = np.array([CLASS_INDEX[c] for c in DYNAMIC_CLASSES])
     g_rows = np.flatnonzero(np.isin(gt.cls, dyn) & _in_region(gt, cfg.region_m, strict=False))
@@ -217,8 +221,7 @@ def _vip3d(pred: MotionPreds, gt: MotionGT, cfg: MotionConfig) -> dict[str, Clas
     n_gt_last = int(gt.valid[g_rows, steps - 1].sum())
     hits = int((last & ~miss).sum())
     epa = max(0.0, (hits - cfg.fp_penalty * (len(p_rows) - len(pi))) / n_gt_last) if n_gt_last else float("nan")
-    mean = (lambda v: float(np.mean(v)) if len(v) else float("nan"))
-    values = {"minADE": mean(ade[has]), "minFDE": mean(fde[last]), "MR": mean(miss[last].astype(float)),
+    values = {"minADE": _mean(ade[has]), "minFDE": _mean(fde[last]), "MR": _mean(miss[last].astype(float)),
               "EPA": epa}
     return {"all": _per_pred(values, len(g_rows), p_rows, pi, gi, np.where(has, ade, np.nan),
                              np.where(last, fde, np.nan), np.where(last, miss, np.nan), last & ~miss)}
@@ -257,7 +260,7 @@ def _vad(pred: MotionPreds, gt: MotionGT, cfg: MotionConfig) -> dict[str, ClassM
     fde = np.where(full, dist[:, :, steps - 1].min(axis=1), np.nan)
     hit = full & (fde <= cfg.miss_m)
     out: dict[str, ClassMotion] = {}
-    all_full = gt.valid[:, :steps].all(axis=1)
+    all_full: BOOL = np.asarray(gt.valid[:, :steps].all(axis=1), bool)
     for name, members in cfg.classes.items():
         ids = np.array([CLASS_INDEX[c] for c in members])
         g_c = g_rows[np.isin(gt.cls[g_rows], ids)]
