@@ -32,8 +32,9 @@ _PAIR_BLOCK = 1 << 22  # point pairs per distance step
 @dataclass(frozen=True)
 class MapMatching:
     """What the matching found for every prediction (rows in the given order): ``nearest_gt`` (N,) int64 row of
-    its nearest GT line (-1: none within reach), ``chamfer_m`` (N,) the Chamfer distance to it (inf: none),
-    ``tp`` threshold -> (N,) bool."""
+    its nearest GT line, ``chamfer_m`` (N,) the Chamfer distance to it (m), both only within reach (the largest
+    threshold; else -1 and inf, as no TP / FP decision depends on which farther line is nearest), and ``tp``
+    threshold -> (N,) bool."""
 
     nearest_gt: I64
     chamfer_m: F64
@@ -149,6 +150,8 @@ def match_lines(pred: MapPolylines, gt: MapPolylines, cfg: MapConfig,
         first[1:] = p_rows[o][1:] != p_rows[o][:-1]
         nearest[p_rows[o][first]] = g_rows[o][first]
         best[p_rows[o][first]] = cd[o][first]
+    far = best > reach  # what lies beyond every threshold is reported as out of reach (it depends on the pruning)
+    nearest[far], best[far] = -1, np.inf
     rank = _processing_rank(pred)
     tp: dict[float, NDArray[np.bool_]] = {}
     for th in cfg.thresholds_m:

@@ -239,6 +239,7 @@ def simplify_lines(lines: MapPolylines, tolerance_m: float) -> MapPolylines:
     preserve_topology=True)`` (Douglas-Peucker), vertices kept as they come out."""
     if not len(lines):
         return lines
-    geoms = shapely.linestrings([lines.line(i) for i in range(len(lines))])
+    geoms = np.empty(len(lines), dtype=object)
+    geoms[:] = [LineString(lines.line(i)) for i in range(len(lines))]
     out = [np.asarray(g.coords)[:, :2] for g in shapely.simplify(geoms, tolerance_m, preserve_topology=True)]
     return MapPolylines.from_lines(lines.sample, lines.cls, out, lines.score)
