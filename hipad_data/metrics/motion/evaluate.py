@@ -3,11 +3,13 @@
 Distances are Euclidean in the world xy plane: ``sqrt(dx*dx + dy*dy)`` per step, as ``np.linalg.norm`` of the
 references. A GT agent's number of valid steps L is, for ``sparsedrive``, the length of the valid prefix of its
 future (the reference's list of following annotations) and, for ``vad``, the count of valid flags (the
-reference's quirk: it averages the *first* n steps); ``vip3d`` uses every step's flag.
+reference's quirk: it averages the *first* n steps, where a masked step repeats the position before it, VAD's
+zero offset); ``vip3d`` uses every step's flag.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -207,7 +209,9 @@ def _mean(v: F64) -> float:
 def _vip3d(pred: MotionPreds, gt: MotionGT, cfg: MotionConfig) -> dict[str, ClassMotion]:
     dyn = np.array([CLASS_INDEX[c] for c in DYNAMIC_CLASSES])
     g_rows = np.flatnonzero(np.isin(gt.cls, dyn) & _in_region(gt, cfg.region_m, strict=False))
-    p_rows = np.arange(len(pred))
+    # ViP3D scores every predicted agent; its tracker only outputs these classes, so predictions of the other
+    # detection classes (cones, barriers, construction vehicles) are not agents here.
+    p_rows = np.flatnonzero(np.isin(pred.cls, dyn))
     pi, gi = _assign(gt, pred, g_rows, p_rows, len(gt.tokens), 10000.0, cfg.match_m)
     steps = cfg.steps
     valid = gt.valid[gi, :steps]
@@ -240,6 +244,16 @@ def _per_pred(values: dict[str, float], n_gt: int, p_rows: I64, pi: I64, gi: I64
     return ClassMotion(values, n_gt, n, len(pi), p_rows, matched_gt, cols["ade"], cols["fde"], cols["miss"], ep)
 
 
+def hold_last(future_m: F64, valid: BOOL, start_m: F64) -> F64:
+    """(M, T, 2) ``future_m`` where each invalid step repeats the previous step's position (the first repeats
+    ``start_m``, (M, 2))."""
+    m, t = valid.shape
+    idx = np.where(valid, np.arange(t)[None, :], -1)
+    last = np.maximum.accumulate(idx, axis=1)  # the latest valid step at or before each step, -1 for none
+    out = future_m[np.arange(m)[:, None], np.maximum(last, 0)]
+    return np.where((last >= 0)[..., None], out, start_m[:, None, :])
+
+
 def _vad(pred: MotionPreds, gt: MotionGT, cfg: MotionConfig) -> dict[str, ClassMotion]:
     dyn = np.array([CLASS_INDEX[c] for c in DYNAMIC_CLASSES])
     g_rows = np.flatnonzero(np.isin(gt.cls, dyn) & _in_region(gt, cfg.region_m, strict=True) & (gt.num_pts != 0))
@@ -251,7 +265,9 @@ def _vad(pred: MotionPreds, gt: MotionGT, cfg: MotionConfig) -> dict[str, ClassM
     steps = cfg.steps
     valid = gt.valid[gi, :steps]
     n_v = valid.sum(axis=1)
-    dist = _dist(pred, gt, pi, gi, steps)
+    # VAD stores futures as per-step offsets, zero where masked: a masked step repeats the position before it.
+    held = dataclasses.replace(gt, future_m=hold_last(gt.future_m, gt.valid, gt.center_m))
+    dist = _dist(pred, held, pi, gi, steps)
     ade = np.full(len(gi), np.nan)
     for n in np.unique(n_v[n_v > 0]).tolist():  # the first n steps, whatever the flags' positions
         r = np.flatnonzero(n_v == n)
