@@ -7,9 +7,10 @@ order per sample (numpy's default argsort, as both references), it is a TP iff t
 GT is still free. Then per class and threshold, over all samples: cumulative TP / FP in descending score,
 recall = TP / max(#GT, eps), precision = TP / max(TP + FP, eps), VOC area AP.
 
-Exactness: a pair whose sampled points' bounding boxes lie more than the largest threshold apart has a Chamfer
-distance above it (every point-to-line distance is at least that gap), so it can neither match nor be the
-nearest GT of a prediction that matches; such pairs are skipped, which changes no TP / FP decision.
+Exactness: a pair whose Chamfer distance exceeds the largest threshold can neither match nor be the nearest GT
+of a prediction that matches, so such pairs are dropped, which changes no TP / FP decision: first by bounding
+boxes (lying farther apart than the threshold), then by a lower bound (each point's distance to boxes around
+runs of the other line's points), then by the distance itself; the buffer gate is decided for the remaining pairs only.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from hipad_data.metrics.map.polylines import MapPolylines
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
-_PAIR_BLOCK = 1 << 22  # point pairs per distance step
+_PAIR_BLOCK = 1 << 17  # point pairs per distance step (small enough to stay in the CPU cache)
 
 
 @dataclass(frozen=True)
@@ -63,25 +64,89 @@ def candidate_pairs(pred: MapPolylines, gt: MapPolylines, pred_box: F64, gt_box:
     return p_rows[near], g_rows[near]
 
 
-def buffers_intersect(pred_pts: F64, gt_pts: F64, p_rows: I64, g_rows: I64, buffer_m: float) -> NDArray[np.bool_]:
-    """(K,) MapTR's gate: do the resampled lines' buffers (``buffer_m``, flat caps, mitre joins) intersect?"""
+def _near_inside(pts: F64, lines: F64, i: I64, j: I64, r_m: float) -> NDArray[np.bool_]:
+    """(K,) does point ``i[k]`` of ``pts[k]`` lie strictly inside the flat-ended rectangle of half width ``r_m``
+    around one of the two segments of ``lines[k]`` that meet at its vertex ``j[k]``? (``pts``, ``lines``: (K, n,
+    2).) Such a point lies in both buffers (a line lies in its own buffer, a segment's rectangle in its line's
+    buffer). A margin of 1e-9 m keeps GEOS's rounding of the buffer outline out of the decision."""
+    k = np.arange(len(pts))
+    n = lines.shape[1]
+    p = pts[k, i]
+    out = np.zeros(len(pts), bool)
+    for lo_off in (-1, 0):
+        lo = np.clip(j + lo_off, 0, n - 2)
+        a, d = lines[k, lo], lines[k, lo + 1] - lines[k, lo]
+        ll = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
+        w = p - a
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = (w[:, 0] * d[:, 0] + w[:, 1] * d[:, 1]) / ll
+            cross = np.abs(w[:, 0] * d[:, 1] - w[:, 1] * d[:, 0]) / np.sqrt(ll)
+        out |= (ll > 0) & (t > 1e-9) & (t < 1 - 1e-9) & (cross < r_m - 1e-9)
+    return out
+
+
+def buffers_intersect(pred_pts: F64, gt_pts: F64, p_rows: I64, g_rows: I64, closest: tuple[I64, I64],
+                      buffer_m: float) -> NDArray[np.bool_]:
+    """(K,) MapTR's gate: do the resampled lines' buffers (``buffer_m``, flat caps, mitre joins) intersect?
+    ``closest``: (K,) the indices of each pair's closest points (prediction point, GT point). When one of them
+    lies strictly inside a segment rectangle of the other line, they do (the usual case for lines that can
+    match); the rest go to shapely (GEOS buffers and ``intersects``, as MapTR)."""
     if not len(p_rows):
         return np.zeros(0, bool)
-    up, inv_p = np.unique(p_rows, return_inverse=True)
-    ug, inv_g = np.unique(g_rows, return_inverse=True)
-    kw = {"cap_style": "flat", "join_style": "mitre"}
-    bp = shapely.buffer(shapely.linestrings(pred_pts[up]), buffer_m, **kw)
-    bg = shapely.buffer(shapely.linestrings(gt_pts[ug]), buffer_m, **kw)
-    return np.asarray(shapely.intersects(bp[inv_p], bg[inv_g]), bool)
+    a, b = pred_pts[p_rows], gt_pts[g_rows]
+    ia, ib = closest
+    out = _near_inside(a, b, ia, ib, buffer_m) | _near_inside(b, a, ib, ia, buffer_m)
+    rest = np.flatnonzero(~out)
+    if len(rest):
+        up, inv_p = np.unique(p_rows[rest], return_inverse=True)
+        ug, inv_g = np.unique(g_rows[rest], return_inverse=True)
+        kw = {"cap_style": "flat", "join_style": "mitre"}
+        bp = shapely.buffer(shapely.linestrings(pred_pts[up]), buffer_m, **kw)
+        bg = shapely.buffer(shapely.linestrings(gt_pts[ug]), buffer_m, **kw)
+        out[rest] = np.asarray(shapely.intersects(bp[inv_p], bg[inv_g]), bool)
+    return out
 
 
-def chamfer(pred_pts: F64, gt_pts: F64, p_rows: I64, g_rows: I64, variant: MapVariant) -> F64:
+CHUNKS = 10  # a line's points are bounded by this many boxes for the lower bound
+
+
+def chunk_boxes(pts: F64) -> F64:
+    """(L, CHUNKS, 4) min x, min y, max x, max y of consecutive runs of each resampled line's points ((L, n, 2))."""
+    n = pts.shape[1]
+    if n % CHUNKS:
+        raise ValueError(f"{n} points do not split into {CHUNKS} equal runs")
+    edges = np.arange(0, n + 1, n // CHUNKS)
+    lo = np.stack([pts[:, a:b].min(axis=1) for a, b in zip(edges[:-1], edges[1:], strict=True)], axis=1)
+    hi = np.stack([pts[:, a:b].max(axis=1) for a, b in zip(edges[:-1], edges[1:], strict=True)], axis=1)
+    return np.concatenate([lo, hi], axis=2)
+
+
+def lower_bound(p_rows: I64, g_rows: I64, pred_chunks: F64, gt_chunks: F64) -> F64:
+    """(K,) a lower bound of each pair's Chamfer distance from the boxes around equal runs of each line's points
+    (:func:`chunk_boxes`, (L, CHUNKS, 4)): a point is never nearer to the other line's points than its own box
+    is to the nearest of the other line's boxes; those box gaps, averaged per direction (the runs are of equal
+    length) and halved."""
+    out = np.empty(len(p_rows))
+    step = max(1, _PAIR_BLOCK // (CHUNKS * CHUNKS))
+    for lo in range(0, len(p_rows), step):
+        a, g = pred_chunks[p_rows[lo:lo + step]][:, :, None, :], gt_chunks[g_rows[lo:lo + step]][:, None, :, :]
+        dx = np.maximum(0.0, np.maximum(a[..., 0] - g[..., 2], g[..., 0] - a[..., 2]))
+        dy = np.maximum(0.0, np.maximum(a[..., 1] - g[..., 3], g[..., 1] - a[..., 3]))
+        gap = np.sqrt(dx * dx + dy * dy)  # (B, C, C)
+        out[lo:lo + step] = (gap.min(axis=2).mean(axis=1) + gap.min(axis=1).mean(axis=1)) / 2
+    return out
+
+
+def chamfer(pred_pts: F64, gt_pts: F64, p_rows: I64, g_rows: I64,
+            variant: MapVariant) -> tuple[F64, tuple[I64, I64]]:
     """(K,) Chamfer distances (m) of the pairs: ``maptr`` as scipy's ``cdist`` + ``min().mean()``, halved sum of
     both directions; ``sparsedrive`` as ``torch.cdist``'s matrix-product form (|x|^2 + |y|^2 - 2 x.y, clamped at
-    1e-30) and ``(sum + sum) / (2 N)``. ``*_pts``: (L, N, 2) resampled lines."""
+    1e-30) and ``(sum + sum) / (2 N)``. ``*_pts``: (L, N, 2) resampled lines. Also returns, per pair, the
+    indices of its closest points (prediction point, GT point)."""
     k = len(p_rows)
     n = pred_pts.shape[1] if pred_pts.ndim == 3 else 0
     out = np.empty(k)
+    ci, cj = np.zeros(k, np.int64), np.zeros(k, np.int64)
     step = max(1, _PAIR_BLOCK // max(1, n * n))
     for lo in range(0, k, step):
         a = pred_pts[p_rows[lo:lo + step]]  # (B, N, 2)
@@ -96,13 +161,17 @@ def chamfer(pred_pts: F64, gt_pts: F64, p_rows: I64, g_rows: I64, variant: MapVa
             d2 = ((-2.0 * a[:, :, None, 0]) * b[:, None, :, 0] + (-2.0 * a[:, :, None, 1]) * b[:, None, :, 1]
                   + an[:, :, None]) + bn[:, None, :]
             d2 = np.maximum(d2, 1e-30)
-        ab = np.sqrt(d2.min(axis=2))  # each predicted point to the GT line
+        m_ab = d2.min(axis=2)
+        ab = np.sqrt(m_ab)  # each predicted point to the GT line
         ba = np.sqrt(d2.min(axis=1))
+        i = m_ab.argmin(axis=1)
+        ci[lo:lo + step] = i
+        cj[lo:lo + step] = d2[np.arange(len(i)), i].argmin(axis=1)
         if variant is MapVariant.MAPTR:
             out[lo:lo + step] = (ba.mean(axis=1) + ab.mean(axis=1)) / 2
         else:
             out[lo:lo + step] = (ab.sum(axis=1) + ba.sum(axis=1)) / (2 * n)
-    return out
+    return out, (ci, cj)
 
 
 def _processing_rank(pred: MapPolylines) -> I64:
@@ -136,11 +205,16 @@ def match_lines(pred: MapPolylines, gt: MapPolylines, cfg: MapConfig,
     pp = resample_polylines(pred.points_m, pred.offsets, cfg.n_points) if pred_pts is None else pred_pts
     gp = resample_polylines(gt.points_m, gt.offsets, cfg.n_points) if gt_pts is None else gt_pts
     reach = max(cfg.thresholds_m)
-    p_rows, g_rows = candidate_pairs(pred, gt, _bounds(pp), _bounds(gp), reach)
-    if cfg.buffer_m is not None:
-        keep = buffers_intersect(pp, gp, p_rows, g_rows, cfg.buffer_m)
-        p_rows, g_rows = p_rows[keep], g_rows[keep]
-    cd = chamfer(pp, gp, p_rows, g_rows, cfg.variant)
+    pb, gb = _bounds(pp), _bounds(gp)
+    p_rows, g_rows = candidate_pairs(pred, gt, pb, gb, reach)
+    near = lower_bound(p_rows, g_rows, chunk_boxes(pp), chunk_boxes(gp)) <= reach + 1e-9
+    p_rows, g_rows = p_rows[near], g_rows[near]
+    cd, (ci, cj) = chamfer(pp, gp, p_rows, g_rows, cfg.variant)
+    within = cd <= reach  # only these can match or be the nearest GT of a match
+    p_rows, g_rows, cd = p_rows[within], g_rows[within], cd[within]
+    if cfg.buffer_m is not None:  # MapTR compares only pairs whose buffers intersect
+        keep = buffers_intersect(pp, gp, p_rows, g_rows, (ci[within], cj[within]), cfg.buffer_m)
+        p_rows, g_rows, cd = p_rows[keep], g_rows[keep], cd[keep]
     n = len(pred)
     nearest = np.full(n, -1, np.int64)
     best = np.full(n, np.inf)

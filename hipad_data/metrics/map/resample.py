@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
-_BLOCK = 1 << 22  # padded elements per step
+_BLOCK = 1 << 17  # padded elements per step (small enough to stay in the CPU cache)
 
 
 def _block(points: F64, starts: I64, counts: I64, width: int, n: int) -> F64:
@@ -26,7 +26,7 @@ def _block(points: F64, starts: I64, counts: I64, width: int, n: int) -> F64:
     cum = np.cumsum(seg, axis=1)  # sequential, as GEOS's running total
     length = cum[:, -1] if width > 1 else np.zeros(len(pts))
     t = np.linspace(0.0, length, n, axis=-1)  # (B, n)
-    j = (cum[:, None, :] <= t[:, :, None]).sum(axis=-1)  # first segment whose running end exceeds t
+    j = np.count_nonzero(cum[:, None, :] <= t[:, :, None], axis=-1)  # first segment whose end exceeds t
     end = j >= width - 1
     jj = np.minimum(j, width - 2)
     rows = np.arange(len(pts))[:, None]
