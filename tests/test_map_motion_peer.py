@@ -16,7 +16,7 @@ from hipad_data.metrics.map import MapConfig, MapPolylines, evaluate_map
 from hipad_data.metrics.motion import MotionConfig, MotionGT, MotionPreds, evaluate_motion
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from map_motion_peer import maptr_ap, uniad_motion  # noqa: E402
+from map_motion_peer import maptr_ap, uniad_motion
 
 
 def map_scene(seed: int, n_samples: int = 8) -> tuple[list, MapPolylines, MapPolylines]:

@@ -51,7 +51,7 @@ ONE = gt_of([(0, 0, "car", FUT, [True] * T)])
 
 @pytest.mark.parametrize("protocol", ["sparsedrive", "vip3d"])
 def test_e1_constant_half_metre(protocol: str) -> None:
-    v = values(ONE, preds([(0.5, 0, "car", 0.9, modes(FUT + [0.5, 0]))]), protocol)
+    v = values(ONE, preds([(0.5, 0, "car", 0.9, modes(FUT + np.array([0.5, 0])))]), protocol)
     assert v == pytest.approx({"minADE": 0.5, "minFDE": 0.5, "MR": 0.0, "EPA": 1.0})
 
 
@@ -65,8 +65,8 @@ def test_e2_miss_rate_is_max_over_steps_in_sparsedrive_last_step_in_vip3d() -> N
 
 def test_e3_errors_through_the_tp_curve() -> None:
     """value 1 for recall <= 0.5, 2r above: mean over r = .11 .. 1 -> 115.5 / 90 (plain mean 2.0)."""
-    g = gt_of([(0, 0, "car", FUT, [True] * T), (20, 0, "car", FUT + [20, 0], [True] * T)])
-    p = preds([(0, 0, "car", 0.9, modes(FUT + [1, 0])), (20, 0, "car", 0.5, modes(FUT + [23, 0]))])
+    g = gt_of([(0, 0, "car", FUT, [True] * T), (20, 0, "car", FUT + np.array([20, 0]), [True] * T)])
+    p = preds([(0, 0, "car", 0.9, modes(FUT + np.array([1, 0]))), (20, 0, "car", 0.5, modes(FUT + np.array([23, 0])))])
     v = values(g, p, "sparsedrive")
     assert v["minADE"] == pytest.approx(115.5 / 90) and v["minFDE"] == pytest.approx(115.5 / 90)
     assert v["MR"] == pytest.approx(12.75 / 90) and v["EPA"] == pytest.approx(0.5)
@@ -74,7 +74,7 @@ def test_e3_errors_through_the_tp_curve() -> None:
 
 
 def test_e4_epa_pass_pairs_the_lower_score_prediction() -> None:
-    p = preds([(0.5, 0, "car", 0.9, modes(FUT + [5, 0])), (1, 0, "car", 0.8, modes(FUT))])
+    p = preds([(0.5, 0, "car", 0.9, modes(FUT + np.array([5, 0]))), (1, 0, "car", 0.8, modes(FUT))])
     assert values(ONE, p, "sparsedrive")["EPA"] == pytest.approx(0.5)
     assert values(ONE, p, "vip3d")["EPA"] == 0.0  # max(0, -0.5): the closer A is assigned
 
@@ -178,3 +178,15 @@ def test_permuting_predictions_with_distinct_scores_changes_nothing(seed: int, n
     for c in a:
         for k in a[c]:
             assert a[c][k] == pytest.approx(b[c][k], abs=1e-12, nan_ok=True), (c, k)
+
+
+def test_vad_averages_the_first_n_steps_whatever_the_flags() -> None:
+    """VAD counts n valid flags and averages the *first* n steps; a masked step holds the previous position
+    (VAD's zero offset). GT steps 1..6 with step 3 masked: n = 5, steps 1..5 averaged, step 3's GT = step 2's
+    position (0, 2). A forecast equal to the true positions errs 1 m at step 3 only: ADE 1 / 5; no FDE (not all 6
+    valid), so no hit and N_gt 0 (EPA NaN)."""
+    ok = [True, True, False, True, True, True] + [False] * 6
+    g = gt_of([(0, 0, "car", FUT, ok)])
+    v = values(g, preds([(0.3, 0, "car", 0.9, modes(FUT))]), "vad")
+    assert v["minADE"] == pytest.approx(1 / 5)
+    assert np.isnan(v["minFDE"]) and np.isnan(v["EPA"])

@@ -53,7 +53,8 @@ def _perfect(clips: list[Clip], path: Path, frame: str = "ego") -> dict[str, Any
     results: dict[str, Any] = {t: {"boxes": [], "map": []} for t in tokens}
     for i in range(len(lines)):
         results[tokens[int(lines.sample[i])]]["map"].append(
-            {"points": lines.line(i).tolist(), "label": MAP_CLASSES[int(lines.cls[i])], "score": 1 - i / (len(lines) + 1)})
+            {"points": lines.line(i).tolist(), "label": MAP_CLASSES[int(lines.cls[i])],
+             "score": 1 - i / (len(lines) + 1)})
     n_box = 0
     offset = 0
     for clip in clips:

@@ -110,13 +110,13 @@ def _score_baselines(cache: Path, gt_path: Path, out_dir: Path) -> Table:
     eval_dir = out_dir / "eval"
     eval_dir.mkdir(parents=True, exist_ok=True)
     table = Table(title="baselines on the nuScenes clips (ego frame, sparsedrive protocol)")
-    for col in ("baseline", "L2 1s", "L2 2s", "L2 3s", "L2 avg", "coll. %", "mAP", "NDS"):
+    for col in ("baseline", "L2 1s", "L2 2s", "L2 3s", "L2 avg", "coll. %", "mAP", "NDS", "map mAP", "minADE"):
         table.add_column(col, justify="left" if col == "baseline" else "right", no_wrap=True)
     for kind in ("stationary", "constant-velocity", "gt-noise"):
         preds = eval_dir / f"{kind}.json"
         make_baseline(kind, cache, preds, str(gt_path), source="nuscenes")
-        metrics = (OpenLoopMetric.PLANNING, OpenLoopMetric.DETECTION) if kind == "gt-noise" else (
-            OpenLoopMetric.PLANNING,)
+        metrics = (OpenLoopMetric.PLANNING, OpenLoopMetric.DETECTION, OpenLoopMetric.MAP,
+                   OpenLoopMetric.MOTION) if kind == "gt-noise" else (OpenLoopMetric.PLANNING,)
         report, _ = evaluate_open_loop(cache, preds, OpenLoopOptions(metrics=metrics, gt_path=str(gt_path),
                                                                      source="nuscenes"))
         write_report(report, eval_dir / f"{kind}.report.json")
@@ -124,5 +124,7 @@ def _score_baselines(cache: Path, gt_path: Path, out_dir: Path) -> Table:
         d = report.get("detection")
         table.add_row(kind, *(f"{p['L2'][k]:.2f}" for k in ("1s", "2s", "3s", "avg")),
                       f"{100 * p['collision']['avg']:.2f}", f"{d['mAP']:.3f}" if d else "-",
-                      f"{d['NDS']:.3f}" if d else "-")
+                      f"{d['NDS']:.3f}" if d else "-",
+                      f"{report['map']['mAP']:.3f}" if "map" in report else "-",
+                      f"{report['motion']['minADE']:.3f}" if "motion" in report else "-")
     return table

@@ -15,6 +15,7 @@ runs of the other line's points), then by the distance itself; the buffer gate i
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Any
 
@@ -116,8 +117,8 @@ def chunk_boxes(pts: F64) -> F64:
     if n % CHUNKS:
         raise ValueError(f"{n} points do not split into {CHUNKS} equal runs")
     edges = np.arange(0, n + 1, n // CHUNKS)
-    lo = np.stack([pts[:, a:b].min(axis=1) for a, b in zip(edges[:-1], edges[1:], strict=True)], axis=1)
-    hi = np.stack([pts[:, a:b].max(axis=1) for a, b in zip(edges[:-1], edges[1:], strict=True)], axis=1)
+    lo = np.stack([pts[:, a:b].min(axis=1) for a, b in itertools.pairwise(edges)], axis=1)
+    hi = np.stack([pts[:, a:b].max(axis=1) for a, b in itertools.pairwise(edges)], axis=1)
     return np.concatenate([lo, hi], axis=2)
 
 
