@@ -20,26 +20,38 @@ _BLOCK = 1 << 17  # padded elements per step (small enough to stay in the CPU ca
 def _block(points: F64, starts: I64, counts: I64, width: int, n: int) -> F64:
     """(B, n, 2) resampled points of B lines of at most ``width`` vertices."""
     col = np.minimum(np.arange(width)[None, :], counts[:, None] - 1)  # pad by repeating the last vertex
-    pts = points[starts[:, None] + col]  # (B, w, 2)
-    d = pts[:, 1:] - pts[:, :-1]
-    seg = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])  # (B, w - 1); padding segments are 0
+    idx = starts[:, None] + col
+    x, y = points[idx, 0], points[idx, 1]  # (B, w)
+    dx, dy = x[:, 1:] - x[:, :-1], y[:, 1:] - y[:, :-1]
+    seg = np.sqrt(dx * dx + dy * dy)  # (B, w - 1); padding segments are 0
     cum = np.cumsum(seg, axis=1)  # sequential, as GEOS's running total
-    length = cum[:, -1] if width > 1 else np.zeros(len(pts))
-    t = np.linspace(0.0, length, n, axis=-1)  # (B, n)
-    j = np.count_nonzero(cum[:, None, :] <= t[:, :, None], axis=-1)  # first segment whose end exceeds t
-    end = j >= width - 1
+    t = np.linspace(0.0, cum[:, -1], n, axis=-1)  # (B, n)
+    if width <= 8:  # first segment whose running end exceeds t
+        j = np.count_nonzero(cum[:, None, :] <= t[:, :, None], axis=-1)
+    else:
+        j = np.empty(t.shape, np.int64)
+        for r in range(len(t)):
+            j[r] = np.searchsorted(cum[r], t[r], side="right")
     jj = np.minimum(j, width - 2)
-    rows = np.arange(len(pts))[:, None]
-    before = np.where(jj > 0, cum[rows, np.maximum(jj - 1, 0)], 0.0)
-    seg_len = seg[rows, jj]
+    before = np.take_along_axis(np.concatenate([np.zeros((len(t), 1)), cum], axis=1), jj, axis=1)
+    seg_len = np.take_along_axis(seg, jj, axis=1)
+    x0, y0 = np.take_along_axis(x, jj, axis=1), np.take_along_axis(y, jj, axis=1)
+    x1, y1 = np.take_along_axis(x, jj + 1, axis=1), np.take_along_axis(y, jj + 1, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         frac = (t - before) / seg_len
-    p0, p1 = pts[rows, jj], pts[rows, jj + 1]
-    out = (p1 - p0) * frac[..., None] + p0
-    out = np.where((frac <= 0.0)[..., None], p0, out)
-    out = np.where((frac >= 1.0)[..., None], p1, out)
-    out = np.where(end[..., None], pts[:, -1][:, None, :], out)
-    return np.where((t <= 0.0)[..., None], pts[:, 0][:, None, :], out)
+    out = np.stack([(x1 - x0) * frac + x0, (y1 - y0) * frac + y0], axis=-1)
+    # GEOS's special cases: p0 at frac <= 0 (and at t <= 0), p1 at frac >= 1, the last vertex past the end.
+    low = (frac <= 0.0) | (t <= 0.0)
+    out[low] = np.stack([x0[low], y0[low]], axis=-1)
+    high = frac >= 1.0
+    out[high] = np.stack([x1[high], y1[high]], axis=-1)
+    end = j >= width - 1
+    out[end] = np.stack([np.broadcast_to(x[:, -1:], end.shape)[end], np.broadcast_to(y[:, -1:], end.shape)[end]],
+                        axis=-1)
+    first = t <= 0.0
+    out[first] = np.stack([np.broadcast_to(x[:, :1], first.shape)[first],
+                           np.broadcast_to(y[:, :1], first.shape)[first]], axis=-1)
+    return out
 
 
 def resample_polylines(points_m: F64, offsets: I64, n: int) -> F64:
