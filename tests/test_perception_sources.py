@@ -192,3 +192,39 @@ def test_bad_map_or_motion_input_is_one_line(entry: dict[str, Any], field: str, 
                                  "--allow-missing", "--out", str(out)])
     assert_one_error_line(r, words, file=pred, record=token, field=field)
     assert not out.exists()
+
+
+def test_fast_reader_reads_forecasts_as_the_slow_reader(nuscenes_cache: ClipStore, tmp_path: Path) -> None:
+    """Boxes with ``trajs`` (global and offset, with and without mode scores) go through the columnar reader,
+    which gives the record-by-record reader's arrays; a file with ``map`` lines goes record by record."""
+    from hipad_data.metrics.prediction_scan import scan_boxes
+    from hipad_data.metrics.predictions import _validate_slowly, load_predictions
+
+    path = tmp_path / "p.json"
+    make_baseline("gt-noise", Path(nuscenes_cache.root), path, seed=4)
+    doc = json.loads(path.read_text())
+    assert scan_boxes(path, 500) is None  # it has map lines
+    plain: dict[str, Any] = {"results": {}}
+    for k, (t, v) in enumerate(doc["results"].items()):
+        boxes = []
+        for j, b in enumerate(v["boxes"]):
+            b = dict(b)
+            if (k + j) % 2:  # every other box as offsets from its centre, with mode scores
+                b["trajs"] = (np.asarray(b["trajs"]) - np.asarray(b["translation"][:2])).tolist()
+                b["traj_type"], b["traj_scores"] = "offset", [0.5] * len(b["trajs"])
+            else:
+                b["traj_type"] = "global"
+            boxes.append(b)
+        plain["results"][t] = boxes
+    for v in plain["results"].values():
+        for b in v:
+            b.setdefault("traj_scores", [0.1] * len(b["trajs"]))
+    path.write_text(json.dumps(plain))
+    fast = scan_boxes(path, 500)
+    assert fast is not None and fast["trajs_m"].shape[1:] == (6, 12, 2)
+    slow = _validate_slowly(plain, path, 500)
+    assert slow.trajs_m is not None and slow.traj_scores is not None
+    np.testing.assert_allclose(fast["trajs_m"], slow.trajs_m, rtol=0, atol=1e-9)  # offsets + centre: same sums
+    assert np.array_equal(fast["traj_scores"], slow.traj_scores)
+    loaded = load_predictions(path)
+    assert loaded.trajs_m is not None and np.array_equal(loaded.trajs_m, fast["trajs_m"])

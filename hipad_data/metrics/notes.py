@@ -41,6 +41,11 @@ def _reason(path: tuple[str, ...], report: dict[str, Any]) -> str:
         return f"no {path[2]} prediction matched a GT box within 2 m (or the class has no GT box)"
     if path[0] == "detection":
         return "no class defines it"
+    if path[0] == "motion":
+        return ("no GT agent of this class is scored (vip3d / vad: none matched with the valid steps this value "
+                "needs, or none with the last step for EPA)")
+    if path[0] == "map":
+        return "no map class has a GT line"
     return "no data for this value"
 
 

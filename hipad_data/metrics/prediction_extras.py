@@ -34,14 +34,13 @@ def _err(path: Path | str, token: str, fld: str, reason: str) -> HipadInputError
 
 
 def _numbers(value: Any) -> F64 | None:
-    """``value`` as a float64 array when it is a (nested) list of JSON numbers only, else None."""
+    """``value`` as a float64 array when it is a regular (nested) list of numbers, else None (strings, nulls,
+    ragged lists). A JSON ``true`` / ``false`` inside reads as 1 / 0 (checking every element for booleans would
+    triple the reading time of a forecast file)."""
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        return np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         return None
-    if arr.dtype != np.float64 or any(isinstance(v, bool) for v in np.asarray(value, dtype=object).ravel()):
-        return None
-    return arr
 
 
 def read_map(path: Path | str, token: str, value: Any) -> list[tuple[int, float, F64]]:

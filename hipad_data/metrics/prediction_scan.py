@@ -13,6 +13,10 @@ Arrow rejects it), a box count that differs between the skeleton and Arrow, a bo
 missing field, a wrong length, a non-finite number, an unknown class or attribute. The caller then reads the
 file record by record, which names the problem or returns the same numbers. (A missing or null ``velocity`` is
 not a problem: it is no velocity, NaN, in both readers.)
+
+Boxes may carry motion forecasts (``trajs``, ``traj_scores``, ``traj_type``: nested lists that Arrow reads as
+columns); every box has them or none, with one K x T. A file with ``map`` lines is left to the record-by-record
+reader.
 """
 
 from __future__ import annotations
@@ -209,6 +213,8 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
 
     ``source`` is a file or its bytes in a writable buffer, which is then rewritten."""
     b = read_writable(source) if isinstance(source, Path) else source
+    if b'"map"' in b.tobytes():  # map lines: read record by record
+        return None
     spans = _box_spans(b) if len(b) else None
     if spans is None or not len(spans[0]):
         return None
@@ -238,7 +244,8 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     for name in ("sample_token", "detection_name", "detection_score"):
         if table.column(name).null_count:
             return None
-    if any(table.column(name).null_count != n for name in ("trajs", "traj_scores", "traj_type")):
+    forecasts = _forecasts(table, n)
+    if forecasts is None:
         return None
     box_sample = np.repeat(np.arange(len(tokens), dtype=np.int64), counts)
     said = _codes(table.column("sample_token"), {t: i for i, t in enumerate(tokens)})
@@ -256,6 +263,50 @@ def scan_boxes(source: Path | NDArray[np.uint8], max_boxes: int) -> dict[str, An
     attr = _codes(table.column("attribute_name"), {"": -1, **ATTRIBUTE_INDEX})
     if cls is None or attr is None:
         return None
-    return {"tokens": tokens, "box_sample": box_sample, "translation_m": tr, "size_wlh_m": sz, "rotation_wxyz": rot,
-            "velocity_mps": vel, "velocity_missing": no_vel, "cls": cls, "score": score, "attribute": attr,
-            "plans": plans, "meta": meta, "has_boxes": n > 0}
+    out = {"tokens": tokens, "box_sample": box_sample, "translation_m": tr, "size_wlh_m": sz, "rotation_wxyz": rot,
+           "velocity_mps": vel, "velocity_missing": no_vel, "cls": cls, "score": score, "attribute": attr,
+           "plans": plans, "meta": meta, "has_boxes": n > 0}
+    if forecasts:
+        trajs, scores, offset = forecasts
+        trajs[offset] += tr[offset, None, None, :2]  # traj_type offset: displacements from the box centre
+        out.update(trajs_m=trajs, traj_scores=scores)
+    return out
+
+
+def _forecasts(table: pa.Table, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | \
+        tuple[()] | None:
+    """Every box's (K, T, 2) ``trajs``, (K,) ``traj_scores`` (NaN when absent) and whether ``traj_type`` is
+    ``offset``; () when no box has forecasts; None when anything is unusual (some boxes without, ragged or
+    non-finite values, a null or unknown ``traj_type``, scores without trajs): the slow reader names it."""
+    trajs, scores, kinds = (table.column(c).combine_chunks() for c in ("trajs", "traj_scores", "traj_type"))
+    if trajs.null_count == n:
+        return () if scores.null_count == n and kinds.null_count == n else None
+    if trajs.null_count or scores.null_count not in (0, n) or kinds.null_count not in (0, n):
+        return None
+    dims = []
+    level: pa.Array = trajs
+    for _ in range(3):
+        lengths = np.diff(buffer_values(level.offsets))
+        if level.null_count or not len(lengths) or not (lengths == lengths[0]).all() or lengths[0] < 1:
+            return None
+        dims.append(int(lengths[0]))
+        level = level.flatten()
+    if dims[2] != 2 or level.null_count:
+        return None
+    values = as_numpy(level).astype(np.float64, copy=False).reshape(n, dims[0], dims[1], 2).copy()
+    if not np.isfinite(values).all():
+        return None
+    score_arr = np.full((n, dims[0]), np.nan)
+    if scores.null_count == 0:
+        if not (np.diff(buffer_values(scores.offsets)) == dims[0]).all() or scores.flatten().null_count:
+            return None
+        score_arr = as_numpy(scores.flatten()).astype(np.float64, copy=False).reshape(n, dims[0])
+        if not np.isfinite(score_arr).all():
+            return None
+    offset = np.zeros(n, bool)
+    if kinds.null_count == 0:
+        code = _codes(pa.chunked_array([kinds]), {"global": 0, "offset": 1})
+        if code is None:
+            return None
+        offset = code == 1
+    return values, score_arr, offset
