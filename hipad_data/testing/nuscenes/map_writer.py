@@ -121,6 +121,8 @@ def _arclines(spec: SceneSpec, s0: float, s1: float, d: float, direction: int) -
 
 
 def write_map_expansion(path: Path, scenes: list[SceneSpec], tok: Callable[[], str]) -> None:
+    """Write a nuScenes map-expansion JSON at ``path`` holding the roads, lanes, dividers and crossings along every
+    scene of ``scenes`` (one location); ``tok`` makes the record tokens."""
     L = _Layers(tok)
     max_xy = np.array([1000.0, 1000.0])
     for spec in scenes:
@@ -135,7 +137,9 @@ def write_map_expansion(path: Path, scenes: list[SceneSpec], tok: Callable[[], s
             seg_poly = L.polygon(_band(spec, a, b, *ROAD))
             segment_polys.append(seg_poly)
             seg = tok()
-            L.d["road_segment"].append({"token": seg, "polygon_token": seg_poly, "is_intersection": False,
+            # one chunk per scene is an intersection, so the intersection layer is exercised
+            L.d["road_segment"].append({"token": seg, "polygon_token": seg_poly, "is_intersection": bool(
+                                            a <= s_end / 2 < b),
                                         "drivable_area_token": drivable})
             for d, direction in LANES:
                 lane = tok()
