@@ -28,7 +28,7 @@ from hipad_data.cli.common import (
     writing,
 )
 from hipad_data.metrics.closed_loop.modes import ComfortMode, Dedupe
-from hipad_data.metrics.modes import Heading, OpenLoopMetric, PredFrame, Protocol
+from hipad_data.metrics.modes import Heading, MapVariant, MotionProtocol, OpenLoopMetric, PredFrame, Protocol
 
 app = typer.Typer(name="hipad-eval", pretty_exceptions_enable=False, add_completion=False,
                   help="Score predictions: `hipad-eval open-loop` (planning and nuScenes detection against a clip "
@@ -77,7 +77,9 @@ def _open_loop_tables(report: dict[str, Any]) -> list[Table]:
         tables.append(t)
     if "tracking" in report:
         tables.append(_tracking_table(report["tracking"]))
-    return tables
+    from hipad_data.cli.perception_tables import perception_tables
+
+    return tables + perception_tables(report)
 
 
 def _tracking_table(d: dict[str, Any]) -> Table:
@@ -102,8 +104,13 @@ Pred = Annotated[Path | None, typer.Option(help="Predictions JSON (open loop); s
 Cache = Annotated[Path | None, typer.Option(help="Clip cache with the ground truth (open loop).")]
 GTFile = Annotated[Path | None, typer.Option("--gt", help="GT.parquet from gen-gt (positions); computed when absent.")]
 Metrics = Annotated[str, typer.Option(
-    help="planning, detection, tracking (boxes with tracking_id) and / or pdms (NAVSIM's PDM score of the plans), "
-         "comma-separated.")]
+    help="planning, detection, tracking (boxes with tracking_id), pdms (NAVSIM's PDM score of the plans), map "
+         "(vector-map mAP), motion (minADE, minFDE, MR, EPA), comma-separated.")]
+MapVariantOpt = Annotated[MapVariant, typer.Option(
+    "--map-variant", help="--metrics map: maptr (MapTR / VAD / HiP-AD: 100 points, 2 m buffer gate, float32 AP) or "
+                          "sparsedrive (200 points, no gate, GT simplified at 0.2 m).")]
+MotionProtocolOpt = Annotated[MotionProtocol, typer.Option(
+    "--motion-protocol", help="--metrics motion: sparsedrive (= UniAD, errors through the TP curve), vip3d or vad.")]
 ProtocolOpt = Annotated[Protocol, typer.Option("--protocol", help="sparsedrive, stp3 (VAD), uniad or bevplanner.")]
 PlanKey = Annotated[str, typer.Option(help="Granularity of the plan to score.")]
 PredFrameOpt = Annotated[PredFrame, typer.Option(
@@ -138,6 +145,7 @@ def wave1_forms(
     protocol: ProtocolOpt = Protocol.SPARSEDRIVE, plan_key: PlanKey = "temporal_2hz",
     pred_frame: PredFrameOpt = PredFrame.EGO, heading: HeadingOpt = Heading.OFFICIAL,
     allow_missing: AllowMissing = False, config: DetConfig = None, csv: Csv = None, source: Source = None,
+    map_variant: MapVariantOpt = MapVariant.MAPTR, motion_protocol: MotionProtocolOpt = MotionProtocol.SPARSEDRIVE,
     closed_loop: Annotated[Path | None, typer.Option(
         help="Bench2Drive merged results JSON, or a directory of per-route JSONs (closed loop; the same as "
              "`hipad-eval closed-loop RESULTS`).")] = None,
@@ -159,7 +167,7 @@ def wave1_forms(
         print_error("give --pred and --cache (open loop), or --closed-loop (Bench2Drive results); see --help")
         raise typer.Exit(2)
     _open_loop(pred, cache, gt, metrics, protocol, plan_key, pred_frame, heading, allow_missing, config, csv, source,
-               out_path)
+               out_path, map_variant, motion_protocol)
 
 
 # What each option of the wave-1 form is when not given (to tell given options apart).
@@ -176,11 +184,12 @@ def open_loop(
     gt: GTFile = None, metrics: Metrics = "planning,detection", protocol: ProtocolOpt = Protocol.SPARSEDRIVE,
     plan_key: PlanKey = "temporal_2hz", pred_frame: PredFrameOpt = PredFrame.EGO,
     heading: HeadingOpt = Heading.OFFICIAL, allow_missing: AllowMissing = False, config: DetConfig = None,
-    csv: Csv = None, source: Source = None, out_path: Out = None,
+    csv: Csv = None, source: Source = None, out_path: Out = None, map_variant: MapVariantOpt = MapVariant.MAPTR,
+    motion_protocol: MotionProtocolOpt = MotionProtocol.SPARSEDRIVE,
 ) -> None:
     """``hipad-eval open-loop --pred P --cache C ...``: see :func:`_open_loop`."""
     _open_loop(pred, cache, gt, metrics, protocol, plan_key, pred_frame, heading, allow_missing, config, csv, source,
-               out_path)
+               out_path, map_variant, motion_protocol)
 
 
 @app.command("closed-loop", help="Score Bench2Drive closed-loop results: driving score, success rate, efficiency, "
@@ -198,7 +207,8 @@ def closed_loop_command(
 
 def _open_loop(pred: Path, cache: Path, gt: Path | None, metrics: str, protocol: Protocol, plan_key: str,
                pred_frame: PredFrame, heading: Heading, allow_missing: bool, config: Path | None, csv: Path | None,
-               source: str | None, out_path: Path | None) -> None:
+               source: str | None, out_path: Path | None, map_variant: MapVariant = MapVariant.MAPTR,
+               motion_protocol: MotionProtocol = MotionProtocol.SPARSEDRIVE) -> None:
     # Outputs are checked before anything is computed: a bad --out must not cost a whole evaluation.
     check_output_file(out_path, "--out", (pred, gt, config))
     check_output_dir(csv, "--csv")
@@ -211,10 +221,13 @@ def _open_loop(pred: Path, cache: Path, gt: Path | None, metrics: str, protocol:
     chosen = tuple(m.strip() for m in metrics.split(",") if m.strip())
     if not chosen or set(chosen) - {m.value for m in OpenLoopMetric}:
         raise typer.BadParameter(f"choose from {', '.join(m.value for m in OpenLoopMetric)}", param_hint="--metrics")
+    from hipad_data.metrics.map.config import MapConfig
+    from hipad_data.metrics.motion.config import MotionConfig
     opts = OpenLoopOptions(metrics=tuple(OpenLoopMetric(m) for m in chosen), protocol=protocol, plan_key=plan_key,
                            pred_frame=pred_frame, heading=heading, allow_missing=allow_missing,
                            gt_path=str(gt) if gt else None, detection=load_detection_config(config), source=source,
-                           tables=csv is not None)
+                           tables=csv is not None, map=MapConfig.for_variant(map_variant),
+                           motion=MotionConfig.for_protocol(motion_protocol))
     report, tables = evaluate_open_loop(cache, pred, opts)
     if "pdms" in chosen:
         _add_pdms(report, tables, cache, pred, opts)

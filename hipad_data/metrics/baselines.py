@@ -7,11 +7,13 @@ The plans are in the ego frame (x forward, y left, metres) at every granularity 
 - ``constant-velocity``: extrapolates the ego's speed and yaw rate at the keyframe (a unicycle): temporal points at
   their times, spatial points at their arc lengths.
 - ``gt-noise``: the GT boxes with seeded noise, misses and false positives (it exercises the detection metric),
-  and the GT plans with noise. Boxes of the tracking classes also carry ``tracking_id`` / ``tracking_name`` /
+  and the GT plans with noise, noisy GT map lines (``map``, ego frame) and six noisy forecasts per box (``trajs``,
+  world positions; :mod:`hipad_data.metrics.baseline_perception`), so that every open-loop metric scores it.
+  Boxes of the tracking classes also carry ``tracking_id`` / ``tracking_name`` /
   ``tracking_score`` (the tracking metric): the GT track id, switched to a new id with probability 4 % per
   frame (identity switches), the misses leave gaps (fragments, filled by the interpolation when inside a
   track), each false positive is a one-frame false track; the tracking score is the detection score. These
-  draws come from a second generator, so the detection fields are those of the earlier versions.
+  draws come from generators of their own, so the detection fields are those of the earlier versions.
 """
 
 from __future__ import annotations
@@ -81,6 +83,7 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
     rng = np.random.default_rng(seed)
     trk_rng = np.random.default_rng([seed, 16])  # tracking ids: a stream of their own (detection stays as it was)
     switches: dict[str, int] = {}
+    rng_perception = np.random.default_rng([seed, 1])  # its own stream: the boxes and plans of a seed stay put
     results: dict[str, Any] = {}
     classes = set(DETECTION_CLASSES)
     for clip_id in store.clip_ids():
@@ -88,6 +91,11 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
             continue
         clip = store.read(clip_id)
         a = clip.agents
+        if kind == "gt-noise":
+            from hipad_data.metrics.baseline_perception import agent_forecasts, noisy_map, still_forecast
+
+            map_of = noisy_map(clip, rng_perception)
+            forecasts = agent_forecasts(clip, rng_perception)
         for k, token in enumerate(clip.keyframes.token.tolist()):
             row = rows.get(token)
             if row is None:
@@ -130,7 +138,8 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
                                   "translation": (a.center_m[r] + rng.normal(0, 0.25, 3) * [1, 1, 0.2]).tolist(),
                                   "size": size.tolist(), "rotation": quat_from_yaw(yaw).tolist(),
                                   "velocity": vel.tolist(), "detection_name": str(a.category[r]),
-                                  "detection_score": float(rng.uniform(0.3, 1.0)), "attribute_name": attr})
+                                  "detection_score": float(rng.uniform(0.3, 1.0)), "attribute_name": attr,
+                                  "trajs": forecasts[r].tolist()})
                     if a.category[r] in TRACKING_CLASSES:
                         tid = f"{clip_id}/{a.track_id[r]}"
                         switches[tid] = switches.get(tid, 0) + int(trk_rng.random() < 0.04)
@@ -148,7 +157,10 @@ def make_baseline(kind: str, cache_dir: str | Path, out: str | Path, gt_path: st
                     if cls in TRACKING_CLASSES:
                         boxes[-1].update(tracking_id=f"fp/{token}/{len(boxes)}", tracking_name=cls,
                                          tracking_score=boxes[-1]["detection_score"])
+                    boxes[-1]["trajs"] = still_forecast(np.asarray(boxes[-1]["translation"]))
             results[token] = {"boxes": boxes, "plan": plan}
+            if kind == "gt-noise":
+                results[token]["map"] = map_of[token]
     doc = {"meta": {"baseline": kind, "seed": seed, "frame": "ego", "use_camera": False, "use_lidar": False,
                     "use_radar": False, "use_map": False, "use_external": True}, "results": results}
     atomic_write_bytes(Path(out), orjson.dumps(doc, option=orjson.OPT_SERIALIZE_NUMPY))

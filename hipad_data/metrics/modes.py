@@ -35,10 +35,30 @@ class Heading(ModeEnum):
 
 
 class OpenLoopMetric(ModeEnum):
-    """What ``hipad-eval --pred`` scores: the planning metrics, the detection metrics, the tracking metrics (any
-    combination)."""
+    """What ``hipad-eval open-loop`` scores: planning, detection, tracking, vector-map mAP, motion forecasting,
+    the PDM score (any combination)."""
 
     PLANNING = "planning"
     DETECTION = "detection"
     TRACKING = "tracking"
     PDMS = "pdms"  # NAVSIM's PDM score of the plans (hipad_data.sim.pdm_eval; the CLI adds it to the report)
+    MAP = "map"
+    MOTION = "motion"
+
+
+class MapVariant(ModeEnum):
+    """Which reference the vector-map mAP reproduces: ``maptr`` (MapTR / VAD / HiP-AD: 100 points, 2 m buffer
+    gate, float32 AP) or ``sparsedrive`` (200 points, no gate, GT simplified at 0.2 m); see
+    ``hipad_data.metrics.map.config``."""
+
+    MAPTR = "maptr"
+    SPARSEDRIVE = "sparsedrive"
+
+
+class MotionProtocol(ModeEnum):
+    """Which reference the motion metrics reproduce: ``sparsedrive`` (= UniAD), ``vip3d`` or ``vad``; see
+    ``hipad_data.metrics.motion.config``."""
+
+    SPARSEDRIVE = "sparsedrive"
+    VIP3D = "vip3d"
+    VAD = "vad"

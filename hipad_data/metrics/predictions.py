@@ -43,6 +43,8 @@ from hipad_data.errors import HipadInputError
 from hipad_data.metrics.detection.boxes import UNKNOWN_POINTS, DetBoxes
 from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, CLASS_INDEX
 from hipad_data.metrics.detection.ground_truth import yaw_of
+from hipad_data.metrics.map.polylines import MapPolylines
+from hipad_data.metrics.prediction_extras import read_map, read_trajs
 from hipad_data.metrics.prediction_scan import read_writable, scan_boxes
 from hipad_data.metrics.tracking.boxes import TRACKING_INDEX
 
@@ -72,6 +74,9 @@ class Predictions:
     - ``tracking_id`` (N,) str (object) ids, '' for a box without tracking fields; ``tracking_cls`` (N,) int64
       :data:`CLASS_INDEX` of the tracking class, -1 for none; ``tracking_score`` (N,), NaN for none. All three
       are empty (length 0) when no box carries tracking fields.
+    - ``map_lines``: the predicted map polylines (:class:`MapPolylines`, prediction frame, ``sample`` indexing
+      ``tokens``) or None; ``trajs_m``: (N, K, T, 2) each box's forecasts as world x, y positions, or None;
+      ``traj_scores``: (N, K) mode scores (NaN when not given) or None.
 
     Build one from a file with :func:`load_predictions` or from arrays with :meth:`from_arrays`; both validate
     with the same rules and name the token and the field of the first problem.
@@ -93,6 +98,11 @@ class Predictions:
     tracking_id: NDArray[np.object_] = field(default_factory=lambda: np.zeros(0, object))
     tracking_cls: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     tracking_score: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    # Map and motion (hipad_data.metrics.prediction_extras): predicted map lines (``sample`` indexes ``tokens``),
+    # and per box (N, K, T, 2) world forecasts and (N, K) mode scores (NaN when not given); None when absent.
+    map_lines: MapPolylines | None = None
+    trajs_m: NDArray[np.float64] | None = None
+    traj_scores: NDArray[np.float64] | None = None
 
     @staticmethod
     def from_arrays(tokens: Sequence[str], *, box_sample: ArrayLike | None = None,
@@ -168,6 +178,16 @@ class Predictions:
         return DetBoxes(sample, self.cls, self.translation_m, self.size_wlh_m, yaw_of(self.rotation_wxyz),
                         self.velocity_mps, self.attribute, self.score, np.full(n, UNKNOWN_POINTS, np.int64),
                         self.velocity_missing)
+
+    def eval_samples(self, tokens: Sequence[str]) -> NDArray[np.int64]:
+        """(S_pred,) the index in ``tokens`` (the evaluation's samples) of each predicted token; a predicted token
+        not among them is an error."""
+        index = {t: i for i, t in enumerate(tokens)}
+        unknown = next((t for t in self.tokens if t not in index), None)
+        if unknown is not None:
+            raise HipadInputError("unknown sample token (not a sample of the evaluation)", record=unknown,
+                                  field="results")
+        return np.array([index[t] for t in self.tokens], np.int64)
 
 
 #: The readers' reasons, shared by the file readers and :meth:`Predictions.from_arrays`.
@@ -246,14 +266,21 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
     tscore: list[float] = []
     plans: dict[str, dict[str, NDArray[np.float64]]] = {}
     has_boxes = False
+    map_rows: list[tuple[int, int, float, NDArray[np.float64]]] = []  # (token index, class, score, points)
+    tok_index = {t: i for i, t in enumerate(tokens)}
+    trajs: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
+    traj_shape: tuple[int, int] | None = None
     for token, entry in doc["results"].items():
         if isinstance(entry, list):
             boxes, plan = entry, None
         elif isinstance(entry, dict):
-            unknown = set(entry) - {"boxes", "plan"}
+            unknown = set(entry) - {"boxes", "plan", "map"}
             if unknown:
-                raise _err(p, token, sorted(unknown)[0], 'unknown key (expected "boxes" and "plan")')
+                raise _err(p, token, sorted(unknown)[0], 'unknown key (expected "boxes", "plan" and "map")')
             boxes, plan = entry.get("boxes", []), entry.get("plan")
+            if "map" in entry:
+                for c, sc, pts in read_map(p, token, entry["map"]):
+                    map_rows.append((tok_index[token], c, sc, pts))
         else:
             raise _err(p, token, "results", "expected a list of boxes or an object with boxes / plan")
         if not isinstance(boxes, list):
@@ -300,6 +327,14 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
                 raise _err(p, token, f"{f}.attribute_name", f"unknown attribute {a!r}")
             attr.append(ATTRIBUTE_INDEX.get(a, -1))
             btok.append(token)
+            tr_i = read_trajs(p, token, f, b, traj_shape)
+            if tr_i is None and trajs:
+                raise _err(p, token, f"{f}.trajs", "missing (once a box has trajs, every box needs them)")
+            if tr_i is not None:
+                if len(trajs) != len(btok) - 1:
+                    raise _err(p, token, f"{f}.trajs", "given, but earlier boxes have none (every box or none)")
+                trajs.append(tr_i)
+                traj_shape = (tr_i[0].shape[0], tr_i[0].shape[1])
         if plan is not None:
             if not isinstance(plan, dict):
                 raise _err(p, token, "plan", "expected {granularity: [[x, y], ...]}")
@@ -318,8 +353,16 @@ def _validate_slowly(doc: dict[str, Any], p: Path, max_boxes: int) -> Prediction
         if any(c >= 0 for c in tcls):
             boxes_of.update(tracking_id=np.asarray(tid, dtype=object), tracking_cls=np.asarray(tcls, np.int64),
                             tracking_score=np.asarray(tscore, np.float64))
+    extras: dict[str, Any] = {}
+    if trajs:
+        extras["trajs_m"] = np.stack([t for t, _ in trajs])
+        extras["traj_scores"] = np.stack([s for _, s in trajs])
+    if any("map" in e for e in doc["results"].values() if isinstance(e, dict)):
+        extras["map_lines"] = MapPolylines.from_lines([r[0] for r in map_rows], [r[1] for r in map_rows],
+                                                      [r[3] for r in map_rows], [r[2] for r in map_rows]) \
+            if map_rows else MapPolylines.empty()
     return Predictions(tokens=tokens, box_sample=np.asarray([where[t] for t in btok], np.int64), plans=plans,
-                       meta=dict(doc.get("meta") or {}), has_boxes=has_boxes, **boxes_of)
+                       meta=dict(doc.get("meta") or {}), has_boxes=has_boxes, **boxes_of, **extras)
 
 
 TRACKING_FIELDS = ("tracking_id", "tracking_name", "tracking_score")
