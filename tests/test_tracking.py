@@ -233,6 +233,10 @@ def test_fast_and_slow_readers_agree_on_tracking_fields(golden_run, tmp_path: Pa
     _, cache, preds = golden_run
     mixed = tmp_path / "gt_noise.json"  # detection boxes, some with tracking fields, some without
     make_baseline("gt-noise", cache, mixed, seed=2)
+    doc = json.loads(mixed.read_text())
+    for entry in doc["results"].values():  # map lines send a file to the record reader; boxes are what is tested
+        entry.pop("map", None)
+    mixed.write_text(json.dumps(doc))
     for path in (preds[0], mixed):
         doc = json.loads(path.read_text())
         doc["meta"]["note"] = "a\\b"  # a backslash: the fast reader declines
