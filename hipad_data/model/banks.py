@@ -6,6 +6,7 @@ hidden module state, so one model can serve several sequences (a batch, or the 1
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -18,14 +19,14 @@ from hipad_data.model.encoders import front_camera_encoder
 class DetMemory:
     """The det bank's cache after a frame: ``anchor`` (B, K, 11) box states in that frame's ego frame, ``feature``
     (B, K, E) detached, ``confidence`` (B, K), ``instance_id`` (B, K) int64 tracking ids, ``timestamp_s`` (B,),
-    ``next_id`` the first unused id."""
+    ``next_id`` () int64 tensor, the first unused id (a tensor: no host sync)."""
 
     anchor: torch.Tensor
     feature: torch.Tensor
     confidence: torch.Tensor
     instance_id: torch.Tensor
     timestamp_s: torch.Tensor
-    next_id: int
+    next_id: torch.Tensor
 
 
 def project_anchor(anchor: torch.Tensor, cur_from_prev: torch.Tensor, dt_s: torch.Tensor) -> torch.Tensor:
@@ -118,14 +119,14 @@ class DetInstanceBank(nn.Module):
 
     def cache(self, feature: torch.Tensor, anchor: torch.Tensor, cls: torch.Tensor, instance_id: torch.Tensor,
               memory: DetMemory | None, timestamp_s: torch.Tensor, static_classes: list[int],
-              next_id: int) -> tuple[DetMemory, torch.Tensor]:
+              next_id: torch.Tensor) -> tuple[DetMemory, torch.Tensor]:
         """After the last layer: assign new ids to rows with id -1 (no threshold), ``conf = sigmoid(max logit)``
         (the first 600 rows: ``max(0.6 prev, conf)`` when a cache exists), keep the top 600 (features detached),
         zero the velocity of cached static classes. Returns the memory and the ids of all N rows (B, N)."""
         new = instance_id < 0
-        n_new = int(new.sum())
-        ids = instance_id.clone()
-        ids[new] = torch.arange(next_id, next_id + n_new, device=ids.device)
+        order = new.flatten().long().cumsum(0).reshape(new.shape) - 1  # row-major numbering of the new rows
+        ids = torch.where(new, next_id + order, instance_id)
+        n_new = new.sum()
         conf = cls.max(dim=-1).values.sigmoid().detach()
         if memory is not None and memory.confidence.shape[0] == conf.shape[0]:
             k = self.num_temp
@@ -166,7 +167,7 @@ class EgoInstanceBank(nn.Module):
                  ground_z_m: float) -> None:
         super().__init__()
         length, width, height = ego_lwh_m
-        anchor = torch.tensor([[0.5, 0.0, ground_z_m + height / 2, *torch.tensor(ego_lwh_m).log().tolist(),
+        anchor = torch.tensor([[0.5, 0.0, ground_z_m + height / 2, *(math.log(v) for v in ego_lwh_m),
                                 0.0, 1.0, 0.0, 0.0, 0.0]])
         self.anchor = nn.Parameter(anchor, requires_grad=False)
         self.ego_feature_encoder = front_camera_encoder(embed_dims, pool_kernel)

@@ -86,6 +86,9 @@ class ModelConfig:
     num_map_out: int = 100
     collision_score_thresh: float = 0.15
     checkpoint_dfa: bool = True
+    #: the DFA sum: "bag" (one ``embedding_bag`` over channels-last packed maps) or "grid" (``grid_sample`` per
+    #: level); the same numbers (tests), "bag" several times faster on CPU
+    dfa_impl: str = "bag"
 
     @property
     def num_plan(self) -> int:

@@ -16,6 +16,7 @@ from torch import nn
 from torch.utils.checkpoint import checkpoint
 
 from hipad_data.model.layers import linear_relu_ln
+from hipad_data.model.sampling import PackedMaps, aggregate_packed
 
 #: The kernel's depth clamp (a point behind the camera lands far outside and is dropped).
 DEPTH_EPS = 1e-5
@@ -94,16 +95,19 @@ class DeformableAggregation(nn.Module):
         return w
 
     def forward(self, feature: torch.Tensor, anchor: torch.Tensor, anchor_embed: torch.Tensor,
-                feature_maps: list[torch.Tensor], image_from_ego: torch.Tensor,
+                feature_maps: list[torch.Tensor] | PackedMaps, image_from_ego: torch.Tensor,
                 image_wh: torch.Tensor) -> torch.Tensor:
         """``feature``/``anchor_embed`` (B, N, E), ``anchor`` (B, N, D) the task's state, ``feature_maps``
-        [(B, Nc, E, H_l, W_l)], ``image_from_ego`` (B, Nc, 4, 4), ``image_wh`` (B, Nc, 2) -> (B, N, 2E)."""
+        [(B, Nc, E, H_l, W_l)] (summed with ``F.grid_sample``) or the same maps packed (:func:`pack_maps`,
+        summed with one ``embedding_bag``), ``image_from_ego`` (B, Nc, 4, 4), ``image_wh`` (B, Nc, 2)
+        -> (B, N, 2E)."""
         points = self.kps_generator(anchor, anchor_embed if self.kps_from_embed else feature)
         weights = self.sampling_weights(feature, anchor_embed, image_from_ego)
         locations = project_points(points, image_from_ego, image_wh)
+        fn = aggregate_packed if isinstance(feature_maps, PackedMaps) else aggregate
         if self.use_checkpoint and torch.is_grad_enabled():
             # The kernel keeps no per-sample tensor for backward; recomputing the samples keeps memory alike.
-            sampled = checkpoint(aggregate, feature_maps, locations, weights, use_reentrant=False)
+            sampled = checkpoint(fn, feature_maps, locations, weights, use_reentrant=False)
         else:
-            sampled = aggregate(feature_maps, locations, weights)
+            sampled = fn(feature_maps, locations, weights)  # type: ignore[arg-type]
         return torch.cat((self.output_proj(sampled), feature), dim=-1)

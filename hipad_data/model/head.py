@@ -22,6 +22,7 @@ from hipad_data.model.keypoints import BoxKeyPoints, PolylineKeyPoints
 from hipad_data.model.layers import sine_embedding
 from hipad_data.model.plan_refine import PlanRefine
 from hipad_data.model.refine import DetRefine, EgoRefine, MapRefine, MotionRefine
+from hipad_data.model.sampling import PackedMaps, pack_maps
 
 
 def pool_kernel(cfg: ModelConfig) -> tuple[int, int]:
@@ -141,7 +142,9 @@ class HipadHead(nn.Module):
         out: dict[str, Any] = {k: [] for k in ("det_anchor", "det_cls", "det_quality", "map_anchor", "map_cls",
                                                "motion_cls", "motion_reg", "ego_status", "plan_anchor",
                                                "plan_score")}
-        maps, proj, wh = feature_maps, meta["image_from_ego"].to(front.dtype), meta["image_wh"].to(front.dtype)
+        maps: list[torch.Tensor] | PackedMaps = (pack_maps(feature_maps, cfg.num_groups) if cfg.dfa_impl == "bag"
+                                                 else feature_maps)
+        proj, wh = meta["image_from_ego"].to(front.dtype), meta["image_wh"].to(front.dtype)
         det_cls = det_a.new_zeros(0)
         for i, layer in enumerate(self.layers):
             cached = cached_f.to(det_a.dtype) if cached_f is not None else None
@@ -174,7 +177,7 @@ class HipadHead(nn.Module):
                                ("motion_reg", motion_reg), ("ego_status", ego_status), ("plan_anchor", plan_a),
                                ("plan_score", plan_score)):
                 out[key].append(value)
-        next_id = memory.next_id if memory is not None else 0
+        next_id = memory.next_id if memory is not None else torch.zeros((), dtype=torch.long, device=det_a.device)
         new_memory, ids = bank.cache(feats["det"], det_a, det_cls, instance_id, memory, meta["timestamp_s"],
                                      self.static_class_indices, next_id)
         out["instance_id"] = ids
