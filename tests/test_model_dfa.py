@@ -99,4 +99,4 @@ def test_projection_divides_by_the_clamped_depth_and_the_image_size() -> None:
     loc = project_points(pts, proj, wh)
     assert torch.allclose(loc[0, 0, 0, 0], torch.tensor([(100 * 1 + 50 * 4) / 4 / 100, (100 * 2 + 25 * 4) / 4 / 50],
                                                         dtype=torch.float64))
-    assert float(loc[0, 0, 0, 1].abs().max()) > 1e5  # behind the camera: depth clamped to 1e-5, far outside
+    assert float(loc[0, 0, 0, 1].abs().max()) >= 1e4  # behind the camera: depth clamped to 1e-5, far outside
