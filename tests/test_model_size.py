@@ -8,7 +8,7 @@ torch = pytest.importorskip("torch")
 
 from hipad_data.model.config import get_config  # noqa: E402
 from hipad_data.model.hipad import HipAD  # noqa: E402
-from hipad_data.model.macs import count_macs  # noqa: E402
+from hipad_data.model.macs import config_macs, count_macs  # noqa: E402
 from hipad_data.model.params import parameter_table, trainable_parameters  # noqa: E402
 
 # §13.1 of shared/reference/hipad-model.md: trainable parameters per module (an independent skeleton's count).
@@ -55,16 +55,7 @@ def test_paper_nuscenes_trainable_parameters() -> None:
 
 
 def _meta_gmac(name: str) -> float:
-    cfg = get_config(name)
-    with torch.device("meta"):
-        model = HipAD(cfg).eval()
-        h, w = cfg.image_hw
-        batch = {"images": torch.zeros(1, cfg.num_cams, 3, h, w), "image_from_ego": torch.zeros(1, cfg.num_cams, 4, 4),
-                 "command": torch.zeros(1, cfg.num_commands), "target_point": torch.zeros(1, 2),
-                 "timestamp_ns": torch.zeros(1, dtype=torch.long), "ego_from_prev_ego": torch.zeros(1, 4, 4),
-                 "is_first": torch.ones(1, dtype=torch.bool)}
-        macs = count_macs(model, lambda: model(batch))
-    return sum(macs.values()) / 1e9
+    return sum(config_macs(get_config(name)).values()) / 1e9
 
 
 @pytest.mark.parametrize(("name", "paper_gmac"), [("paper-b2d", 256.9), ("paper-nuscenes", 202.9)],

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from hipad_data.model.attention import MultiheadAttention
+from hipad_data.model.config import ModelConfig
 from hipad_data.model.params import module_row
 
 
@@ -63,3 +64,18 @@ def count_macs(model: nn.Module, run: Callable[[], Any], attention_core: bool = 
         for h in handles:
             h.remove()
     return totals
+
+
+def config_macs(cfg: ModelConfig, attention_core: bool = False) -> dict[str, int]:
+    """MACs per §13.1 row of one first-frame inference of ``cfg`` at batch 1 and its input size, counted on the
+    ``meta`` device (shapes only: seconds, no memory)."""
+    from hipad_data.model.hipad import HipAD
+
+    with torch.device("meta"):
+        model = HipAD(cfg).eval()
+        h, w = cfg.image_hw
+        batch = {"images": torch.zeros(1, cfg.num_cams, 3, h, w), "image_from_ego": torch.zeros(1, cfg.num_cams, 4, 4),
+                 "command": torch.zeros(1, cfg.num_commands), "target_point": torch.zeros(1, 2),
+                 "timestamp_ns": torch.zeros(1, dtype=torch.long), "ego_from_prev_ego": torch.zeros(1, 4, 4),
+                 "is_first": torch.ones(1, dtype=torch.bool)}
+        return count_macs(model, lambda: model(batch), attention_core)

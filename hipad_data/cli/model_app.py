@@ -1,0 +1,112 @@
+"""The ``hipad-model`` console script: ``info`` (parameters and GMAC of a config) and ``predict`` (a checkpoint
+over a clip cache -> preds.json). torch is imported inside the commands, so ``--help`` stays fast."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.table import Table
+
+from hipad_data.cli.common import check_input_dir, check_input_file, check_output_file, handle_errors, out, writing
+
+app = typer.Typer(name="hipad-model", pretty_exceptions_enable=False, add_completion=False, no_args_is_help=True,
+                  help="The reference HiP-AD model (plain PyTorch; the [model] extra).")
+
+
+def _config(name: str) -> Any:
+    from hipad_data.errors import HipadInputError
+    from hipad_data.model.config import get_config
+
+    try:
+        return get_config(name)
+    except ValueError as e:
+        raise HipadInputError(str(e), field="--config") from None
+
+
+@app.command()
+@handle_errors
+def info(config: Annotated[str, typer.Option("--config", help="paper-b2d | paper-nuscenes | tiny")] = "paper-b2d",
+         as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False) -> None:
+    """Per-module parameter table (the model reference's §13.1 rows) and GMAC (§14 convention B: convolutions and
+    linear layers incl. attention projections; no attention core, no deformable sum) at the config's input size,
+    batch 1, first frame."""
+    from hipad_data.model.hipad import HipAD
+    from hipad_data.model.macs import config_macs
+    from hipad_data.model.params import parameter_table, trainable_parameters
+
+    cfg = _config(config)
+    model = HipAD(cfg)
+    table = parameter_table(model)
+    macs = config_macs(cfg)
+    total_macs = sum(macs.values())
+    modules = {row: {**counts, "gmac": macs.get(row, 0) / 1e9} for row, counts in table.items()}
+    if as_json:
+        out.print_json(json.dumps({"config": cfg.name, "trainable_params": trainable_parameters(model),
+                                   "all_params": sum(c["all"] for c in table.values()), "gmac": total_macs / 1e9,
+                                   "input_hw": list(cfg.image_hw), "cameras": cfg.num_cams, "modules": modules}))
+        return
+    t = Table(title=f"{cfg.name}: {cfg.num_cams} x {cfg.image_hw[1]} x {cfg.image_hw[0]}")
+    for col in ("module", "trainable", "all", "GMAC"):
+        t.add_column(col, justify="left" if col == "module" else "right")
+    for row, m in modules.items():
+        t.add_row(row, f"{m['trainable']:,}", f"{m['all']:,}", f"{m['gmac']:.2f}")
+    t.add_row("total", f"{trainable_parameters(model):,}", f"{sum(c['all'] for c in table.values()):,}",
+              f"{total_macs / 1e9:.2f}", style="bold")
+    out.print(t)
+
+
+@app.command()
+@handle_errors
+def predict(cache: Annotated[Path, typer.Option("--cache", help="clip cache folder")],
+            out_path: Annotated[Path, typer.Option("--out", help="preds.json to write")],
+            ckpt: Annotated[Path | None, typer.Option("--ckpt", help="model.safetensors (model.json beside it)")] = None,
+            config: Annotated[str | None, typer.Option("--config", help="no checkpoint: a freshly initialised "
+                                                       "model of this config (pipeline checks)")] = None,
+            gt: Annotated[Path | None, typer.Option("--gt", help="GT.parquet (else computed from the clips)")] = None,
+            ) -> None:
+    """Run every sequence of CACHE in time order (det memory carried) and write preds.json for ``hipad-eval``."""
+    from rich.progress import Progress
+
+    from hipad_data.errors import HipadInputError
+    from hipad_data.model.checkpoint import load_checkpoint
+    from hipad_data.model.hipad import HipAD
+    from hipad_data.model.predict import predict_cache
+
+    check_input_dir(cache, "--cache")
+    if gt is not None:
+        check_input_file(gt, "--gt")
+    check_output_file(out_path, "--out")
+    if (ckpt is None) == (config is None):
+        raise HipadInputError("give exactly one of --ckpt FILE and --config NAME", field="--ckpt")
+    if ckpt is not None:
+        check_input_file(ckpt, "--ckpt")
+        model = load_checkpoint(ckpt)
+    else:
+        model = HipAD(_config(str(config)))
+    try:
+        import hipad_data.loader  # noqa: F401
+    except ImportError:
+        raise HipadInputError("predict needs hipad_data.loader (issue 13), which this build lacks",
+                              field="--cache") from None
+    with Progress(transient=True) as bar:
+        task = bar.add_task("predicting", total=None)
+
+        def start(total: int) -> Any:
+            bar.update(task, total=total)
+            return lambda: bar.advance(task)
+
+        with writing(out_path, "--out"):
+            n = predict_cache(model, cache, out_path, gt, start)
+    out.print(f"{n} samples -> {out_path}")
+
+
+def main() -> None:
+    """Entry point of ``hipad-model``."""
+    app()
+
+
+if __name__ == "__main__":
+    main()
