@@ -35,7 +35,7 @@ def synthetic_batch(cfg: ModelConfig, batch: int = 1, t_s: float = 0.0, first: b
     command[:, 2] = 1.0
     return {"images": torch.randn(batch, cfg.num_cams, 3, h, w, generator=g), "image_from_ego": camera_rig(cfg, batch),
             "command": command, "target_point": torch.tensor([[20.0, 1.0]]).expand(batch, 2).clone(),
-            "timestamp_ns": torch.full((batch,), int(round(t_s * 1e9)), dtype=torch.long),
+            "timestamp_ns": torch.full((batch,), round(t_s * 1e9), dtype=torch.long),
             "ego_from_prev_ego": (torch.eye(4) if ego_from_prev is None else ego_from_prev)[None].expand(batch, 4, 4)
             .clone(),
             "is_first": torch.full((batch,), first), "dt_s": torch.full((batch,), 0.0 if first else 0.5)}

@@ -9,6 +9,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from model_batches import synthetic_batch  # noqa: E402
 from typer.testing import CliRunner  # noqa: E402
 
 from hipad_data.cli.model_app import app  # noqa: E402
@@ -18,7 +19,6 @@ from hipad_data.model.config import get_config  # noqa: E402
 from hipad_data.model.hipad import HipAD  # noqa: E402
 from hipad_data.model.predict import predict_samples  # noqa: E402
 from hipad_data.model.submission import write_predictions  # noqa: E402
-from model_batches import synthetic_batch  # noqa: E402
 
 runner = CliRunner()
 

@@ -93,7 +93,8 @@ def test_stale_cache_is_masked_and_the_interval_defaults_to_half_a_second() -> N
     bank = _bank()
     mem = DetMemory(torch.zeros(2, 3, 11), torch.zeros(2, 3, 4), torch.ones(2, 3), torch.zeros(2, 3, dtype=torch.long),
                     torch.tensor([0.0, 0.0], dtype=torch.float64), torch.tensor(0))
-    _, _, mask, dt = bank.temporal(mem, torch.tensor([0.3, 2.5], dtype=torch.float64), torch.eye(4)[None].repeat(2, 1, 1))
+    now = torch.tensor([0.3, 2.5], dtype=torch.float64)
+    _, _, mask, dt = bank.temporal(mem, now, torch.eye(4)[None].repeat(2, 1, 1))
     assert mask.tolist() == [True, False]
     assert dt.tolist() == pytest.approx([0.3, 0.5])
 

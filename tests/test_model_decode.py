@@ -9,13 +9,14 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from model_batches import synthetic_batch  # noqa: E402
+
 from hipad_data.metrics.predictions import load_predictions  # noqa: E402
 from hipad_data.model.collision import plan_collides, trajectory_yaw  # noqa: E402
 from hipad_data.model.config import get_config  # noqa: E402
 from hipad_data.model.decode import decode  # noqa: E402
 from hipad_data.model.hipad import HipAD  # noqa: E402
 from hipad_data.model.submission import frame_record, write_predictions  # noqa: E402
-from model_batches import synthetic_batch  # noqa: E402
 
 
 @pytest.fixture(scope="module")

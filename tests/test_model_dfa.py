@@ -31,8 +31,9 @@ def loop_reference(maps: list, loc, weights):
                         px, py = x * w - 0.5, y * h - 0.5
                         x0, y0 = math.floor(px), math.floor(py)
                         val = torch.zeros(e, dtype=torch.float64)
-                        for xi, yi, tw in ((x0, y0, (x0 + 1 - px) * (y0 + 1 - py)), (x0 + 1, y0, (px - x0) * (y0 + 1 - py)),
-                                           (x0, y0 + 1, (x0 + 1 - px) * (py - y0)), (x0 + 1, y0 + 1, (px - x0) * (py - y0))):
+                        ax, ay = px - x0, py - y0
+                        for xi, yi, tw in ((x0, y0, (1 - ax) * (1 - ay)), (x0 + 1, y0, ax * (1 - ay)),
+                                           (x0, y0 + 1, (1 - ax) * ay), (x0 + 1, y0 + 1, ax * ay)):
                             if 0 <= xi < w and 0 <= yi < h:
                                 val += tw * fmap[b, c, :, yi, xi]
                         for grp in range(g):

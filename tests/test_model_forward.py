@@ -9,11 +9,12 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("safetensors")
 
+from model_batches import synthetic_batch  # noqa: E402
+
 from hipad_data.errors import HipadInputError  # noqa: E402
 from hipad_data.model.checkpoint import config_path, load_checkpoint, save_checkpoint  # noqa: E402
 from hipad_data.model.config import get_config  # noqa: E402
 from hipad_data.model.hipad import HipAD  # noqa: E402
-from model_batches import synthetic_batch  # noqa: E402
 
 
 def _loss(out: dict) -> torch.Tensor:
@@ -60,7 +61,7 @@ def test_checkpoint_round_trip_and_errors(tmp_path) -> None:
         load_checkpoint(path)
     pth = tmp_path / "hipad_stage2.pth"
     pth.write_bytes(b"\x80\x04")
-    with pytest.raises(HipadInputError, match="pickle checkpoints are not loaded.*safetensors"):
+    with pytest.raises(HipadInputError, match=r"pickle checkpoints are not loaded.*safetensors"):
         load_checkpoint(pth)
     config_path(path).unlink()
     with pytest.raises(HipadInputError, match="no model config"):

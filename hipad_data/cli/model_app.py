@@ -62,7 +62,7 @@ def info(config: Annotated[str, typer.Option("--config", help="paper-b2d | paper
 @handle_errors
 def predict(cache: Annotated[Path, typer.Option("--cache", help="clip cache folder")],
             out_path: Annotated[Path, typer.Option("--out", help="preds.json to write")],
-            ckpt: Annotated[Path | None, typer.Option("--ckpt", help="model.safetensors (model.json beside it)")] = None,
+            ckpt: Annotated[Path | None, typer.Option("--ckpt", help="model.safetensors (+ model.json)")] = None,
             config: Annotated[str | None, typer.Option("--config", help="no checkpoint: a freshly initialised "
                                                        "model of this config (pipeline checks)")] = None,
             gt: Annotated[Path | None, typer.Option("--gt", help="GT.parquet (else computed from the clips)")] = None,

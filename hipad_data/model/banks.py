@@ -166,7 +166,7 @@ class EgoInstanceBank(nn.Module):
     def __init__(self, embed_dims: int, pool_kernel: tuple[int, int], ego_lwh_m: tuple[float, float, float],
                  ground_z_m: float) -> None:
         super().__init__()
-        length, width, height = ego_lwh_m
+        height = ego_lwh_m[2]
         anchor = torch.tensor([[0.5, 0.0, ground_z_m + height / 2, *(math.log(v) for v in ego_lwh_m),
                                 0.0, 1.0, 0.0, 0.0, 0.0]])
         self.anchor = nn.Parameter(anchor, requires_grad=False)

@@ -52,7 +52,7 @@ class RoundRobinPlanner:
 
     def __post_init__(self) -> None:
         self.model.eval()
-        self.slots = [_Slot() for _ in range(int(round(self.rate_hz * self.interval_s)))]
+        self.slots = [_Slot() for _ in range(round(self.rate_hz * self.interval_s))]
 
     def plan(self, observation: dict[str, Any]) -> dict[str, NDArray[np.float64]]:
         """One tick: see :class:`Planner`. ``observation`` needs ``images``, ``image_from_ego``, ``command``,
@@ -63,7 +63,7 @@ class RoundRobinPlanner:
         first = slot.world_from_ego is None
         cur_from_prev = np.eye(4) if slot.world_from_ego is None else np.linalg.inv(pose) @ slot.world_from_ego
         t_ns = int(observation["timestamp_ns"])
-        batch = {k: torch.as_tensor(np.asarray(observation[k]))[None].float()
+        batch: dict[str, torch.Tensor] = {k: torch.as_tensor(np.asarray(observation[k]))[None].float()
                  for k in ("images", "image_from_ego", "command") if k in observation}
         batch["target_point"] = torch.as_tensor(np.asarray(observation.get("target_point", np.zeros(2))))[None].float()
         batch["timestamp_ns"] = torch.tensor([t_ns])

@@ -116,7 +116,8 @@ def config_from_json(doc: dict[str, Any]) -> ModelConfig:
     def tup(v: Any) -> Any:
         return tuple(tup(x) for x in v) if isinstance(v, list) else v
 
-    return ModelConfig(**{k: (v if isinstance(v, dict) else tup(v)) for k, v in doc.items()})
+    values: dict[str, Any] = {k: (v if isinstance(v, dict) else tup(v)) for k, v in doc.items()}
+    return ModelConfig(**values)
 
 
 PAPER_B2D = ModelConfig(name="paper-b2d")

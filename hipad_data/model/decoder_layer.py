@@ -28,8 +28,9 @@ class DecoderLayer(nn.Module):
     def __init__(self, embed_dims: int, num_heads: int, dropout: float, ffn_dims: int, temporal: bool) -> None:
         super().__init__()
         e = embed_dims
-        self.temp_gnn = (GroupAttention(DecoupledAttention(e, num_heads, dropout), PlainAttention(e, num_heads, dropout),
-                                        PlainAttention(e, num_heads, dropout)) if temporal else None)
+        self.temp_gnn = (GroupAttention(DecoupledAttention(e, num_heads, dropout),
+                                        PlainAttention(e, num_heads, dropout), PlainAttention(e, num_heads, dropout))
+                         if temporal else None)
         self.gnn = GroupAttention(DecoupledAttention(e, num_heads, dropout), PlainAttention(e, num_heads, dropout))
         self.inter_gnn = GroupAttention(PlainAttention(e, num_heads, dropout))
         self.norm1 = nn.LayerNorm(e)

@@ -62,12 +62,13 @@ class TargetPointEncoder(nn.Module):
     def __init__(self, embed_dims: int = 256) -> None:
         super().__init__()
         e = embed_dims
+        self.num_feats = e // 2
         self.layers = nn.Sequential(nn.Linear(e, e), nn.ReLU(inplace=True), nn.Linear(e, e), nn.ReLU(inplace=True),
                                     nn.LayerNorm(e), nn.Linear(e, e))
 
     def forward(self, target_xy: torch.Tensor) -> torch.Tensor:
         """(B, 2) target point, ego frame, metres -> (B, E)."""
-        return self.layers(sine_embedding(target_xy, self.layers[0].in_features // 2))
+        return self.layers(sine_embedding(target_xy, self.num_feats))
 
 
 def front_camera_encoder(embed_dims: int, pool_kernel: tuple[int, int]) -> nn.Sequential:

@@ -16,8 +16,13 @@ from hipad_data.model.banks import DetInstanceBank, DetMemory, EgoInstanceBank, 
 from hipad_data.model.config import ModelConfig
 from hipad_data.model.decoder_layer import DecoderLayer
 from hipad_data.model.deformable import DeformableAggregation
-from hipad_data.model.encoders import BoxEncoder, PointsEncoder, TargetPointEncoder, command_encoder, \
-    motion_mode_encoder
+from hipad_data.model.encoders import (
+    BoxEncoder,
+    PointsEncoder,
+    TargetPointEncoder,
+    command_encoder,
+    motion_mode_encoder,
+)
 from hipad_data.model.keypoints import BoxKeyPoints, PolylineKeyPoints
 from hipad_data.model.layers import sine_embedding
 from hipad_data.model.plan_refine import PlanRefine
@@ -146,7 +151,8 @@ class HipadHead(nn.Module):
                                                  else feature_maps)
         proj, wh = meta["image_from_ego"].to(front.dtype), meta["image_wh"].to(front.dtype)
         det_cls = det_a.new_zeros(0)
-        for i, layer in enumerate(self.layers):
+        for i, layer_module in enumerate(self.layers):
+            layer: DecoderLayer = layer_module  # type: ignore[assignment]
             cached = cached_f.to(det_a.dtype) if cached_f is not None else None
             feats = layer.attend(feats, emb, cached, temp_pos, self.fc_before, self.fc_after)
             sampled = {

@@ -60,5 +60,6 @@ class PolylineKeyPoints(nn.Module):
         s, h, n = self.shape
         offset = self.learnable_fc(feature).unflatten(-1, (s, h, n, 2))
         xy = anchor.unflatten(-1, (s, 1, 1, 2)) + offset
-        z = self.z_m.to(xy.dtype)[:, None].expand(xy.shape[:-1])[..., None]
+        z_m: torch.Tensor = self.z_m  # type: ignore[assignment]
+        z = z_m.to(xy.dtype)[:, None].expand(xy.shape[:-1])[..., None]
         return torch.cat((xy, z), dim=-1).flatten(2, 4)

@@ -1,4 +1,4 @@
-"""Small building blocks shared by the head: ``linear_relu_ln`` stacks, the learnable ``Scale`` and the sine embedding."""
+"""Building blocks shared by the head: ``linear_relu_ln`` stacks, the learnable ``Scale``, the sine embedding."""
 
 from __future__ import annotations
 

@@ -62,7 +62,7 @@ def loader_samples(model: HipAD, cache: str | Path, gt: str | Path | None
     cfg = model.cfg
     h, w = cfg.image_hw
     scale = w / 1600.0
-    top = int(round(900 * scale)) - h
+    top = round(900 * scale) - h
     loader_cfg = LoaderConfig(final_wh=(w, h), test_resize=scale, test_crop=(0, top, w, top + h),
                               image_dtype="float32", n_commands=cfg.num_commands)
     ds = ClipDataset(cache, gt=gt, config=loader_cfg)

@@ -44,7 +44,9 @@ class DetRefine(nn.Module):
         self.layers = reg_branch(embed_dims, 11)
         self.cls_layers = cls_branch(embed_dims, num_classes)
         self.quality_layers = cls_branch(embed_dims, 2)
-        nn.init.zeros_(self.quality_layers[-1].bias)
+        quality_head = self.quality_layers[-1]
+        assert isinstance(quality_head, nn.Linear)
+        nn.init.zeros_(quality_head.bias)
 
     def forward(self, feature: torch.Tensor, anchor: torch.Tensor, embed: torch.Tensor, dt_s: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

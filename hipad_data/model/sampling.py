@@ -42,7 +42,7 @@ def pack_maps(feature_maps: list[torch.Tensor], groups: int) -> PackedMaps:
 def aggregate_packed(packed: PackedMaps, locations: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
     """The kernel's weighted bilinear sum. ``locations`` (B, Nc, N, P, 2) normalised (x, y); ``weights``
     (B, N, Nc, L, P, G). Returns (B, N, E)."""
-    b, nc, n, p, _ = locations.shape
+    b, nc, n = locations.shape[:3]
     g = packed.groups
     dev = locations.device
     loc = locations.permute(0, 2, 1, 3, 4)[:, :, :, None]  # (B, N, Nc, 1, P, 2)
