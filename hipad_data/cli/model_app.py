@@ -66,6 +66,9 @@ def predict(cache: Annotated[Path, typer.Option("--cache", help="clip cache fold
             config: Annotated[str | None, typer.Option("--config", help="no checkpoint: a freshly initialised "
                                                        "model of this config (pipeline checks)")] = None,
             gt: Annotated[Path | None, typer.Option("--gt", help="GT.parquet (else computed from the clips)")] = None,
+            image_root: Annotated[str, typer.Option("--image-root", help="folder of relative image paths")] = "",
+            missing_black: Annotated[bool, typer.Option("--missing-images-black", help="a missing image is black "
+                                                        "(counted) instead of an error")] = False,
             ) -> None:
     """Run every sequence of CACHE in time order (det memory carried) and write preds.json for ``hipad-eval``."""
     from rich.progress import Progress
@@ -99,7 +102,7 @@ def predict(cache: Annotated[Path, typer.Option("--cache", help="clip cache fold
             return lambda: bar.advance(task)
 
         with writing(out_path, "--out"):
-            n = predict_cache(model, cache, out_path, gt, start)
+            n = predict_cache(model, cache, out_path, gt, start, image_root, missing_black)
     out.print(f"{n} samples -> {out_path}")
 
 

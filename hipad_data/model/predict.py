@@ -52,11 +52,13 @@ def predict_samples(model: HipAD, samples: Iterable[tuple[dict[str, Any], np.nda
                 progress()
 
 
-def loader_samples(model: HipAD, cache: str | Path, gt: str | Path | None
-                   ) -> tuple[int, Iterator[tuple[dict[str, Any], np.ndarray]]]:
+def loader_samples(model: HipAD, cache: str | Path, gt: str | Path | None, image_root: str = "",
+                   missing_images_black: bool = False) -> tuple[int, Iterator[tuple[dict[str, Any], np.ndarray]]]:
     """(number of samples, iterator of (sample, world_from_ego)) over every sequence of ``cache`` in time order,
-    read by ``hipad_data.loader.ClipDataset`` at the model's input size (test-time resize of 1600 x 900 images)."""
-    from hipad_data.loader import LoaderConfig
+    read by ``hipad_data.loader.ClipDataset`` at the model's input size (test-time resize of 1600 x 900 images).
+    ``image_root``: the folder relative image paths start from; ``missing_images_black``: a missing image is
+    black (counted by the loader) instead of an error."""
+    from hipad_data.loader import LoaderConfig, OnMissingImage
     from hipad_data.loader.dataset import ClipDataset
 
     cfg = model.cfg
@@ -64,7 +66,8 @@ def loader_samples(model: HipAD, cache: str | Path, gt: str | Path | None
     scale = w / 1600.0
     top = round(900 * scale) - h
     loader_cfg = LoaderConfig(final_wh=(w, h), test_resize=scale, test_crop=(0, top, w, top + h),
-                              image_dtype="float32", n_commands=cfg.num_commands)
+                              image_dtype="float32", n_commands=cfg.num_commands, image_root=image_root,
+                              on_missing_image=OnMissingImage.BLACK if missing_images_black else OnMissingImage.ERROR)
     ds = ClipDataset(cache, gt=gt, config=loader_cfg)
 
     def gen() -> Iterator[tuple[dict[str, Any], np.ndarray]]:
@@ -80,10 +83,12 @@ def loader_samples(model: HipAD, cache: str | Path, gt: str | Path | None
 
 
 def predict_cache(model: HipAD, cache: str | Path, out: str | Path, gt: str | Path | None = None,
-                  progress: Callable[[int], Callable[[], None]] | None = None) -> int:
+                  progress: Callable[[int], Callable[[], None]] | None = None, image_root: str = "",
+                  missing_images_black: bool = False) -> int:
     """Predict every keyframe of ``cache`` and write ``out`` (preds.json) atomically; returns the sample count.
-    ``progress(total)`` returns the per-sample callback."""
-    total, samples = loader_samples(model, cache, gt)
+    ``progress(total)`` returns the per-sample callback; ``image_root``, ``missing_images_black``: see
+    :func:`loader_samples`."""
+    total, samples = loader_samples(model, cache, gt, image_root, missing_images_black)
     tick = progress(total) if progress is not None else None
     records = list(predict_samples(model, samples, tick))
     write_predictions(out, records, {"model": model.cfg.name})
