@@ -24,10 +24,10 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from model_batches import synthetic_batch  # noqa: E402
+from model_batches import synthetic_batch
 
-from hipad_data.model.config import get_config  # noqa: E402
-from hipad_data.model.hipad import HipAD  # noqa: E402
+from hipad_data.model.config import get_config
+from hipad_data.model.hipad import HipAD
 
 
 def timed(fn, runs: int, warmup: int, sync=lambda: None) -> float:
@@ -83,7 +83,7 @@ def gpu_latency(runs: int) -> None:
                 with torch.no_grad(), torch.autocast("cuda", dtype=dtype or torch.float32, enabled=dtype is not None):
                     model(batch)
             sec = timed(run, runs, 5, torch.cuda.synchronize)
-            print(f"  DFA {impl:4s} {str(dtype or 'fp32'):15s} {sec * 1e3:8.1f} ms")
+            print(f"  DFA {impl:4s} {dtype or 'fp32'!s:15s} {sec * 1e3:8.1f} ms")
 
 
 def tiny_train(steps: int) -> None:

@@ -9,11 +9,11 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("hipad_data.loader")
 
-from typer.testing import CliRunner  # noqa: E402
+from typer.testing import CliRunner
 
-from hipad_data.cli.data_app import app as data_app  # noqa: E402
-from hipad_data.cli.eval_app import app as eval_app  # noqa: E402
-from hipad_data.cli.model_app import app as model_app  # noqa: E402
+from hipad_data.cli.data_app import app as data_app
+from hipad_data.cli.eval_app import app as eval_app
+from hipad_data.cli.model_app import app as model_app
 
 runner = CliRunner()
 
