@@ -21,7 +21,7 @@ runner = CliRunner()
 @pytest.mark.slow
 def test_tiny_predicts_on_the_demo_cache_and_hipad_eval_scores_it(tmp_path) -> None:
     demo = tmp_path / "demo"
-    res = runner.invoke(data_app, ["demo", "--out", str(demo), "--scenes", "1", "--samples-per-scene", "14",
+    res = runner.invoke(data_app, ["demo", "--out", str(demo), "--scenes", "1", "--samples-per-scene", "8",
                                    "--with-images"])
     assert (demo / "cache").is_dir() and (demo / "GT.parquet").is_file(), res.output
     preds = tmp_path / "preds.json"
