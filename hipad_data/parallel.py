@@ -3,7 +3,8 @@ complete.
 
 The lowest layer (DESIGN.md): it knows nothing of clips, converters or ground truth. The conversion driver
 (``converters.driver``) and ``gen-gt`` (``gt.writer``) only need :class:`Executor`; a Ray backend implements the
-same two methods (``map_unordered`` over ``ray.remote`` tasks, ``close``) without any change to either.
+same two methods (``map_unordered`` over ``ray.remote`` tasks, ``close``) without any change to either: it is
+:class:`hipad_data.parallel_ray.RayExecutor`, imported only when ``ray`` is asked for.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import multiprocessing as mp
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
 from hipad_data._enums import ModeEnum
@@ -82,34 +84,45 @@ class ProcessExecutor:
 
 class ExecutorKind(ModeEnum):
     """``--executor``: ``process`` (a process pool; in-process when workers == 1), ``serial`` (in-process, in
-    order, for debugging), ``ray`` (reserved for the Ray backend, issue #18: not implemented yet)."""
+    order, for debugging), ``ray`` (Ray tasks, on this machine or on the cluster at ``--ray-address``)."""
 
     PROCESS = "process"
     SERIAL = "serial"
     RAY = "ray"
 
 
-def check_executor(kind: ExecutorKind | str) -> ExecutorKind:
-    """The executor kind, or a one-line input error for an unknown or not yet available one.
+def check_executor(kind: ExecutorKind | str, ray_address: str | None = None) -> ExecutorKind:
+    """The executor kind, or a one-line input error: an unknown kind, ``ray`` without the ``[ray]`` extra, or a
+    ``ray_address`` with another kind.
 
-    Callers run this before they touch any output (a cache, a GT file), so that ``--executor ray`` fails
+    Callers run this before they touch any output (a cache, a GT file), so that a bad ``--executor`` fails
     cleanly instead of after the cache folder was created.
     """
     try:
         k = ExecutorKind(kind)
     except ValueError:
-        raise HipadInputError(f"unknown executor {kind!r} (choose process or serial)", field="--executor") from None
+        raise HipadInputError(f"unknown executor {kind!r} (choose process, serial or ray)",
+                              field="--executor") from None
+    if ray_address and k is not ExecutorKind.RAY:
+        raise HipadInputError(f"--ray-address needs --executor ray (not {k.value})", field="--ray-address")
     if k is ExecutorKind.RAY:
-        # Truthful: installing ray (the [ray] extra) does not help, the backend itself does not exist yet.
-        raise HipadInputError("the ray executor is not implemented yet (planned in issue #18; installing the "
-                              "[ray] extra does not add it): use --executor process or serial", field="--executor")
+        from hipad_data.parallel_ray import import_ray
+
+        import_ray()
     return k
 
 
-def make_executor(kind: ExecutorKind | str, workers: int) -> Executor:
-    """An executor of ``kind`` with ``workers`` processes: ``process`` (default; serial when workers <= 1) or
-    ``serial``; other kinds raise as in :func:`check_executor`."""
-    k = check_executor(kind)
+def make_executor(kind: ExecutorKind | str, workers: int, *, ray_address: str | None = None,
+                  shared_path: str | Path | None = None) -> Executor:
+    """An executor of ``kind`` with ``workers`` processes: ``process`` (default; serial when workers <= 1),
+    ``serial``, or ``ray`` (Ray tasks: ``workers`` CPUs of a local Ray, or the cluster at ``ray_address``, whose
+    nodes must all see ``shared_path``, the folder the tasks write or a file they read). Other kinds raise as in
+    :func:`check_executor`."""
+    k = check_executor(kind, ray_address)
+    if k is ExecutorKind.RAY:
+        from hipad_data.parallel_ray import RayExecutor
+
+        return RayExecutor(workers, ray_address, shared_path=shared_path)
     if k is ExecutorKind.SERIAL or workers <= 1:
         return SerialExecutor()
     return ProcessExecutor(workers)

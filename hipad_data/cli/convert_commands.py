@@ -21,16 +21,22 @@ OverwriteOpt = Annotated[bool, typer.Option(help="Reconvert clips that are alrea
 KeepGoingOpt = Annotated[bool, typer.Option(
     help="Skip clips that fail and report them at the end (default: stop at the first, exit 2).")]
 ExecutorOpt = Annotated[ExecutorKind, typer.Option(
-    help="process (a pool of --workers) or serial (in-process, for debugging); ray is not implemented yet.")]
+    help="process (a pool of --workers), serial (in-process, for debugging) or ray (Ray tasks: a local Ray with "
+         "--workers CPUs, or the cluster at --ray-address; needs the [ray] extra).")]
+RayAddressOpt = Annotated[str | None, typer.Option(
+    help="With --executor ray: the cluster to run on (auto, host:port or ray://host:port); the cache and the "
+         "inputs must be on storage every node mounts at the same path. Default: start Ray on this machine.")]
 
 
 def run_and_report(convert: Callable[[Any], Any], units: Sequence[Any], out_dir: Path, workers: int,
-                   overwrite: bool, keep_going: bool, executor: ExecutorKind) -> ConversionReport:
+                   overwrite: bool, keep_going: bool, executor: ExecutorKind,
+                   ray_address: str | None = None) -> ConversionReport:
     """Run one conversion into ``out_dir`` and print its one-line summary and each failure; exit 2 if any unit
     failed."""
     with writing(out_dir, "--out"):
         report = run_conversion(convert, units, out_dir, workers=workers, overwrite=overwrite,
-                                keep_going=keep_going, executor=executor, console=err)
+                                keep_going=keep_going, executor=executor, console=err,
+                                ray_address=ray_address)
     out.print(f"{out_dir}: {len(report.converted)} converted, {len(report.skipped)} already complete, "
               f"{len(report.failed)} failed ({report.seconds:.1f} s)", markup=False)
     for f in report.failed:
@@ -57,9 +63,10 @@ def nuscenes(
     overwrite: OverwriteOpt = False,
     keep_going: KeepGoingOpt = False,
     executor: ExecutorOpt = ExecutorKind.PROCESS,
+    ray_address: RayAddressOpt = None,
 ) -> None:
     """nuScenes JSON tables -> one clip per scene (keyframes, 20 Hz ego track, boxes, cameras, lidar, map, CAN)."""
-    check_executor(executor)  # before reading the inputs or touching the cache
+    check_executor(executor, ray_address)  # before reading the inputs or touching the cache
     from hipad_data.converters.registry import converter
 
     check_output_dir(out_dir, "--out")  # before reading the tables, which takes minutes on v1.0-trainval
@@ -71,7 +78,7 @@ def nuscenes(
     if not units:
         raise HipadInputError("no scene matches the selection", file=str(dataroot / version / "scene.json"),
                               field="--split/--scenes")
-    run_and_report(source.convert, units, out_dir, workers, overwrite, keep_going, executor)
+    run_and_report(source.convert, units, out_dir, workers, overwrite, keep_going, executor, ray_address)
 
 
 @app.command("bench2drive")
@@ -86,9 +93,10 @@ def bench2drive(
     overwrite: OverwriteOpt = False,
     keep_going: KeepGoingOpt = False,
     executor: ExecutorOpt = ExecutorKind.PROCESS,
+    ray_address: RayAddressOpt = None,
 ) -> None:
     """Bench2Drive clips -> one clip each, a keyframe per 10 Hz frame, in the right-handed world."""
-    check_executor(executor)  # before reading the inputs or touching the cache
+    check_executor(executor, ray_address)  # before reading the inputs or touching the cache
     from hipad_data.converters.registry import converter
 
     check_output_dir(out_dir, "--out")
@@ -97,7 +105,7 @@ def bench2drive(
     units = source.list_units(root, clips, maps, map_margin)
     if not units:
         raise HipadInputError(f"no clip folder (with anno/) matches {clips!r}", file=str(root), field="--clips")
-    run_and_report(source.convert, units, out_dir, workers, overwrite, keep_going, executor)
+    run_and_report(source.convert, units, out_dir, workers, overwrite, keep_going, executor, ray_address)
 
 
 @app.command("mcap")
@@ -116,9 +124,10 @@ def mcap(
     overwrite: OverwriteOpt = False,
     keep_going: KeepGoingOpt = False,
     executor: ExecutorOpt = ExecutorKind.PROCESS,
+    ray_address: RayAddressOpt = None,
 ) -> None:
     """MCAP / ROS logs -> one clip per log (topic mapping by profile; see the README for the TOML keys)."""
-    check_executor(executor)  # before reading the inputs or touching the cache
+    check_executor(executor, ray_address)  # before reading the inputs or touching the cache
     check_output_dir(out_dir, "--out")
     check_output_dir(extract_images, "--extract-images")
     images = str(extract_images.resolve()) if extract_images else ""
@@ -128,7 +137,7 @@ def mcap(
     if profile == "nuscenes2mcap":
         source = converter("mcap")
         run_and_report(source.convert, source.list_units(list(input_paths), images), out_dir, workers, overwrite,
-                       keep_going, executor)
+                       keep_going, executor, ray_address)
         return
 
     if profile not in BUILTIN and not Path(profile).is_file():
@@ -136,4 +145,4 @@ def mcap(
                                  param_hint="--profile")
     source = converter("ros")
     units = source.list_units(list(input_paths), load_profile(profile), images)
-    run_and_report(source.convert, units, out_dir, workers, overwrite, keep_going, executor)
+    run_and_report(source.convert, units, out_dir, workers, overwrite, keep_going, executor, ray_address)

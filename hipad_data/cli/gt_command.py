@@ -30,7 +30,11 @@ def gen_gt(
     workers: Annotated[int, typer.Option(help="Worker processes.", min=1)] = 1,
     agents: Annotated[bool, typer.Option("--agents/--no-agents", help="Also write agent futures.")] = True,
     executor: Annotated[ExecutorKind, typer.Option(
-        help="process (a pool of --workers) or serial; ray is not implemented yet.")] = ExecutorKind.PROCESS,
+        help="process (a pool of --workers), serial, or ray (a local Ray with --workers CPUs, or the cluster at "
+             "--ray-address; needs the [ray] extra).")] = ExecutorKind.PROCESS,
+    ray_address: Annotated[str | None, typer.Option(
+        help="With --executor ray: the cluster (auto, host:port or ray://host:port); the cache must be on storage "
+             "every node mounts at the same path. Default: start Ray on this machine.")] = None,
 ) -> None:
     """Temporal (2 Hz, 5 Hz), spatial (2 m, 5 m) and driving-style ground truth, driving command, ego state and
     agent futures; one row per keyframe, in the keyframe's frame."""
@@ -39,7 +43,7 @@ def gen_gt(
     from hipad_data.gt.writer import agents_path
     from hipad_data.parallel import check_executor
 
-    check_executor(executor)
+    check_executor(executor, ray_address)
     check_input_file(config, "--config")
     check_output_file(out_path, "--out", (config,))
     cfg = load_config(config, spatial_mode=spatial_mode, frame=frame, as_offsets=as_offsets, preset=preset)
@@ -49,7 +53,8 @@ def gen_gt(
     with progress, writing(out_path, "--out"):
         bar = progress.add_task("gen-gt", total=n_clips)
         n_frames, n_agents = generate_gt(cache, out_path, cfg, workers=workers, with_agents=agents,
-                                         progress=lambda n: progress.advance(bar, n), executor=executor)
+                                         progress=lambda n: progress.advance(bar, n), executor=executor,
+                                         ray_address=ray_address)
     where = f" and {n_agents} agent futures to {agents_path(out_path)}" if agents else ""
     out.print(f"wrote {n_frames} keyframes to {out_path}{where} "
               f"({cfg.effective_frame} frame, {'offsets' if cfg.as_offsets else 'positions'}, "

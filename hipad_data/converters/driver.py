@@ -141,13 +141,17 @@ def run_conversion(
     keep_going: bool = False,
     console: Console | None = None,
     description: str = "converting",
+    ray_address: str | None = None,
 ) -> ConversionReport:
     """Convert ``units`` into the cache at ``out``.
 
+    ``executor``: a kind (``process``, ``serial``, ``ray``: Ray tasks on a local Ray with ``workers`` CPUs, or on
+    the cluster at ``ray_address``, whose nodes must all see ``out`` at the same path) or an :class:`Executor`.
     Raises :class:`ConversionError` at the first failed unit unless ``keep_going``; clips finished before that
     stay in the cache (and are indexed), so a rerun resumes.
     """
-    kind = check_executor(executor) if isinstance(executor, str) else None  # before the cache is touched
+    # before the cache is touched
+    kind = check_executor(executor, ray_address) if isinstance(executor, str) else None
     console = console or Console(stderr=True)
     store = ClipStore(out, create=True)
     report = ConversionReport()
@@ -170,7 +174,9 @@ def run_conversion(
                 report.skipped.append(u.clip_id)
             else:
                 todo.append(u)
-        ex: Executor = make_executor(kind, workers) if kind is not None else cast(Executor, executor)
+        root = store.root.absolute()  # a worker on another node (or in another folder) finds the same cache
+        ex: Executor = (make_executor(kind, workers, ray_address=ray_address, shared_path=root) if kind is not None
+                        else cast(Executor, executor))
         pending_rows: list[IndexRow] = []
         last_commit = time.monotonic()
         cancelled = False
@@ -180,7 +186,7 @@ def run_conversion(
         try:
             with progress:
                 bar = progress.add_task(description, total=len(todo))
-                tasks = [_Task(convert, u, str(store.root)) for u in todo]
+                tasks = [_Task(convert, u, str(root)) for u in todo]
                 for _, result in ex.map_unordered(_run_task, tasks):
                     progress.advance(bar)
                     if isinstance(result, UnitFailure):
@@ -196,8 +202,10 @@ def run_conversion(
                         pending_rows, last_commit = [], time.monotonic()
         finally:
             ex.close(cancel=cancelled)
-            # Clips that finished while the pool shut down are complete on disk: index them too.
+            # Clips that finished while the pool shut down are complete on disk: index them too. A worker that
+            # died mid-write (SIGKILL, out of memory; Ray then retries its unit elsewhere) left a temp file.
             store.commit([*pending_rows, *store.reconcile()])
+            report.stale_temp_files_removed += store.remove_temp_files()
     report.seconds = time.perf_counter() - t_start
     if report.failed and not keep_going:
         f = report.failed[0]

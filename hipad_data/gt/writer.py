@@ -133,21 +133,26 @@ def agents_path(out: Path) -> Path:
 def generate_gt(cache: str | Path, out: str | Path, cfg: GTConfig, *, workers: int = 1,
                 clip_ids: list[str] | None = None, with_agents: bool = True,
                 progress: Callable[[int], None] | None = None,
-                executor: ExecutorKind | str = ExecutorKind.PROCESS) -> tuple[int, int]:
+                executor: ExecutorKind | str = ExecutorKind.PROCESS,
+                ray_address: str | None = None) -> tuple[int, int]:
     """Write ``out`` (and ``<out stem>.agents.parquet`` unless ``with_agents`` is off); return the row counts.
+
+    ``executor``: ``process`` (``workers`` processes), ``serial`` or ``ray`` (a local Ray with ``workers`` CPUs,
+    or the cluster at ``ray_address``, whose nodes must all see the cache at the same path; ``out`` is written
+    by this process only).
 
     ``progress`` is called with the number of clips each finished batch held. Both files carry the same
     ``hipad.gt_run_id``; read them with :func:`read_gt`.
     """
-    executor = check_executor(executor)
+    executor = check_executor(executor, ray_address)
     out = Path(out)
     check_folder(out)  # before the computation; the agents file goes into the same folder
     store = ClipStore(cache)
     rows = store.rows()
     ids = clip_ids if clip_ids is not None else store.clip_ids()
-    paths = [str(store.root / rows[c].file) for c in ids]
+    paths = [str(store.root.absolute() / rows[c].file) for c in ids]
     jobs = [_Job(tuple(paths[i:i + BATCH_CLIPS]), cfg, with_agents) for i in range(0, len(paths), BATCH_CLIPS)]
-    ex = make_executor(executor, workers)
+    ex = make_executor(executor, workers, ray_address=ray_address, shared_path=store.index_path.absolute())
     results: dict[int, tuple[bytes, bytes | None]] = {}
     try:
         for i, res in ex.map_unordered(_run, jobs):

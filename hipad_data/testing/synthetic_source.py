@@ -6,6 +6,7 @@ seconds per clip (so that a test can kill it midway); this module itself uses on
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
 
@@ -21,6 +22,8 @@ class SeedUnit:
     fail: bool = False
     crash: bool = False
     n_frames: int = 8
+    #: If set, each try writes an empty ``<pid_dir>/<clip_id>.<pid>`` before it sleeps (a test kills that pid).
+    pid_dir: str = ""
 
     @property
     def clip_id(self) -> str:
@@ -32,6 +35,9 @@ class SeedUnit:
 
 
 def convert_seed(unit: SeedUnit) -> Clip:
+    if unit.pid_dir:
+        with open(os.path.join(unit.pid_dir, f"{unit.clip_id}.{os.getpid()}"), "w"):
+            pass
     time.sleep(unit.sleep_s)
     if unit.fail:
         raise HipadInputError("synthetic failure", file=f"seed{unit.seed}.json", record=unit.clip_id, field="x")
