@@ -88,8 +88,8 @@ class RayExecutor:
                                       "configure_logging": True}
             if address:
                 kwargs["address"] = address
-            else:
-                kwargs.update(num_cpus=max(1, workers), include_dashboard=False)
+            else:  # "local": a new Ray here, even where RAY_ADDRESS is set or another Ray runs on this machine
+                kwargs.update(address="local", num_cpus=max(1, workers), include_dashboard=False)
             try:
                 ray.init(**kwargs)
             except (ConnectionError, RuntimeError, ValueError) as e:

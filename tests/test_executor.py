@@ -1,8 +1,10 @@
-"""``--executor``: an enum that Typer checks; ``ray`` (issue #18, not implemented) is one line, exit 2, and no
-command touches its output before saying so."""
+"""``--executor``: an enum that Typer checks; ``ray`` without the ``[ray]`` extra installed, or ``--ray-address``
+with another executor, is one line, exit 2, and no command touches its output before saying so. (The Ray backend
+itself: tests/test_ray_executor.py.)"""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,8 +18,14 @@ from hipad_data.parallel import ExecutorKind, ProcessExecutor, SerialExecutor, m
 from hipad_data.testing.clips import make_clip
 
 runner = CliRunner()
-RAY_LINE = ("error: field --executor: the ray executor is not implemented yet (planned in issue #18; installing "
-            "the [ray] extra does not add it): use --executor process or serial")
+RAY_LINE = "error: field --executor: --executor ray needs ray (pip install 'hipad-data[ray]')"
+ADDRESS_LINE = "error: field --ray-address: --ray-address needs --executor ray (not process)"
+
+
+@pytest.fixture
+def no_ray(monkeypatch: pytest.MonkeyPatch) -> None:
+    """An installation without the [ray] extra: ``import ray`` fails."""
+    monkeypatch.setitem(sys.modules, "ray", None)
 
 
 def _snapshot(folder: Path) -> dict[str, bytes]:
@@ -41,20 +49,24 @@ def inputs(tmp_path: Path, synth_nuscenes) -> dict[str, list[str]]:  # type: ign
 
 
 @pytest.mark.parametrize("command", ["nuscenes", "bench2drive", "mcap"])
-def test_convert_executor_ray_is_one_line_and_touches_nothing(command: str, inputs, small_cache: ClipStore,  # type: ignore[no-untyped-def]
-                                                              tmp_path: Path) -> None:
+@pytest.mark.parametrize(("args", "line"), [(["--executor", "ray"], RAY_LINE),
+                                            (["--ray-address", "auto"], ADDRESS_LINE)])
+def test_convert_executor_error_is_one_line_and_touches_nothing(command: str, args: list[str], line: str, inputs,  # type: ignore[no-untyped-def]
+                                                                small_cache: ClipStore, tmp_path: Path,
+                                                                no_ray: None) -> None:
     for out in (tmp_path / "new-cache", small_cache.root):  # a cache to create, and one to resume
         before = _snapshot(out) if out.exists() else None
-        r = runner.invoke(app, [*inputs[command], "--out", str(out), "--executor", "ray", "--workers", "2"])
+        r = runner.invoke(app, [*inputs[command], "--out", str(out), *args, "--workers", "2"])
         assert r.exit_code == 2, r.output
-        assert [ln for ln in r.output.splitlines() if ln.strip()] == [RAY_LINE]
+        assert [ln for ln in r.output.splitlines() if ln.strip()] == [line]
         if before is None:
             assert not out.exists()
         else:
             assert _snapshot(out) == before  # not even a lock file or a temp-file sweep
 
 
-def test_gen_gt_executor_ray_is_one_line_and_writes_nothing(small_cache: ClipStore, tmp_path: Path) -> None:
+def test_gen_gt_executor_ray_is_one_line_and_writes_nothing(small_cache: ClipStore, tmp_path: Path,
+                                                            no_ray: None) -> None:
     out = tmp_path / "gt" / "GT.parquet"
     out.parent.mkdir()
     r = runner.invoke(app, ["gen-gt", "--cache", str(small_cache.root), "--out", str(out), "--executor", "ray"])
@@ -70,11 +82,14 @@ def test_unknown_executor_is_a_usage_error(small_cache: ClipStore, tmp_path: Pat
                             "--executor", "threads"])
     text = " ".join(r.output.replace("│", " ").split())  # rich draws the usage error in a box
     assert r.exit_code == 2 and "'threads' is not one of 'process', 'serial', 'ray'" in text, r.output
+    r = runner.invoke(app, ["gen-gt", "--cache", str(small_cache.root), "--out", str(tmp_path / "GT.parquet"),
+                            "--ray-address", "auto"])
+    assert r.exit_code == 2 and [ln for ln in r.output.splitlines() if ln.strip()] == [ADDRESS_LINE], r.output
     assert not (tmp_path / "GT.parquet").exists()
 
 
-def test_library_calls_check_the_kind_before_the_cache_exists(tmp_path: Path) -> None:
-    with pytest.raises(HipadInputError, match="ray executor is not implemented"):
+def test_library_calls_check_the_kind_before_the_cache_exists(tmp_path: Path, no_ray: None) -> None:
+    with pytest.raises(HipadInputError, match=r"--executor ray needs ray \(pip install 'hipad-data\[ray\]'\)"):
         run_conversion(lambda u: make_clip(0), [], tmp_path / "cache", executor="ray")
     with pytest.raises(HipadInputError, match="unknown executor 'threads'"):
         run_conversion(lambda u: make_clip(0), [], tmp_path / "cache", executor="threads")
