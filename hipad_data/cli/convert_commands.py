@@ -22,7 +22,7 @@ KeepGoingOpt = Annotated[bool, typer.Option(
     help="Skip clips that fail and report them at the end (default: stop at the first, exit 2).")]
 ExecutorOpt = Annotated[ExecutorKind, typer.Option(
     help="process (a pool of --workers), serial (in-process, for debugging) or ray (Ray tasks: a local Ray with "
-         "--workers CPUs, or the cluster at --ray-address; needs the [ray] extra).")]
+         "--workers CPUs, or the cluster at --ray-address; needs the ray extra: pip install hipad-data\\[ray]).")]
 RayAddressOpt = Annotated[str | None, typer.Option(
     help="With --executor ray: the cluster to run on (auto, host:port or ray://host:port); the cache and the "
          "inputs must be on storage every node mounts at the same path. Default: start Ray on this machine.")]

@@ -31,7 +31,7 @@ def gen_gt(
     agents: Annotated[bool, typer.Option("--agents/--no-agents", help="Also write agent futures.")] = True,
     executor: Annotated[ExecutorKind, typer.Option(
         help="process (a pool of --workers), serial, or ray (a local Ray with --workers CPUs, or the cluster at "
-             "--ray-address; needs the [ray] extra).")] = ExecutorKind.PROCESS,
+             "--ray-address; needs the ray extra: pip install hipad-data\\[ray]).")] = ExecutorKind.PROCESS,
     ray_address: Annotated[str | None, typer.Option(
         help="With --executor ray: the cluster (auto, host:port or ray://host:port); the cache must be on storage "
              "every node mounts at the same path. Default: start Ray on this machine.")] = None,
