@@ -10,8 +10,10 @@ times the complete CLI command three ways, each ``--repeat`` times, interleaved:
   as ``ray start`` does on a cluster's head; the command connects, checks the shared storage, runs the units);
 - ``ray (local)``: ``--executor ray --workers 2`` without an address (the command starts Ray, then stops it).
 
-Prints each wall time, peak RSS of the process tree, and Ray's overhead over the process pool (goal: at most
-15 %), and checks that the caches are byte-identical.
+Prints each wall time (the whole command: reading the 2.5 GB of tables in the driver, then the units), the
+conversion phase alone (the driver's own "(N s)": executor start, shared-storage check, units, index), peak RSS
+of the process tree, and Ray's overhead over the process pool on the best of each (goal: at most 15 %), and
+checks that the caches are byte-identical.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import argparse
 import json
 import logging
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -63,6 +66,7 @@ def main() -> int:
     runs = {"process": [], "ray (cluster)": ["--executor", "ray", "--ray-address", cluster.address],
             "ray (local)": ["--executor", "ray"]}
     times: dict[str, list[Measurement]] = {k: [] for k in runs}
+    phase: dict[str, list[float]] = {k: [] for k in runs}
     try:
         with tempfile.TemporaryDirectory(dir=args.data.parent) as tmp:
             reference: tuple[dict[str, bytes], object] | None = None
@@ -76,6 +80,7 @@ def main() -> int:
                     print(f"  {name:14s} run {rep + 1}: {m.seconds:6.1f} s, peak RSS {m.peak_rss_mb:6.0f} MB "
                           f"({m.output.strip().splitlines()[-1]})", flush=True)
                     times[name].append(m)
+                    phase[name].append(float(re.findall(r"\(([0-9.]+) s\)", m.output)[-1]))
                     files = _files(cache)
                     if reference is None:
                         reference = files
@@ -88,13 +93,16 @@ def main() -> int:
         logging.getLogger("ray").setLevel(logging.ERROR)
         cluster.shutdown()
     best = {k: min(m.seconds for m in v) for k, v in times.items()}
-    print(f"{'executor':16s} {'best wall':>10s} {'peak RSS':>10s}   overhead vs process pool")
+    best_phase = {k: min(v) for k, v in phase.items()}
+    print(f"{'executor':16s} {'command':>9s} {'overhead':>9s} {'convert':>9s} {'overhead':>9s} {'peak RSS':>9s}")
     for name, ms in times.items():
-        over = best[name] / best["process"] - 1
-        print(f"{name:16s} {best[name]:8.1f} s {max(m.peak_rss_mb for m in ms):7.0f} MB   "
-              f"{'' if name == 'process' else f'{100 * over:+.1f} %'}")
+        over = 100 * (best[name] / best["process"] - 1)
+        over_phase = 100 * (best_phase[name] / best_phase["process"] - 1)
+        print(f"{name:16s} {best[name]:7.1f} s {over:+8.1f} % {best_phase[name]:7.1f} s {over_phase:+8.1f} % "
+              f"{max(m.peak_rss_mb for m in ms):6.0f} MB")
     print(f"caches identical: {len(reference[0]) if reference else 0} byte-identical clip files, equal index rows")
-    print(json.dumps({k: [round(m.seconds, 2) for m in v] for k, v in times.items()}))
+    print(json.dumps({"command_s": {k: [round(m.seconds, 2) for m in v] for k, v in times.items()},
+                      "units_s": phase}))
     return 0
 
 

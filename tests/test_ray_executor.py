@@ -132,6 +132,15 @@ def test_sigkilled_worker_is_retried_and_the_cache_equals_an_uninterrupted_run(c
     _same_cache(tmp_path / "killed", tmp_path / "clean")
 
 
+def test_a_unit_whose_worker_dies_on_every_try_is_one_error(cluster: Any) -> None:
+    ex = RayExecutor(2, max_retries=1)
+    try:
+        with pytest.raises(RayExecutorError, match=r"item 0: its Ray worker died on every try \(WorkerCrashedError"):
+            list(ex.map_unordered(lambda _: os.kill(os.getpid(), signal.SIGKILL), [None]))
+    finally:
+        ex.close(cancel=True)
+
+
 def test_sigkilled_driver_resumes_like_the_process_pool(cluster: Any, tmp_path: Path) -> None:
     killed, clean = tmp_path / "killed", tmp_path / "clean"
     cmd = [sys.executable, str(HARNESS), "--clips", "8", "--sleep", "0.6", "--workers", "2", "--executor", "ray",
