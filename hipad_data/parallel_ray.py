@@ -35,6 +35,8 @@ R = TypeVar("R")
 MAX_RETRIES = 3
 #: Seconds the shared-folder check waits for every node's answer before it gives up with an error.
 CHECK_TIMEOUT_S = 120.0
+#: Seconds to open a TCP connection to ``host:port`` before ``ray.init`` (which itself retries for minutes).
+CONNECT_TIMEOUT_S = 10.0
 #: Seconds :meth:`RayExecutor.close` waits for cancelled items to stop.
 CLOSE_TIMEOUT_S = 60.0
 MARKER_PREFIX = ".hipad-ray-check-"
@@ -87,6 +89,7 @@ class RayExecutor:
             kwargs: dict[str, Any] = {"logging_level": logging.ERROR, "log_to_driver": False,
                                       "configure_logging": True}
             if address:
+                check_reachable(address)
                 kwargs["address"] = address
             else:  # "local": a new Ray here, even where RAY_ADDRESS is set or another Ray runs on this machine
                 kwargs.update(address="local", num_cpus=max(1, workers), include_dashboard=False)
@@ -153,6 +156,19 @@ class RayExecutor:
         if self._owns and ray.is_initialized():
             ray.shutdown()
             self._owns = False
+
+
+def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """A ``host:port`` or ``ray://host:port`` address accepts a TCP connection within ``timeout_s``, else one
+    :class:`RayExecutorError` (``ray.init`` would retry for minutes). ``auto`` and other forms are left to Ray."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        raise RayExecutorError(f"cannot reach the Ray cluster at {address} ({e.strerror or e}): is it running, "
+                               "is the address right?", field="--ray-address") from e
 
 
 def check_shared_path(path: str | Path, *, timeout_s: float = CHECK_TIMEOUT_S) -> int:

@@ -227,3 +227,18 @@ def test_ray_address_needs_the_ray_executor(tmp_path: Path) -> None:
     with pytest.raises(HipadInputError, match="--ray-address needs --executor ray"):
         run_conversion(convert_seed, [], tmp_path / "cache", executor="process", ray_address="auto")
     assert not (tmp_path / "cache").exists()
+
+
+def test_an_unreachable_address_is_one_error_not_minutes_of_retries() -> None:
+    import socket
+
+    from hipad_data.parallel_ray import check_reachable
+
+    with socket.socket() as s:  # a port that nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    for address in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
+        with pytest.raises(RayExecutorError, match=rf"field --ray-address: cannot reach the Ray cluster at "
+                                                   rf"{address} \(Connection refused\)"):
+            check_reachable(address, timeout_s=5)
+    check_reachable("auto")  # resolved by Ray itself
