@@ -1,7 +1,8 @@
 """Decoded frames -> the toolkit's ``preds.json`` (``hipad_data/schemas/predictions.schema.json``).
 
 Boxes become nuScenes submission boxes in the **global** frame (translation, size w/l/h, rotation quaternion
-w, x, y, z, velocity vx, vy), with the bank's ``tracking_id``; classes without a nuScenes name (Bench2Drive's
+w, x, y, z, velocity vx, vy), with the bank's ``tracking_id`` (and ``tracking_name`` / ``tracking_score``) on
+boxes of the tracking classes; classes without a nuScenes name (Bench2Drive's
 traffic_sign, traffic_light, others) are left out. Plans stay in the ego frame (x forward, y left), one entry per
 granularity. Map polylines and motion forecasts have no place in the schema yet; :func:`frame_record` returns them
 for callers that keep them (``extras``).
@@ -19,6 +20,7 @@ from numpy.typing import NDArray
 
 from hipad_data._atomic import atomic_write_bytes
 from hipad_data.geometry import quat_from_matrix
+from hipad_data.metrics.tracking.config import TRACKING_CLASSES
 from hipad_data.model.config import ModelConfig
 from hipad_data.model.decode import DecodedFrame
 
@@ -48,7 +50,10 @@ def frame_record(frame: DecodedFrame, world_from_ego: NDArray[np.float64], cfg: 
         boxes.append({"translation": g["translation"][k].tolist(), "size": g["size_wlh"][k].tolist(),
                       "rotation": g["rotation_wxyz"][k].tolist(), "velocity": g["velocity"][k].tolist(),
                       "detection_name": name, "detection_score": float(frame.scores[k]),
-                      "attribute_name": "", "tracking_id": str(int(frame.track_ids[k]))})
+                      "attribute_name": ""})
+        if name in TRACKING_CLASSES:  # the tracking fields come as a set of three (the tracking metric's classes)
+            boxes[-1].update(tracking_id=str(int(frame.track_ids[k])), tracking_name=name,
+                             tracking_score=float(frame.scores[k]))
     return {"boxes": boxes, "plan": {name: np.asarray(p, np.float64).tolist() for name, p in frame.plans.items()}}
 
 
