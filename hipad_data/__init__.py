@@ -40,6 +40,12 @@ _EXPORTS = {
     # detection
     **dict.fromkeys(("DetBoxes", "DetectionConfig", "DetectionGT", "DetectionResult", "evaluate_detection",
                      "gt_boxes", "load_detection_config"), "hipad_data.metrics.detection"),
+    # tracking, vector map and motion
+    **dict.fromkeys(("TrackBoxes", "TrackingConfig", "TrackingResult", "evaluate_tracking", "tracking_gt"),
+                    "hipad_data.metrics.tracking"),
+    **dict.fromkeys(("MapConfig", "MapPolylines", "MapResult", "evaluate_map", "map_gt"), "hipad_data.metrics.map"),
+    **dict.fromkeys(("MotionConfig", "MotionPreds", "MotionResult", "evaluate_motion", "motion_gt"),
+                    "hipad_data.metrics.motion"),
     # predictions files and whole-file evaluation
     **dict.fromkeys(("Predictions", "load_predictions"), "hipad_data.metrics.predictions"),
     **dict.fromkeys(("OpenLoopOptions", "evaluate_open_loop"), "hipad_data.metrics.open_loop"),
@@ -48,6 +54,11 @@ _EXPORTS = {
     **dict.fromkeys(("ClosedLoopConfig", "ClosedLoopResult", "RouteRow", "evaluate_closed_loop", "load_records",
                      "load_routes", "route_rows", "driving_score", "success_rate", "efficiency", "comfortness",
                      "multi_ability"), "hipad_data.metrics.closed_loop"),
+    # the training data pipeline (ClipDataset / TemporalBatchSampler / collate need the [model] extra)
+    **dict.fromkeys(("LoaderConfig", "SAMPLE_KEYS", "build_sample"), "hipad_data.loader"),
+    "ClipDataset": "hipad_data.loader.dataset",
+    "TemporalBatchSampler": "hipad_data.loader.sampler",
+    "collate": "hipad_data.loader.collate",
     # exporters
     **dict.fromkeys(("export_table", "export_mcap"), "hipad_data.export"),
     # errors
@@ -83,6 +94,10 @@ if TYPE_CHECKING:  # what static checkers and IDEs see; at run time each name is
         load_config,
     )
     from hipad_data.gt.writer import read_gt
+    from hipad_data.loader import SAMPLE_KEYS, LoaderConfig, build_sample
+    from hipad_data.loader.collate import collate
+    from hipad_data.loader.dataset import ClipDataset
+    from hipad_data.loader.sampler import TemporalBatchSampler
     from hipad_data.metrics.closed_loop import (
         ClosedLoopConfig,
         ClosedLoopResult,
@@ -106,6 +121,8 @@ if TYPE_CHECKING:  # what static checkers and IDEs see; at run time each name is
         gt_boxes,
         load_detection_config,
     )
+    from hipad_data.metrics.map import MapConfig, MapPolylines, MapResult, evaluate_map, map_gt
+    from hipad_data.metrics.motion import MotionConfig, MotionPreds, MotionResult, evaluate_motion, motion_gt
     from hipad_data.metrics.open_loop import OpenLoopOptions, evaluate_open_loop
     from hipad_data.metrics.planning import (
         PROTOCOLS,
@@ -120,3 +137,4 @@ if TYPE_CHECKING:  # what static checkers and IDEs see; at run time each name is
     )
     from hipad_data.metrics.predictions import Predictions, load_predictions
     from hipad_data.metrics.report_files import write_report, write_tables
+    from hipad_data.metrics.tracking import TrackBoxes, TrackingConfig, TrackingResult, evaluate_tracking, tracking_gt

@@ -23,6 +23,12 @@ _EXPORTS = {
     **dict.fromkeys(("ClosedLoopConfig", "ClosedLoopResult", "RouteRow", "evaluate_closed_loop", "load_records",
                      "load_routes", "route_rows", "driving_score", "success_rate", "efficiency", "comfortness",
                      "multi_ability"), "hipad_data.metrics.closed_loop"),
+    # tracking, vector map and motion
+    **dict.fromkeys(("TrackBoxes", "TrackingConfig", "TrackingResult", "evaluate_tracking", "tracking_gt"),
+                    "hipad_data.metrics.tracking"),
+    **dict.fromkeys(("MapConfig", "MapPolylines", "MapResult", "evaluate_map", "map_gt"), "hipad_data.metrics.map"),
+    **dict.fromkeys(("MotionConfig", "MotionPreds", "MotionResult", "evaluate_motion", "motion_gt"),
+                    "hipad_data.metrics.motion"),
     **dict.fromkeys(("Predictions", "load_predictions"), "hipad_data.metrics.predictions"),
     **dict.fromkeys(("OpenLoopOptions", "evaluate_open_loop"), "hipad_data.metrics.open_loop"),
     **dict.fromkeys(("write_report", "write_tables"), "hipad_data.metrics.report_files"),
