@@ -33,19 +33,9 @@ def resample_polyline(points: F64, n: int) -> F64:
 def clip_polyline(points: F64, box: tuple[float, float, float, float]) -> list[F64]:
     """The pieces of a (P, 2) polyline inside the rectangle ``box`` = (x_min, y_min, x_max, y_max) (Liang-Barsky
     per segment, contiguous inside segments chained)."""
-    x0, y0, x1, y1 = box
     a, b = points[:-1], points[1:]
     d = b - a
-    t0, t1 = np.zeros(len(a)), np.ones(len(a))
-    ok = np.ones(len(a), bool)
-    for p, q in ((-d[:, 0], a[:, 0] - x0), (d[:, 0], x1 - a[:, 0]), (-d[:, 1], a[:, 1] - y0), (d[:, 1], y1 - a[:, 1])):
-        parallel = p == 0
-        ok &= ~(parallel & (q < 0))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = np.where(parallel, 0.0, q / np.where(parallel, 1.0, p))
-        t0 = np.where(~parallel & (p < 0), np.maximum(t0, r), t0)
-        t1 = np.where(~parallel & (p > 0), np.minimum(t1, r), t1)
-    ok &= t0 <= t1
+    ok, t0, t1 = _clip_segments(a, b, box)
     idx = np.flatnonzero(ok)
     if idx.size == 0:
         return []

@@ -10,7 +10,7 @@ BN, ReLU, LN and other element-wise work is not counted.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import nn
@@ -32,16 +32,16 @@ def count_macs(model: nn.Module, run: Callable[[], Any], attention_core: bool = 
         totals[row] = totals.get(row, 0) + int(macs)
 
     def conv_hook(m: nn.Module, inp: Any, out: torch.Tensor) -> None:
-        assert isinstance(m, nn.Conv2d)
+        m = cast(nn.Conv2d, m)  # registered on Conv2d modules only
         kh, kw = m.kernel_size
         add(m, out.numel() * (m.in_channels // m.groups) * kh * kw)
 
     def linear_hook(m: nn.Module, inp: Any, out: torch.Tensor) -> None:
-        assert isinstance(m, nn.Linear)
+        m = cast(nn.Linear, m)  # registered on Linear modules only
         add(m, out.numel() * m.in_features)
 
     def attn_hook(m: nn.Module, inp: Any, out: torch.Tensor) -> None:
-        assert isinstance(m, MultiheadAttention)
+        m = cast(MultiheadAttention, m)  # registered on MultiheadAttention modules only
         q, k, _ = inp
         e = m.embed_dims
         macs = (q.shape[:-1].numel() + 2 * k.shape[:-1].numel()) * e * e
