@@ -1,5 +1,6 @@
-"""The ``hipad-model`` console script: ``info`` (parameters and GMAC of a config) and ``predict`` (a checkpoint
-over a clip cache -> preds.json). torch is imported inside the commands, so ``--help`` stays fast."""
+"""The ``hipad-model`` console script: ``info`` (parameters and GMAC of a config), ``train`` (a run folder of
+checkpoints from a clip cache), ``predict`` (a checkpoint over a clip cache -> preds.json) and ``demo``. torch is
+imported inside the commands, so ``--help`` stays fast."""
 
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ def _config(name: str) -> Any:
 
 @app.command()
 @handle_errors
-def info(config: Annotated[str, typer.Option("--config", help="paper-b2d | paper-nuscenes | tiny")] = "paper-b2d",
+def info(config: Annotated[str, typer.Option("--config", help="paper-b2d | paper-nuscenes | tiny | tiny-b2d")]
+         = "paper-b2d",
          as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False) -> None:
     """Per-module parameter table (the model reference's §13.1 rows) and GMAC (§14 convention B: convolutions and
     linear layers incl. attention projections; no attention core, no deformable sum) at the config's input size,
@@ -104,6 +106,70 @@ def predict(cache: Annotated[Path, typer.Option("--cache", help="clip cache fold
         with writing(out_path, "--out"):
             n = predict_cache(model, cache, out_path, gt, start, image_root, missing_black)
     out.print(f"{n} samples -> {out_path}")
+
+
+@app.command()
+@handle_errors
+def train(
+    cache: Annotated[Path, typer.Option("--cache", help="clip cache folder (with camera images)")],
+    out_dir: Annotated[Path, typer.Option("--out", help="run folder: metrics.jsonl, checkpoints/, model.safetensors")],
+    config: Annotated[str, typer.Option("--config", help="paper-b2d | paper-nuscenes | tiny | tiny-b2d")] = "tiny",
+    gt: Annotated[Path | None, typer.Option("--gt", help="GT.parquet (else computed from the clips)")] = None,
+    stage: Annotated[int, typer.Option("--stage", help="1: det, map, one temp-2 Hz plan group, no plan / ego / "
+                                       "motion loss; 2: everything")] = 2,
+    steps: Annotated[int | None, typer.Option("--steps", help="iterations (the cosine schedule's length)")] = None,
+    init: Annotated[Path | None, typer.Option("--init", help="checkpoint loaded non-strictly (stage 2 from stage "
+                                              "1); fresh tensors are logged")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="continue the run in --out exactly where its last "
+                                         "checkpoint stopped")] = False,
+    anchors: Annotated[Path | None, typer.Option("--anchors", help="anchors.safetensors from `hipad-model "
+                                                 "anchors`")] = None,
+    split: Annotated[str | None, typer.Option("--split", help="train on the clips of this split only")] = None,
+    val_cache: Annotated[Path | None, typer.Option("--val-cache", help="clip cache scored during training")] = None,
+    val_gt: Annotated[Path | None, typer.Option("--val-gt", help="GT.parquet of --val-cache")] = None,
+    val_every: Annotated[int | None, typer.Option("--val-every", help="validate every N steps (and at the end)")]
+    = None,
+    batch_size: Annotated[int | None, typer.Option("--batch-size", help="temporal batch slots")] = None,
+    lr: Annotated[float | None, typer.Option("--lr", help="AdamW learning rate (backbone x 0.5)")] = None,
+    ckpt_every: Annotated[int | None, typer.Option("--ckpt-every", help="checkpoint every N steps")] = None,
+    workers: Annotated[int | None, typer.Option("--workers", help="DataLoader worker processes")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="parameters, dropout, data order, augmentation")] = None,
+    device: Annotated[str | None, typer.Option("--device", help="cuda | cpu (default: cuda when available)")] = None,
+    image_root: Annotated[str, typer.Option("--image-root", help="folder of relative image paths (the dataset "
+                                            "root)")] = "",
+) -> None:
+    """Train the reference model on CACHE: HiP-AD's losses and matching, AdamW with the backbone lr factor, warm-up
+    and cosine schedule, gradient clipping, fp16 backbone on CUDA, a temporal batch sampler carrying the det cache.
+    The recipe defaults are the paper's (per config: `tiny` trains on a CPU in minutes); the run's losses go to
+    OUT/metrics.jsonl, checkpoints to OUT/checkpoints/, the final network to OUT/model.safetensors."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from hipad_data.model.train_config import train_preset
+    from hipad_data.model.trainer import train as run_training
+
+    check_input_dir(cache, "--cache")
+    for path, name in ((gt, "--gt"), (init, "--init"), (anchors, "--anchors"), (val_gt, "--val-gt")):
+        if path is not None:
+            check_input_file(path, name)
+    if val_cache is not None:
+        check_input_dir(val_cache, "--val-cache")
+    cfg = _config(config)
+    tcfg = train_preset(cfg.name, stage=stage, steps=steps, batch_size=batch_size, lr=lr, ckpt_every=ckpt_every,
+                        num_workers=workers, seed=seed, val_every=val_every)
+    columns = (TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+               TextColumn("{task.fields[losses]}"))
+    with Progress(*columns, console=out) as bar:
+        task = bar.add_task("train", total=tcfg.steps, losses="")
+
+        def on_step(step: int, losses: dict[str, float]) -> None:
+            shown = " ".join(f"{k} {v:.3f}" for k, v in losses.items() if k == "loss" or k.endswith(("_cls", "_reg")))
+            bar.update(task, completed=step, losses=shown)
+
+        result = run_training(cfg, tcfg, cache, out_dir, gt=gt, split=split, val_cache=val_cache, val_gt=val_gt,
+                              init=init, anchors=anchors, resume=resume, device=device, image_root=image_root,
+                              log=lambda m: bar.console.print(m, markup=False), on_step=on_step)
+    out.print(f"{result.step} steps; loss {result.losses.get('loss', float('nan')):.4f}; "
+              f"model -> {out_dir / 'model.safetensors'}", markup=False)
 
 
 def main() -> None:

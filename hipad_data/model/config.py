@@ -1,4 +1,4 @@
-"""Frozen configurations of the reference HiP-AD model: ``paper-b2d``, ``paper-nuscenes`` and ``tiny``.
+"""Frozen configurations of the reference HiP-AD model: ``paper-b2d``, ``paper-nuscenes``, ``tiny`` and ``tiny-b2d``.
 
 Every number is the released Bench2Drive stage-2 model's (``shared/reference/hipad-model.md``) unless the field says
 otherwise. The model frame is the toolkit's ego frame (x forward, y left, z up, metres): the official lidar frame of
@@ -129,18 +129,30 @@ PAPER_NUSCENES = ModelConfig(
     map_classes=("divider", "ped_crossing", "boundary"), motion_steps=12, num_commands=3, use_target_point=False,
     plan_groups=(("temp_2hz", "align"), ("spat_2m", "align")), ego_size_lwh_m=(4.08, 1.73, 1.56))
 
-#: Trains on 2 CPU cores with the same code paths: small images, backbone, width, queries and layers.
+#: Trains on 2 CPU cores with the same code paths: small images, backbone, width, queries and layers. The
+#: nuScenes flavour (its 10 detection classes, MapTR's 3 map classes, 3 commands, no target point, nuScenes ego
+#: size) with all 10 HiP-AD plan groups, so that it trains on nuScenes-format caches (the model demo).
 TINY = ModelConfig(
     name="tiny", image_hw=(64, 128), backbone_depths=(1, 1, 1, 1), backbone_width=8, embed_dims=64, num_groups=4,
     num_decoder_layers=2, num_det=40, num_temp_det=24, num_map=10, num_plan_modes=4, ffn_dims=128,
     det_learn_points=2, ego_learn_points=2, map_points=8, map_heights_m=(0.0, 0.5), map_learn_points=1,
-    plan_heights_m=(0.0, 0.5), plan_learn_points=1, num_det_out=20, num_map_out=10)
+    plan_heights_m=(0.0, 0.5), plan_learn_points=1, num_det_out=20, num_map_out=10,
+    det_classes=NUSCENES_DET_CLASSES, submission_names={c: c for c in NUSCENES_DET_CLASSES},
+    static_classes=("barrier", "traffic_cone"), map_classes=("divider", "ped_crossing", "boundary"), num_commands=3,
+    use_target_point=False, ego_size_lwh_m=(4.08, 1.73, 1.56))
 
-CONFIGS: dict[str, ModelConfig] = {c.name: c for c in (PAPER_B2D, PAPER_NUSCENES, TINY)}
+#: ``tiny`` in the Bench2Drive flavour (its 9 classes, 4 lane-line types, 6 commands, the target point).
+TINY_B2D = dataclasses.replace(
+    TINY, name="tiny-b2d", det_classes=B2D_DET_CLASSES, submission_names=dict(B2D_SUBMISSION_NAMES),
+    static_classes=("traffic_sign", "traffic_cone", "traffic_light"),
+    map_classes=("Broken", "Solid", "SolidSolid", "Center"), num_commands=6, use_target_point=True,
+    ego_size_lwh_m=(4.89, 1.84, 1.49))
+
+CONFIGS: dict[str, ModelConfig] = {c.name: c for c in (PAPER_B2D, PAPER_NUSCENES, TINY, TINY_B2D)}
 
 
 def get_config(name: str) -> ModelConfig:
-    """The named configuration (``paper-b2d``, ``paper-nuscenes``, ``tiny``); ``ValueError`` otherwise."""
+    """The named configuration (``paper-b2d``, ``paper-nuscenes``, ``tiny``, ``tiny-b2d``); ``ValueError`` otherwise."""
     if name not in CONFIGS:
         raise ValueError(f"unknown model config {name!r} (expected one of {', '.join(CONFIGS)})")
     return CONFIGS[name]

@@ -51,6 +51,8 @@ class HipAD(nn.Module):
         self.img_neck = FPN(cfg.level_channels, cfg.embed_dims)
         self.depth_branch = DenseDepthNet(cfg.embed_dims, 3)
         self.head = HipadHead(cfg)
+        #: run the backbone and neck under fp16 autocast on CUDA (training with mixed precision, §12)
+        self.amp_backbone = False
 
     def extract_feat(self, images: torch.Tensor) -> list[torch.Tensor]:
         """(B, Nc, 3, H, W) -> [(B, Nc, E, H / s, W / s)] for s = 4, 8, 16, 32."""
@@ -63,7 +65,12 @@ class HipAD(nn.Module):
         """One frame of a batch (see the module docstring) and the previous det cache -> (per-layer outputs of
         :meth:`HipadHead.forward`, plus ``depth`` in training when ``focal_px`` is given; the new cache)."""
         images = torch.as_tensor(batch["images"])
-        feature_maps = self.extract_feat(images)
+        if self.amp_backbone and images.is_cuda:
+            with torch.autocast("cuda", dtype=torch.float16):
+                feature_maps = self.extract_feat(images)
+            feature_maps = [f.float() for f in feature_maps]
+        else:
+            feature_maps = self.extract_feat(images)
         out, memory = self.head(feature_maps, head_meta(batch, self.cfg), memory)
         if self.training and "focal_px" in batch:
             out["depth"] = self.depth_branch(feature_maps, torch.as_tensor(batch["focal_px"]))

@@ -55,19 +55,15 @@ def predict_samples(model: HipAD, samples: Iterable[tuple[dict[str, Any], np.nda
 def loader_samples(model: HipAD, cache: str | Path, gt: str | Path | None, image_root: str = "",
                    missing_images_black: bool = False) -> tuple[int, Iterator[tuple[dict[str, Any], np.ndarray]]]:
     """(number of samples, iterator of (sample, world_from_ego)) over every sequence of ``cache`` in time order,
-    read by ``hipad_data.loader.ClipDataset`` at the model's input size (test-time resize of 1600 x 900 images).
+    read by ``hipad_data.loader.ClipDataset`` at the model's input size (HiP-AD's test-time resize and bottom crop
+    of the cache's image size, :func:`~hipad_data.model.inputs.model_loader_config`).
     ``image_root``: the folder relative image paths start from; ``missing_images_black``: a missing image is
     black (counted by the loader) instead of an error."""
-    from hipad_data.loader import LoaderConfig, OnMissingImage
     from hipad_data.loader.dataset import ClipDataset
+    from hipad_data.model.inputs import model_loader_config, source_image_wh
 
-    cfg = model.cfg
-    h, w = cfg.image_hw
-    scale = w / 1600.0
-    top = round(900 * scale) - h
-    loader_cfg = LoaderConfig(final_wh=(w, h), test_resize=scale, test_crop=(0, top, w, top + h),
-                              image_dtype="float32", n_commands=cfg.num_commands, image_root=image_root,
-                              on_missing_image=OnMissingImage.BLACK if missing_images_black else OnMissingImage.ERROR)
+    loader_cfg = model_loader_config(model.cfg, source_image_wh(cache), image_root=image_root,
+                                     missing_images_black=missing_images_black)
     ds = ClipDataset(cache, gt=gt, config=loader_cfg)
 
     def gen() -> Iterator[tuple[dict[str, Any], np.ndarray]]:

@@ -1,0 +1,100 @@
+"""The training recipe: optimiser, schedule, batch, logging and checkpoint cadence (``hipad-model train``).
+
+Defaults are HiP-AD's (``shared/reference/hipad-model.md`` §12): AdamW lr 2e-4, weight decay 1e-3, backbone lr
+x 0.5, gradient clipping at norm 25, cosine annealing per iteration to 1e-3 x lr with a linear warm-up over 500
+iterations from lr / 3. :func:`train_preset` gives the recipe of a model config (``tiny`` trains on a CPU in
+minutes: a shorter warm-up and a higher lr, chosen on the training loss only).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from hipad_data.errors import HipadInputError
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run. Iterations are optimiser steps; times in seconds.
+
+    ``steps``: total iterations of this stage (the cosine schedule's length). ``batch_size``: temporal batch slots
+    (each walks one 2 Hz sequence after another, the det cache carried between iterations). ``lr`` /
+    ``weight_decay`` / ``backbone_lr_factor``: AdamW. ``warmup_iters`` / ``warmup_ratio``: linear warm-up from
+    ``lr * warmup_ratio`` (mmcv's rule). ``min_lr_ratio``: the cosine floor, x lr. ``grad_clip``: max total
+    gradient norm (0: off). ``stage``: 1 (det, map, one temp-2 Hz plan group, plan / ego losses 0, no motion
+    loss) or 2 (everything). ``amp``: mixed precision for the backbone and neck on CUDA (ignored on CPU).
+    ``log_every`` / ``val_every`` / ``ckpt_every``: iterations (0: never; the last step always checkpoints).
+    ``num_workers``: DataLoader worker processes (0: in the main process). ``seed``: parameters, dropout,
+    sampler and augmentation. ``augment``: the loader's training augmentation (resize / crop jitter, flips off
+    as HiP-AD). ``deterministic``: ``torch.use_deterministic_algorithms`` (what makes a resume exact on CPU).
+    ``reg_score_threshold``: matched predictions regress only above this max sigmoid score (0.05, §9).
+    """
+
+    steps: int = 1000
+    batch_size: int = 1
+    lr: float = 2e-4
+    weight_decay: float = 1e-3
+    backbone_lr_factor: float = 0.5
+    warmup_iters: int = 500
+    warmup_ratio: float = 1.0 / 3.0
+    min_lr_ratio: float = 1e-3
+    grad_clip: float = 25.0
+    stage: int = 2
+    amp: bool = True
+    log_every: int = 10
+    val_every: int = 0
+    ckpt_every: int = 500
+    num_workers: int = 0
+    seed: int = 0
+    augment: bool = True
+    deterministic: bool = True
+    reg_score_threshold: float = 0.05
+
+    def __post_init__(self) -> None:
+        """Check every field; a :class:`HipadInputError` names the first bad one."""
+        for name in ("steps", "batch_size"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise HipadInputError(f"must be an integer >= 1, got {getattr(self, name)!r}", field=name)
+        for name in ("warmup_iters", "log_every", "val_every", "ckpt_every", "num_workers", "seed"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
+                raise HipadInputError(f"must be an integer >= 0, got {getattr(self, name)!r}", field=name)
+        for name in ("lr", "weight_decay", "backbone_lr_factor", "warmup_ratio", "min_lr_ratio", "grad_clip",
+                     "reg_score_threshold"):
+            v = getattr(self, name)
+            if not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
+                raise HipadInputError(f"must be a finite number >= 0, got {v!r}", field=name)
+        if self.stage not in (1, 2):
+            raise HipadInputError(f"must be 1 or 2, got {self.stage!r}", field="stage")
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict that :func:`train_config_from_json` reads back."""
+        return dataclasses.asdict(self)
+
+
+def train_config_from_json(doc: dict[str, Any]) -> TrainConfig:
+    """The :class:`TrainConfig` of a :meth:`TrainConfig.to_json` dict; an unknown key is a ``HipadInputError``."""
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(doc) - names)
+    if unknown:
+        raise HipadInputError("unknown training config field", field=unknown[0])
+    return TrainConfig(**doc)
+
+
+#: Per model config: the fields that differ from the paper recipe.
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper-b2d": {"batch_size": 6},
+    "paper-nuscenes": {"batch_size": 6},
+    # 2 CPU cores, a few hundred iterations: the warm-up would never end at 500 iterations
+    "tiny": {"batch_size": 2, "lr": 2e-3, "warmup_iters": 20, "log_every": 5, "ckpt_every": 100},
+    "tiny-b2d": {"batch_size": 2, "lr": 2e-3, "warmup_iters": 20, "log_every": 5, "ckpt_every": 100},
+}
+
+
+def train_preset(config_name: str, **overrides: Any) -> TrainConfig:
+    """The recipe of model config ``config_name`` (:data:`PRESETS` over the paper defaults), with ``overrides``
+    (None values ignored) on top."""
+    fields = {**PRESETS.get(config_name, {}), **{k: v for k, v in overrides.items() if v is not None}}
+    return TrainConfig(**fields)
