@@ -158,16 +158,21 @@ def train(
                         num_workers=workers, seed=seed, val_every=val_every)
     columns = (TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                TextColumn("{task.fields[losses]}"))
-    with Progress(*columns, console=out) as bar:
-        task = bar.add_task("train", total=tcfg.steps, losses="")
+    bar = Progress(*columns, console=out)  # started by the first step: the input checks print nothing else
+    task = bar.add_task("train", total=tcfg.steps, losses="")
 
-        def on_step(step: int, losses: dict[str, float]) -> None:
-            shown = " ".join(f"{k} {v:.3f}" for k, v in losses.items() if k == "loss" or k.endswith(("_cls", "_reg")))
-            bar.update(task, completed=step, losses=shown)
+    def on_step(step: int, losses: dict[str, float]) -> None:
+        if not bar.live.is_started:
+            bar.start()
+        shown = " ".join(f"{k} {v:.3f}" for k, v in losses.items() if k == "loss" or k.endswith(("_cls", "_reg")))
+        bar.update(task, completed=step, losses=shown)
 
+    try:
         result = run_training(cfg, tcfg, cache, out_dir, gt=gt, split=split, val_cache=val_cache, val_gt=val_gt,
                               init=init, anchors=anchors, resume=resume, device=device, image_root=image_root,
-                              log=lambda m: bar.console.print(m, markup=False), on_step=on_step)
+                              log=lambda m: out.print(m, markup=False), on_step=on_step)
+    finally:
+        bar.stop()
     out.print(f"{result.step} steps; loss {result.losses.get('loss', float('nan')):.4f}; "
               f"model -> {out_dir / 'model.safetensors'}", markup=False)
 

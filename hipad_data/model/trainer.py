@@ -126,6 +126,18 @@ def check_gt_granularities(sample: dict[str, Any], cfg: ModelConfig, gt: Path | 
                               field=f"granularities.{missing[0]}")
 
 
+def module_names(tensor_names: list[str]) -> list[str]:
+    """The sorted distinct modules owning ``tensor_names`` (the tensor's last name and trailing indices dropped:
+    ``head.det_refine.0.layers.10.weight`` -> ``head.det_refine.0.layers``)."""
+    out = set()
+    for name in tensor_names:
+        parts = name.split(".")[:-1]
+        while parts and parts[-1].isdigit():
+            parts.pop()
+        out.add(".".join(parts))
+    return sorted(out)
+
+
 def make_optimizer(model: HipAD, tcfg: TrainConfig) -> torch.optim.AdamW:
     """AdamW over the trainable parameters: ``img_backbone.*`` at ``lr * backbone_lr_factor``, the rest at
     ``lr``; weight decay on every parameter (mmcv's default ``paramwise_cfg`` with the backbone's lr_mult)."""
@@ -244,7 +256,7 @@ def train(cfg: ModelConfig, tcfg: TrainConfig, cache: str | Path, run_dir: str |
         if init is not None:
             loaded, fresh = init_from_checkpoint(model, init)
             say(f"initialised from {init}: {len(loaded)} tensors loaded, {len(fresh)} fresh"
-                + (f" ({', '.join(sorted({n.rsplit('.', 2)[0] for n in fresh}))})" if fresh else ""))
+                + (f" ({', '.join(module_names(fresh))})" if fresh else ""))
         model = model.to(dev)
         opt = factory(model)
         pos = TrainPosition()

@@ -1,0 +1,120 @@
+"""Training (issue 15): the schedule against mmcv's formulas, exact resume after a crash, stage 2 from stage 1,
+the bad-input errors of ``hipad-model train``."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("safetensors")
+
+from safetensors.torch import load_file  # noqa: E402
+from typer.testing import CliRunner  # noqa: E402
+
+from hipad_data.errors import HipadInputError  # noqa: E402
+from hipad_data.model.config import get_config  # noqa: E402
+from hipad_data.model.schedule import scheduled_lr  # noqa: E402
+from hipad_data.model.train_config import TrainConfig, train_preset  # noqa: E402
+
+runner = CliRunner()
+
+
+def test_schedule_follows_mmcv_cosine_with_linear_warmup() -> None:
+    base, total, warm, ratio, floor = 2e-4, 1000, 500, 1 / 3, 1e-3
+
+    def lr(i: int) -> float:
+        return scheduled_lr(base, i, total, warmup_iters=warm, warmup_ratio=ratio, min_lr_ratio=floor)
+
+    assert lr(0) == pytest.approx(base / 3)  # warm-up starts at lr / 3 (cos(0) = 1)
+    cos_250 = base * floor + 0.5 * base * (1 - floor) * (1 + math.cos(math.pi * 0.25))
+    assert lr(250) == pytest.approx(cos_250 * (1 - 0.5 * (1 - ratio)))  # half-way through the warm-up
+    assert lr(500) == pytest.approx(base * floor + 0.5 * base * (1 - floor))  # joins the cosine at half time
+    assert lr(1000) == pytest.approx(base * floor)  # the floor, 1e-3 x lr
+    no_warm = scheduled_lr(base, 0, total, warmup_iters=0, warmup_ratio=ratio, min_lr_ratio=floor)
+    assert no_warm == pytest.approx(base)
+
+
+def test_train_config_rejects_bad_fields() -> None:
+    with pytest.raises(HipadInputError, match="stage"):
+        TrainConfig(stage=3)
+    with pytest.raises(HipadInputError, match="steps"):
+        TrainConfig(steps=0)
+    assert train_preset("tiny", steps=7, lr=None).steps == 7 and train_preset("paper-b2d").lr == 2e-4
+
+
+@pytest.fixture(scope="module")
+def image_cache(tmp_path_factory):  # type: ignore[no-untyped-def]
+    from tests.loader_fixtures import nuscenes_with_images
+
+    data, store = nuscenes_with_images(tmp_path_factory.mktemp("train"), n_scenes=1, samples=6, seed=3)
+    return data, store.root
+
+
+class Crash(Exception):
+    pass
+
+
+def test_resume_after_a_crash_equals_the_straight_run_tensor_for_tensor(image_cache, tmp_path) -> None:
+    from hipad_data.model.trainer import train
+
+    data, cache = image_cache
+    tcfg = train_preset("tiny", steps=4, ckpt_every=2, log_every=1, batch_size=2)
+    straight = train(get_config("tiny"), tcfg, cache, tmp_path / "a", image_root=str(data))
+
+    def crash(step: int, _losses: dict[str, float]) -> None:
+        if step == 2:
+            raise Crash
+
+    with pytest.raises(Crash):
+        train(get_config("tiny"), tcfg, cache, tmp_path / "b", image_root=str(data), on_step=crash)
+    resumed = train(get_config("tiny"), tcfg, cache, tmp_path / "b", image_root=str(data), resume=True)
+    assert [c["loss"] for c in resumed.curve] == [c["loss"] for c in straight.curve[2:]]
+    a, b = load_file(str(tmp_path / "a" / "model.safetensors")), load_file(str(tmp_path / "b" / "model.safetensors"))
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    log = [json.loads(line) for line in (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in log] == [1, 2, 3, 4]  # one line per step, none repeated by the resume
+    assert a != {} and not all(torch.equal(a[k], load_file(str(tmp_path / "a" / "checkpoints" / "step_000002" /
+                                                                "model.safetensors"))[k]) for k in a)
+
+
+def test_stage_two_starts_from_stage_one_non_strictly(image_cache, tmp_path) -> None:
+    from hipad_data.model.trainer import train
+
+    data, cache = image_cache
+    logs: list[str] = []
+    train(get_config("tiny"), train_preset("tiny", steps=1, stage=1), cache, tmp_path / "s1", image_root=str(data))
+    s1 = json.loads((tmp_path / "s1" / "model.json").read_text())
+    assert [tuple(g) for g in s1["plan_groups"]] == [("temp_2hz", "align")]
+    train(get_config("tiny"), train_preset("tiny", steps=1), cache, tmp_path / "s2", image_root=str(data),
+          init=tmp_path / "s1" / "model.safetensors", log=logs.append)
+    line = next(m for m in logs if m.startswith("initialised from"))
+    # the new plan branches, the 10-group plan anchor and the motion modules are fresh and named
+    for fresh in ("plan_refine.0.plan_reg_branch_spat_2m", "plan_instance_bank", "motion_refine.0"):
+        assert fresh in line, line
+
+
+def test_train_cli_bad_inputs_are_one_line_errors(image_cache, tmp_path) -> None:
+    from hipad_data.cli.model_app import app
+    from tests.loader_fixtures import bench2drive_cache
+
+    _, b2d = bench2drive_cache(tmp_path / "b2d", n_frames=11, n_clips=1)
+    res = runner.invoke(app, ["train", "--cache", str(b2d.root), "--out", str(tmp_path / "r"), "--config", "tiny-b2d",
+                              "--steps", "1"])
+    assert res.exit_code == 2 and "no camera images" in res.output and len(res.output.strip().splitlines()) == 1
+    res = runner.invoke(app, ["train", "--cache", str(image_cache[1]), "--out", str(tmp_path / "r2"), "--resume"])
+    assert res.exit_code == 2 and "nothing to resume" in res.output
+    res = runner.invoke(app, ["train", "--cache", str(image_cache[1]), "--out", str(tmp_path / "r3"), "--stage", "3"])
+    assert res.exit_code == 2 and "stage" in res.output
+
+
+def test_a_gt_without_a_needed_granularity_is_named(image_cache, tmp_path) -> None:
+    from hipad_data.model.trainer import check_gt_granularities
+
+    sample = {"plan_temporal_2hz": 0, "plan_spatial_2m": 0}
+    with pytest.raises(HipadInputError, match="temporal_5hz"):
+        check_gt_granularities(sample, get_config("tiny"), tmp_path / "GT.parquet")
+    check_gt_granularities(sample, get_config("paper-nuscenes"), None)  # temp 2 Hz + spat 2 m: enough
