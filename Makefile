@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: install lint test demo clean
+.PHONY: install lint test demo model-demo clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -24,5 +24,8 @@ test: lint
 demo: install
 	$(BIN)/hipad-data demo --out demo-out
 
+model-demo: install  # synthesise, convert, gen-gt, anchors, train tiny on the CPU (~20 min), predict, score
+	$(BIN)/hipad-model demo --out model-demo-out
+
 clean:
-	rm -rf $(VENV) demo-out .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) demo-out model-demo-out .pytest_cache .mypy_cache .ruff_cache

@@ -12,6 +12,7 @@ import typer
 from rich.table import Table
 
 from hipad_data.cli.common import check_input_dir, check_input_file, check_output_file, handle_errors, out, writing
+from hipad_data.cli.model_demo import demo
 
 app = typer.Typer(name="hipad-model", pretty_exceptions_enable=False, add_completion=False, no_args_is_help=True,
                   help="The reference HiP-AD model (plain PyTorch; the [model] extra).")
@@ -175,6 +176,9 @@ def train(
         bar.stop()
     out.print(f"{result.step} steps; loss {result.losses.get('loss', float('nan')):.4f}; "
               f"model -> {out_dir / 'model.safetensors'}", markup=False)
+
+
+app.command(name="demo")(demo)
 
 
 def main() -> None:
