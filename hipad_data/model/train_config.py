@@ -31,6 +31,8 @@ class TrainConfig:
     sampler and augmentation. ``augment``: the loader's training augmentation (resize / crop jitter, flips off
     as HiP-AD). ``deterministic``: ``torch.use_deterministic_algorithms`` (what makes a resume exact on CPU).
     ``reg_score_threshold``: matched predictions regress only above this max sigmoid score (0.05, §9).
+    ``threads``: torch intra-op threads on CPU (0: torch's default; ``tiny``'s ops are too small to share: 1 is
+    several times faster on a busy 2-core machine).
     """
 
     steps: int = 1000
@@ -52,13 +54,14 @@ class TrainConfig:
     augment: bool = True
     deterministic: bool = True
     reg_score_threshold: float = 0.05
+    threads: int = 0
 
     def __post_init__(self) -> None:
         """Check every field; a :class:`HipadInputError` names the first bad one."""
         for name in ("steps", "batch_size"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise HipadInputError(f"must be an integer >= 1, got {getattr(self, name)!r}", field=name)
-        for name in ("warmup_iters", "log_every", "val_every", "ckpt_every", "num_workers", "seed"):
+        for name in ("warmup_iters", "log_every", "val_every", "ckpt_every", "num_workers", "seed", "threads"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
                 raise HipadInputError(f"must be an integer >= 0, got {getattr(self, name)!r}", field=name)
         for name in ("lr", "weight_decay", "backbone_lr_factor", "warmup_ratio", "min_lr_ratio", "grad_clip",
@@ -88,8 +91,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper-b2d": {"batch_size": 6},
     "paper-nuscenes": {"batch_size": 6},
     # 2 CPU cores, a few hundred iterations: the warm-up would never end at 500 iterations
-    "tiny": {"batch_size": 2, "lr": 2e-3, "warmup_iters": 20, "log_every": 5, "ckpt_every": 100},
-    "tiny-b2d": {"batch_size": 2, "lr": 2e-3, "warmup_iters": 20, "log_every": 5, "ckpt_every": 100},
+    "tiny": {"batch_size": 2, "lr": 2e-3, "warmup_iters": 20, "log_every": 5, "ckpt_every": 100, "threads": 1},
+    "tiny-b2d": {"batch_size": 2, "lr": 2e-3, "warmup_iters": 20, "log_every": 5, "ckpt_every": 100, "threads": 1},
 }
 
 

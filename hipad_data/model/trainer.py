@@ -208,6 +208,8 @@ def train(cfg: ModelConfig, tcfg: TrainConfig, cache: str | Path, run_dir: str |
     if tcfg.deterministic:
         os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
         torch.use_deterministic_algorithms(True, warn_only=True)
+    if tcfg.threads and dev.type == "cpu":
+        torch.set_num_threads(tcfg.threads)
     run.mkdir(parents=True, exist_ok=True)
     metrics_log = run / "metrics.jsonl"
     ckpt = latest_checkpoint(run) if resume else None
