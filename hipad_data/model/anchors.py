@@ -97,7 +97,8 @@ def expected_shapes(cfg: ModelConfig) -> dict[str, tuple[int, ...]]:
     """Anchor name -> shape for ``cfg``: det (num_det, 11), map (num_map, 2 P), plan (num_plan, 2 T), motion
     (C, M, T, 2)."""
     return {"det": (cfg.num_det, 11), "map": (cfg.num_map, 2 * cfg.map_points),
-            "plan": (cfg.num_plan, 2 * cfg.plan_steps), "motion": (len(cfg.det_classes), cfg.motion_modes, cfg.motion_steps, 2)}
+            "plan": (cfg.num_plan, 2 * cfg.plan_steps),
+            "motion": (len(cfg.det_classes), cfg.motion_modes, cfg.motion_steps, 2)}
 
 
 def loader_map_classes(names: tuple[str, ...]) -> tuple[tuple[str, tuple[str, ...], bool], ...]:
