@@ -106,6 +106,60 @@ def predict(cache: Annotated[Path, typer.Option("--cache", help="clip cache fold
     out.print(f"{n} samples -> {out_path}")
 
 
+@app.command()
+@handle_errors
+def anchors(cache: Annotated[Path, typer.Option("--cache", help="clip cache folder")],
+            config: Annotated[str, typer.Option("--config", help="paper-b2d | paper-nuscenes | tiny")],
+            out_path: Annotated[Path, typer.Option("--out", help="anchors.safetensors to write")],
+            gt: Annotated[Path | None, typer.Option("--gt", help="GT.parquet with spatial_5m (else computed from "
+                                                    "the clips)")] = None,
+            seed: Annotated[int, typer.Option("--seed", min=0, help="k-means seed")] = 0,
+            map_mode: Annotated[str, typer.Option("--map-mode", help="official (k-means of polyline centres + "
+                                                  "straight segments, the released script) | polylines (k-means "
+                                                  "of the GT polylines)")] = "official",
+            ) -> None:
+    """Cluster the config's anchors from every keyframe of CACHE (no images read): det (k-means of GT box centres),
+    map, plan (cumulative spatial 5 m GT per command, and the 2 m anchors derived from it) and motion (agent-frame
+    futures per class); seeded and deterministic. Load them with ``hipad_data.model.anchors.load_anchors`` /
+    ``apply_anchors``."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from hipad_data._enums import parse_mode
+    from hipad_data.model.anchors import MapMode, compute_anchors, save_anchors
+
+    mode = parse_mode(MapMode, map_mode, "--map-mode")
+    check_input_dir(cache, "--cache")
+    if gt is not None:
+        check_input_file(gt, "--gt")
+    check_output_file(out_path, "--out")
+    cfg = _config(config)
+    columns = (TextColumn("clustering anchors: keyframes"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    with Progress(*columns, transient=True) as bar:
+        task = bar.add_task("keyframes", total=None)
+
+        def start(total: int) -> Any:
+            bar.update(task, total=total)
+            return lambda: bar.advance(task)
+
+        result = compute_anchors(cache, gt, cfg, seed, start, mode)
+    with writing(out_path, "--out"):
+        save_anchors(out_path, result, cfg)
+    c = result.counts
+    t = Table(title=f"anchors of {cfg.name} from {c['keyframes']} keyframes of {c['clips']} clips (seed {seed})")
+    for col in ("set", "shape", "samples clustered"):
+        t.add_column(col, justify="left" if col == "set" else "right")
+    per_cmd = ", ".join(str(v) for v in c["plan_per_command"].values())
+    per_cls = ", ".join(f"{k} {v}" for k, v in c["motion_per_class"].items())
+    samples = {"det": f"{c['det']} box centres", "map": f"{c['map']} polylines ({c['map_mode']})",
+               "plan": f"{c['plan']} spatial_5m ({per_cmd} per command)", "motion": f"{per_cls}"}
+    for name, arr in result.items():
+        t.add_row(name, " x ".join(map(str, arr.shape)), samples[name])
+    out.print(t)
+    for note in result.notes:
+        out.print(f"note: {note}", markup=False)
+    out.print(f"-> {out_path}")
+
+
 def main() -> None:
     """Entry point of ``hipad-model``."""
     app()
