@@ -4,9 +4,8 @@ The official anchor scripts (nullmax-vision/HiP-AD ``tools/kmeans/*.py``) call s
 with its defaults and no seed: greedy k-means++ seeding (``2 + int(ln K)`` candidates per centre, the one that lowers
 the potential most is kept), Lloyd iterations until the squared centre shift is at most ``tol`` times the mean
 per-feature variance (tol 1e-4) or 300 iterations, an empty cluster moved to the point farthest from its centre.
-This module does the same, seeded from ``np.random.default_rng(seed)``, with every reduction written as an
-elementwise numpy sum or ``np.bincount`` (no BLAS matrix product), so that the result does not depend on the number
-of threads. Fewer samples than clusters: the samples are repeated with a small deterministic jitter (a warning is
+This module does the same, seeded from ``np.random.default_rng(seed)``, with every reduction a plain loop (scipy's
+``cdist``, ``np.bincount``; no BLAS matrix product), so that the result does not depend on the number of threads. Fewer samples than clusters: the samples are repeated with a small deterministic jitter (a warning is
 returned, the official script would fail).
 """
 
@@ -17,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.distance import cdist
 
 F64 = NDArray[np.float64]
 #: Rows per block of the point-to-centre distance computation (bounds memory at rows x k x d float64).
@@ -39,13 +39,10 @@ class KMeansResult:
 
 
 def squared_distances(x: F64, centers: F64) -> F64:
-    """(n, k) squared Euclidean distances of ``x`` (n, d) to ``centers`` (k, d), by blocks of rows (elementwise
-    differences, no matrix product: thread-count independent)."""
-    out = np.empty((len(x), len(centers)))
-    for a in range(0, len(x), _BLOCK_ROWS):
-        diff = x[a:a + _BLOCK_ROWS, None, :] - centers[None, :, :]
-        out[a:a + _BLOCK_ROWS] = np.einsum("nkd,nkd->nk", diff, diff)
-    return out
+    """(n, k) squared Euclidean distances of ``x`` (n, d) to ``centers`` (k, d): scipy's ``cdist``
+    ``sqeuclidean`` (a plain C loop summing squared differences, no BLAS matrix product, so thread-count
+    independent; ``scipy.cluster.vq.vq`` is not used because it switches to ``dgemm`` above 5 features)."""
+    return np.asarray(cdist(x, centers, "sqeuclidean"), np.float64)
 
 
 def _assign(x: F64, centers: F64) -> tuple[NDArray[np.int64], F64]:
