@@ -286,6 +286,8 @@ def test_cli_anchors_bad_inputs_exit_2_and_write_nothing(b2d: Path, tmp_path: Pa
         (["--cache", str(empty), "--config", "tiny"], ("no clips in the cache",), str(empty), None),
         (["--cache", str(b2d), "--gt", str(gt), "--config", "tiny"], ("no GT granularity spatial_5m",), str(gt),
          "spatial_5m"),
+        (["--cache", str(b2d), "--config", "paper-nuscenes"], ("no GT map polyline of the config's map classes",
+                                                               "divider"), str(b2d), "gt_map_points"),
         (["--cache", str(b2d), "--config", "huge"], ("unknown model config 'huge'",), None, "--config"),
         (["--cache", str(b2d), "--config", "tiny", "--map-mode", "both"], ("must be one of official, polylines",),
          None, "--map-mode"),

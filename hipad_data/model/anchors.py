@@ -144,7 +144,8 @@ def plan_anchor(plan_5m: F64, groups: tuple[tuple[str, str], ...]) -> F64:
 class _Samples:
     """What the anchors are clustered from, gathered keyframe by keyframe."""
 
-    def __init__(self, n_classes: int) -> None:
+    def __init__(self, n_classes: int, map_points: int) -> None:
+        self.map_width = 2 * map_points
         self.centres: list[F64] = []
         self.polylines: list[F64] = []
         self.plan: list[F64] = []
@@ -156,7 +157,7 @@ class _Samples:
         boxes = np.asarray(s["gt_boxes"], np.float64)
         near = np.hypot(boxes[:, 0], boxes[:, 1]) < DET_RANGE_M
         self.centres.append(boxes[near, :3])
-        self.polylines.append(np.asarray(s["gt_map_points"], np.float64).reshape(len(s["gt_map_points"]), -1))
+        self.polylines.append(np.asarray(s["gt_map_points"], np.float64).reshape(-1, self.map_width))
         valid = np.asarray(s[f"plan_{PLAN_GRANULARITY}_valid"])
         if valid.all() and len(valid) == steps:
             self.plan.append(np.asarray(s[f"plan_{PLAN_GRANULARITY}"], np.float64))
@@ -285,7 +286,7 @@ def compute_anchors(cache: str | Path, gt: str | Path | None, cfg: ModelConfig, 
     lcfg = anchor_loader_config(cfg)
     clips = [store.open(c) for c in ids]
     advance = progress(sum(c.n_frames for c in clips)) if progress is not None else None
-    smp = _Samples(len(cfg.det_classes))
+    smp = _Samples(len(cfg.det_classes), cfg.map_points)
     for clip in clips:
         cgt: ClipGT = gtf.clip_gt(clip) if gtf is not None else compute_clip_gt(clip)
         for k in range(clip.n_frames):
