@@ -1,12 +1,13 @@
-"""A seeded, deterministic k-means (numpy only): k-means++ seeding, Lloyd iterations, empty clusters re-seeded.
+"""A seeded, deterministic k-means: k-means++ seeding, Lloyd iterations, empty clusters re-seeded.
 
 The official anchor scripts (nullmax-vision/HiP-AD ``tools/kmeans/*.py``) call scikit-learn's ``KMeans(n_clusters=K)``
 with its defaults and no seed: greedy k-means++ seeding (``2 + int(ln K)`` candidates per centre, the one that lowers
 the potential most is kept), Lloyd iterations until the squared centre shift is at most ``tol`` times the mean
 per-feature variance (tol 1e-4) or 300 iterations, an empty cluster moved to the point farthest from its centre.
 This module does the same, seeded from ``np.random.default_rng(seed)``, with every reduction a plain loop (scipy's
-``cdist``, ``np.bincount``; no BLAS matrix product), so that the result does not depend on the number of threads. Fewer samples than clusters: the samples are repeated with a small deterministic jitter (a warning is
-returned, the official script would fail).
+``cdist``, ``np.bincount``; no BLAS matrix product), so that the result does not depend on the number of threads.
+Fewer samples than clusters: the samples are repeated with a small deterministic jitter (a warning is returned; the
+official script would fail).
 """
 
 from __future__ import annotations
