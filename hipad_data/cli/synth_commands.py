@@ -25,6 +25,9 @@ def nuscenes(
     with_images: Annotated[bool, typer.Option(help="Render the six keyframe camera JPEGs (needs OpenCV).")] = False,
     sensor_sweeps: Annotated[bool, typer.Option(
         help="Also write camera (12 Hz) and radar (13 Hz) sweeps, as the real tables have.")] = False,
+    with_lidar: Annotated[bool, typer.Option(
+        help="Write the LIDAR_TOP keyframe point clouds (samples/LIDAR_TOP/*.pcd.bin, 32-beam rays cast against "
+             "the ground and the boxes) for the loader's depth targets.")] = False,
 ) -> None:
     """Synthetic nuScenes: all 13 tables, splits.json, map masks, map expansion and CAN bus, in the real layout."""
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
@@ -33,7 +36,7 @@ def nuscenes(
     try:
         specs = generate(out_dir, SynthConfig(version=version, n_scenes=scenes, samples_per_scene=samples_per_scene,
                                               seed=seed, tracks_per_scene=tracks_per_scene, with_images=with_images,
-                                              sensor_sweeps=sensor_sweeps))
+                                              sensor_sweeps=sensor_sweeps, with_lidar=with_lidar))
     except ValueError as e:
         raise typer.BadParameter(str(e)) from e
     kinds = Counter(s.kind for s in specs)

@@ -28,6 +28,7 @@ class SceneArrays:
     lidar_us: NDArray[np.int64]
     lidar_t: NDArray[np.float64]  # (L, 3)
     lidar_q: NDArray[np.float64]  # (L, 4)
+    lidar_path: NDArray[np.str_]  # (L,) file names (relative to the dataroot)
     key_lidar: NDArray[np.int64]  # (S,) index of each sample's LIDAR_TOP keyframe in the chain
     lidar_calib: tuple[NDArray[np.float64], NDArray[np.float64]] | None
     cam_names: tuple[str, ...]
@@ -125,7 +126,8 @@ def assemble(u: SceneUnit) -> SceneArrays:
         sample_token=np.asarray(u.sample_token, dtype=str).reshape(-1),
         sample_us=np.asarray(u.sample_us, dtype=np.int64).reshape(-1),
         lidar_ego_token=_strings(sd.column("ego_pose_token"))[lidar] if lidar.size else np.zeros(0, "<U1"),
-        lidar_us=ts[lidar], lidar_t=ego_t[lidar], lidar_q=ego_q[lidar], key_lidar=key_lidar,
+        lidar_us=ts[lidar], lidar_t=ego_t[lidar], lidar_q=ego_q[lidar],
+        lidar_path=_strings(sd.column("filename"))[lidar] if lidar.size else np.zeros(0, "<U1"), key_lidar=key_lidar,
         lidar_calib=lidar_calib, cam_names=cams, cam_calib_t=cam_t, cam_calib_q=cam_q, cam_k=cam_k,
         cam_size=cam_size, img_path=img_path.astype(str).reshape(n, nc), img_us=img_us, img_valid=valid,
         img_t=img_t, img_q=img_q, ann=_annotation_columns(u.annotations, ann_file))

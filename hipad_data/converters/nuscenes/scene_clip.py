@@ -44,6 +44,20 @@ def box_velocity(translation: NDArray[np.float64], sample_us: NDArray[np.int64],
     return np.asarray(vel)
 
 
+#: The keyframe extra column naming each keyframe's LIDAR_TOP ``.pcd.bin`` file (relative to the dataroot; "" where
+#: the file is absent). Written only when at least one of the clip's keyframe files exists.
+LIDAR_PATH_COLUMN = "lidar_path"
+
+
+def lidar_files(dataroot: Path, names: NDArray[np.str_]) -> NDArray[np.str_] | None:
+    """(S,) the keyframes' LIDAR_TOP file names where the file exists under ``dataroot``, "" elsewhere; None when
+    none exists (the column is then left out, so caches of datasets without the point clouds are unchanged)."""
+    present = [bool(n) and (dataroot / str(n)).is_file() for n in names]
+    if not any(present):
+        return None
+    return strings([str(n) if p else "" for n, p in zip(names, present, strict=True)])
+
+
 def _ego_track(u: SceneArrays) -> EgoTrack:
     t_s = (u.lidar_us - (u.lidar_us[0] if len(u.lidar_us) else 0)) * 1e-6
     q = quat_normalize(u.lidar_q) if len(u.lidar_q) else u.lidar_q
@@ -80,11 +94,15 @@ def convert(unit: SceneUnit) -> Clip:
     Boxes: world-frame centres (m), sizes converted from nuScenes' (w, l, h) to (length, width, height),
     velocities as nuscenes-devkit's ``box_velocity`` (m/s). Cameras: intrinsics (pixels), ego_from_camera, the
     sample's keyframe image per camera and the ego pose at its timestamp. Map: the elements near the driven area
-    (world, metres). ``ego_from_lidar``: the LIDAR_TOP calibration (4 x 4, metres).
+    (world, metres). ``ego_from_lidar``: the LIDAR_TOP calibration (4 x 4, metres). ``keyframes.extra
+    ["lidar_path"]``: each keyframe's LIDAR_TOP ``.pcd.bin`` (relative to the dataroot) where the file exists.
     """
     u = assemble(unit)
     key = u.key_lidar
     extra, can_status = can_bus_columns(Path(unit.dataroot), unit.scene_name, u.sample_us)
+    lidar_path = lidar_files(Path(unit.dataroot), u.lidar_path[key])
+    if lidar_path is not None:
+        extra = {**extra, LIDAR_PATH_COLUMN: lidar_path}
     keyframes = Keyframes(u.sample_us * 1000, u.sample_token, u.lidar_t[key], quat_normalize(u.lidar_q[key]),
                           extra=extra)
     rig = CameraRig(

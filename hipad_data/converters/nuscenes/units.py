@@ -352,4 +352,18 @@ def _fingerprint(unit: SceneUnit, options: str) -> str:
                     unit.map.points_m):
             h.update(arr.tobytes())
     h.update(repr([(p.reason, p.record) for p in unit.problems]).encode())
+    lidar = _lidar_presence(unit)
+    if any(lidar):  # datasets without point clouds keep their fingerprints
+        h.update(lidar)
     return h.hexdigest()
+
+
+def _lidar_presence(unit: SceneUnit) -> bytes:
+    """Which LIDAR_TOP keyframe files exist (the clip's ``lidar_path`` column depends on it): adding the point
+    clouds to a dataset re-converts its clips."""
+    sd = unit.sample_data
+    if sd.num_rows == 0 or "filename" not in sd.column_names:
+        return b""
+    key = pc.and_(pc.equal(sd.column("channel"), "LIDAR_TOP"), sd.column("is_key_frame"))
+    names = sd.filter(key).column("filename").to_pylist()
+    return bytes(bool(n) and (Path(unit.dataroot) / n).is_file() for n in names)

@@ -44,7 +44,7 @@ LIDAR_ROTATION = (0.7077955119163518, -0.006492242056004365, 0.01064621471399580
 @dataclass(frozen=True)
 class SynthConfig:
     """What to synthesise: the table version, scene and sample counts, seed, tracks per scene, images, sensor
-    sweeps and CAN bus files."""
+    sweeps, CAN bus files and (``with_lidar``) the LIDAR_TOP keyframe point clouds (see ``lidar.py``)."""
 
     version: str = "v1.0-mini"
     n_scenes: int = 4
@@ -54,6 +54,7 @@ class SynthConfig:
     with_images: bool = False
     sensor_sweeps: bool = False  # camera (12 Hz) and radar (13 Hz) sweeps, for real table cardinalities
     can_bus: bool = True
+    with_lidar: bool = False
 
 
 class _Tokens:
@@ -188,6 +189,9 @@ def generate(out: str | Path, cfg: SynthConfig) -> list[SceneSpec]:
             cams = [c for c in cal_sensors[-12:] if c["camera_intrinsic"]]
             shots[spec.index] = _camera_shots(sample_data[first_sd:], s_tokens, cams)
         _annotations(spec, s_tokens, cat_token, attr_token, tok, anns, instances)
+        if cfg.with_lidar:
+            _write_lidar(out, spec, [r for r in sample_data[first_sd:] if r["is_key_frame"]
+                                     and r["calibrated_sensor_token"] == calib["LIDAR_TOP"]])
         if spec.has_can_bus:
             _write_can_bus(out / "can_bus", spec)
 
@@ -275,6 +279,26 @@ def _sensor_data(spec: SceneSpec, cfg: SynthConfig, s_tokens: list[str], calib: 
                 "is_key_frame": bool(is_key[i]), "height": h, "width": w,
                 "filename": f"{folder}/{ch}/{logfile}__{ch}__{int(ts)}.{ext}",
                 "prev": sd_tokens[i - 1] if i else "", "next": sd_tokens[i + 1] if i + 1 < len(t_all) else ""})
+
+
+def _write_lidar(out: Path, spec: SceneSpec, records: list[dict[str, Any]]) -> None:
+    """The ``.pcd.bin`` file of every LIDAR_TOP keyframe record: rays cast from the sensor's pose at the record's
+    time against the ground and the boxes annotated at its sample (where the annotations put them)."""
+    from hipad_data.testing.nuscenes.lidar import cast_sweep, write_pcd_bin
+
+    ego_from_lidar = matrix_from_pose(np.array(LIDAR_MOUNT[0]), np.array(LIDAR_ROTATION))
+    sample_of = {int(t): k for k, t in enumerate(spec.sample_us)}
+    for r in records:
+        ts = int(r["timestamp"])
+        k = sample_of[ts]  # LIDAR_TOP keyframes are the samples' timestamps
+        xy, heading = spec.motion.pose(spec.t_s(np.array([ts])))
+        world_from_ego = matrix_from_pose(np.array([xy[0, 0], xy[0, 1], 0.0]), quat_from_yaw(heading[0]))
+        tracks = [tr for tr in spec.tracks if k in tr.samples]
+        t_s = spec.t_s(np.array([ts]))
+        centers = np.array([tr.position(t_s)[0] for tr in tracks]).reshape(-1, 3)
+        lwh = np.array([(tr.size_wlh[1], tr.size_wlh[0], tr.size_wlh[2]) for tr in tracks]).reshape(-1, 3)
+        yaws = np.array([tr.yaw_rad for tr in tracks])
+        write_pcd_bin(out / r["filename"], cast_sweep(world_from_ego @ ego_from_lidar, centers, lwh, yaws))
 
 
 def _annotations(spec: SceneSpec, s_tokens: list[str], cat_token: dict[str, str], attr_token: dict[str, str],
