@@ -26,6 +26,16 @@ class AugMatrix(ModeEnum):
     EXACT = "exact"
 
 
+class DepthMode(ModeEnum):
+    """How lidar points become depth-map cells (see :mod:`hipad_data.loader.depth_targets`). ``sparsedrive``
+    (default, the reference's ``MultiScaleDepthMapGenerator``): the cell of the pixel rounded first, points beyond
+    ``depth_max_m`` clipped to it. ``exact``: the cell of the unrounded pixel, points beyond ``depth_max_m``
+    dropped."""
+
+    SPARSEDRIVE = "sparsedrive"
+    EXACT = "exact"
+
+
 class OnMissingImage(ModeEnum):
     """``error``: a missing / unreadable image raises, naming clip, frame, camera and path. ``black``: a black
     image and a counted warning."""
@@ -80,7 +90,11 @@ class LoaderConfig:
     ``map_range_m`` (x_min, y_min, x_max, y_max), ``map_points`` per element, ``n_commands`` 3 or 6,
     ``sequence_group`` (None: keyframe rate / 2 Hz, i.e. 1 on nuScenes, 5 on Bench2Drive) interleaved sequences per
     clip, ``max_sequence_len`` pieces (None: whole sequences). ``image_root``: folder that relative image paths
-    are relative to (the converted dataset's root). ``seed``: augmentation seed.
+    are relative to (the converted dataset's root; lidar files too). ``seed``: augmentation seed.
+
+    Depth: ``depth_targets`` (default True) adds ``gt_depth_s4/s8/s16`` and ``focal_px`` to every sample whose
+    keyframe has a lidar file (the cache's ``keyframes.extra["lidar_path"]``; samples of other clips never have
+    them); ``depth_max_m`` the reference's 60 m limit, ``depth_mode`` its cell rules (:class:`DepthMode`).
     """
 
     final_wh: tuple[int, int] = (640, 352)
@@ -114,6 +128,9 @@ class LoaderConfig:
     max_sequence_len: int | None = None
     clip_cache_size: int = 8
     seed: int = 0
+    depth_targets: bool = True
+    depth_max_m: float = 60.0
+    depth_mode: DepthMode = DepthMode.SPARSEDRIVE
 
     def __post_init__(self) -> None:
         """Check every field; raise :class:`HipadInputError` naming the first bad one."""
@@ -156,6 +173,11 @@ class LoaderConfig:
             v = getattr(self, name)
             if v is not None and (not isinstance(v, int) or v < 1):
                 raise HipadInputError(f"must be None or an integer >= 1, got {v!r}", field=name)
+        put(self, "depth_mode", parse_mode(DepthMode, self.depth_mode, "depth_mode"))
+        if not (isinstance(self.depth_max_m, (int, float)) and math.isfinite(self.depth_max_m)
+                and self.depth_max_m > 0.1):
+            raise HipadInputError(f"must be a finite number > 0.1 (metres), got {self.depth_max_m!r}",
+                                  field="depth_max_m")
         if self.clip_cache_size < 1:
             raise HipadInputError(f"must be >= 1, got {self.clip_cache_size!r}", field="clip_cache_size")
 

@@ -25,6 +25,7 @@ from hipad_data.loader.augment import (
     sample_rng,
 )
 from hipad_data.loader.config import LoaderConfig, map_classes_for
+from hipad_data.loader.depth_targets import depth_targets, read_lidar_points
 from hipad_data.loader.gt_source import ClipGT, GTFile, compute_clip_gt
 from hipad_data.loader.images import ImageReader, decode, load_images
 from hipad_data.loader.projection import camera_from_keyframe_ego, image_from_ego
@@ -65,7 +66,15 @@ SAMPLE_KEYS: dict[str, tuple[str, str, str]] = {
     "is_first": ("()", "bool", "the previous sample of this sequence is missing"),
     "ego_from_prev_ego": ("(4, 4)", "float64", "previous sample's ego -> this ego (identity when is_first)"),
     "dt_s": ("()", "float64", "seconds since the previous sample of the sequence (0 when is_first)"),
+    "gt_depth_s4": ("(C, H/4, W/4)", "float32", "lidar depth along each optical axis (m), 0 = no target; only "
+                    "where the keyframe has a lidar file and depth_targets"),
+    "gt_depth_s8": ("(C, H/8, W/8)", "float32", "the same at stride 8"),
+    "gt_depth_s16": ("(C, H/16, W/16)", "float32", "the same at stride 16"),
+    "focal_px": ("(C,)", "float32", "fx after the resize (pixels; resize * K[0, 0], as SparseDrive's focal); "
+                 "with the depth maps"),
 }
+#: The keyframe extra column that names each keyframe's lidar file (the nuScenes converter writes it).
+LIDAR_PATH_COLUMN = "lidar_path"
 
 
 def _clip_gt(clip: Clip, gt: ClipGT | GTFile | str | Path | None) -> ClipGT:
@@ -169,4 +178,22 @@ def build_sample(clip: Clip, frame_index: int, gt: ClipGT | GTFile | str | Path 
     out["gt_map_labels"] = labels
     out.update(planning_targets(clip, frame_index, cgt, cfg, ego_from_world, bev))
     out.update(temporal_keys(clip, frame_index, prev_frame_index, bev))
+    if cfg.depth_targets:
+        out.update(_depth_keys(clip, frame_index, cfg, bev, out["image_from_ego"], augs, reader))
+    return out
+
+
+def _depth_keys(clip: Clip, frame_index: int, cfg: LoaderConfig, bev: BevAug, img_from_ego: F64,
+                augs: list[ImageAug], reader: ImageReader) -> dict[str, Any]:
+    """The depth maps and ``focal_px`` of a keyframe with a lidar file (and a lidar calibration); {} otherwise."""
+    paths = clip.keyframes.extra.get(LIDAR_PATH_COLUMN)
+    ref = str(paths[frame_index]) if paths is not None else ""
+    if not ref or clip.ego_from_lidar is None:
+        return {}
+    points = read_lidar_points(reader.path_of(ref))
+    ego_aug = bev.matrix() if not bev.identity else np.eye(4)
+    out: dict[str, Any] = depth_targets(points, clip.ego_from_lidar, ego_aug, img_from_ego, cfg.final_wh,
+                                        clip.cameras.image_valid[frame_index], cfg.depth_max_m, cfg.depth_mode)
+    resize = np.array([a.resize for a in augs], np.float64)
+    out["focal_px"] = (resize * clip.cameras.intrinsics[:, 0, 0]).astype(np.float32)
     return out
