@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -99,10 +100,11 @@ def convert(unit: SceneUnit) -> Clip:
     """
     u = assemble(unit)
     key = u.key_lidar
-    extra, can_status = can_bus_columns(Path(unit.dataroot), unit.scene_name, u.sample_us)
+    can, can_status = can_bus_columns(Path(unit.dataroot), unit.scene_name, u.sample_us)
+    extra: dict[str, NDArray[Any]] = dict(can)
     lidar_path = lidar_files(Path(unit.dataroot), u.lidar_path[key])
     if lidar_path is not None:
-        extra = {**extra, LIDAR_PATH_COLUMN: lidar_path}
+        extra[LIDAR_PATH_COLUMN] = lidar_path
     keyframes = Keyframes(u.sample_us * 1000, u.sample_token, u.lidar_t[key], quat_normalize(u.lidar_q[key]),
                           extra=extra)
     rig = CameraRig(

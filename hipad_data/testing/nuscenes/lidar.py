@@ -55,22 +55,35 @@ def ray_box_distances(origin: F64, dirs: F64, centers: F64, sizes_lwh: F64, yaws
     length (along the yaw), width, height; yaws: (B,) heading about z (radians). All in one frame (metres).
     """
     dirs = np.asarray(dirs, np.float64)
+    centers = np.asarray(centers, np.float64).reshape(-1, 3)
+    out = np.full((len(dirs), len(centers)), np.inf)
     if len(centers) == 0:
-        return np.full((len(dirs), 0), np.inf)
-    c, s = np.cos(yaws), np.sin(yaws)
+        return out
+    half = np.asarray(sizes_lwh, np.float64).reshape(-1, 3) / 2.0
+    rel = centers - np.asarray(origin, np.float64)[None, :]  # (B, 3) centre from the origin
+    # Candidates first: a ray can hit a box only if it passes within the box's bounding sphere (3-D distance of
+    # the centre from the ray's line); the slab test then runs on those pairs only (a few % of R x B).
+    along = dirs[:, :1] * rel[:, 0] + dirs[:, 1:2] * rel[:, 1] + dirs[:, 2:] * rel[:, 2]  # (R, B); 2x matmul
+    dist2 = np.sum(rel**2, axis=1)[None, :] - along**2
+    radius2 = np.sum(half**2, axis=1)[None, :]
+    r_idx, b_idx = np.nonzero((dist2 <= radius2) & (along > -np.sqrt(radius2)))
+    if len(r_idx) == 0:
+        return out
+    c, s = np.cos(np.asarray(yaws, np.float64))[b_idx], np.sin(np.asarray(yaws, np.float64))[b_idx]
+    o = -rel[b_idx]  # the origin from the centre, in the common frame
+    d = dirs[r_idx]
     # box frame <- common frame: x along the heading, y to its left, z up
-    rel = np.asarray(origin, np.float64)[None, :] - centers  # (B, 3)
-    o_box = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1], rel[:, 2]], axis=-1)
-    d_box = np.stack([dirs[:, None, 0] * c + dirs[:, None, 1] * s, -dirs[:, None, 0] * s + dirs[:, None, 1] * c,
-                      np.broadcast_to(dirs[:, None, 2], (len(dirs), len(centers)))], axis=-1)  # (R, B, 3)
+    o_box = np.stack([c * o[:, 0] + s * o[:, 1], -s * o[:, 0] + c * o[:, 1], o[:, 2]], axis=-1)
+    d_box = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], axis=-1)
     d_box = np.where(np.abs(d_box) < _EPS, _EPS, d_box)  # parallel to a slab: +-huge, never NaN
-    half = np.asarray(sizes_lwh, np.float64) / 2.0
-    t1 = (-half - o_box) / d_box
-    t2 = (half - o_box) / d_box
+    hb = half[b_idx]
+    t1 = (-hb - o_box) / d_box
+    t2 = (hb - o_box) / d_box
     t_near = np.minimum(t1, t2).max(axis=-1)
     t_far = np.maximum(t1, t2).min(axis=-1)
     hit = (t_near <= t_far) & (t_near > 0.0)
-    return np.where(hit, t_near, np.inf)
+    out[r_idx[hit], b_idx[hit]] = t_near[hit]
+    return out
 
 
 def cast_sweep(world_from_lidar: F64, centers: F64, sizes_lwh: F64, yaws: F64,
