@@ -6,7 +6,6 @@ interrupted continues (training resumes from its last checkpoint)."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -103,13 +102,12 @@ def run_model_demo(out_dir: Path, steps: int, scenes: int, samples_per_scene: in
     t0 = time.perf_counter()
     out_dir.mkdir(parents=True, exist_ok=True)
     data = out_dir / "nuscenes"
-    synth = SynthConfig(n_scenes=scenes, samples_per_scene=samples_per_scene, seed=seed, with_images=True)
-    if "with_lidar" in {f.name for f in dataclasses.fields(SynthConfig)}:
-        synth = dataclasses.replace(synth, with_lidar=True)  # type: ignore[call-arg]
+    synth = SynthConfig(n_scenes=scenes, samples_per_scene=samples_per_scene, seed=seed, with_images=True,
+                        with_lidar=True)
     if not (data / "v1.0-mini" / "sample.json").is_file():
         generate(data, synth)
     out.print(f"[1/7] synthetic nuScenes (v1.0-mini, {scenes} scenes x {samples_per_scene} keyframes, rendered "
-              f"cameras{', lidar' if getattr(synth, 'with_lidar', False) else ''}) in {data}", markup=False)
+              f"cameras, lidar sweeps) in {data}", markup=False)
     nus = CONVERTERS["nuscenes"]
     caches = {}
     for split in ("mini_train", "mini_val"):
