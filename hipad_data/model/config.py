@@ -131,7 +131,8 @@ PAPER_NUSCENES = ModelConfig(
 
 #: Trains on 2 CPU cores with the same code paths: small images, backbone, width, queries and layers. The
 #: nuScenes flavour (its 10 detection classes, MapTR's 3 map classes, 3 commands, no target point, nuScenes ego
-#: size, 12 motion steps at 2 Hz) with all 10 HiP-AD plan groups, so that it trains on nuScenes-format caches (the model demo).
+#: size, 12 motion steps at 2 Hz). Its deformable sum is the ``grid`` form without recomputation: the same numbers,
+#: faster than ``bag`` at this size in training (0.18 vs 0.28 s CPU per step, batch 1). with all 10 HiP-AD plan groups, so that it trains on nuScenes-format caches (the model demo).
 TINY = ModelConfig(
     name="tiny", image_hw=(64, 128), backbone_depths=(1, 1, 1, 1), backbone_width=8, embed_dims=64, num_groups=4,
     num_decoder_layers=2, num_det=40, num_temp_det=24, num_map=10, num_plan_modes=4, ffn_dims=128,
@@ -139,7 +140,7 @@ TINY = ModelConfig(
     plan_heights_m=(0.0, 0.5), plan_learn_points=1, num_det_out=20, num_map_out=10,
     det_classes=NUSCENES_DET_CLASSES, submission_names={c: c for c in NUSCENES_DET_CLASSES},
     static_classes=("barrier", "traffic_cone"), map_classes=("divider", "ped_crossing", "boundary"), num_commands=3,
-    use_target_point=False, ego_size_lwh_m=(4.08, 1.73, 1.56), motion_steps=12)
+    use_target_point=False, ego_size_lwh_m=(4.08, 1.73, 1.56), motion_steps=12, dfa_impl="grid", checkpoint_dfa=False)
 
 #: ``tiny`` in the Bench2Drive flavour (its 9 classes, 4 lane-line types, 6 commands, the target point).
 TINY_B2D = dataclasses.replace(

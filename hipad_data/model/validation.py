@@ -43,3 +43,51 @@ def validate(model: HipAD, cache: Path, gt: Path | None, out_dir: Path, step: in
                            gt_path=str(gt) if gt is not None else None)
     report, _ = evaluate_open_loop(cache, preds, opts)
     return flat_report(report)
+
+
+#: The loss terms of each task (``HipadLoss`` keys), for the per-task sums of :func:`task_losses`.
+TASK_TERMS: dict[str, tuple[str, ...]] = {
+    "det": ("det_cls", "det_box", "det_centerness", "det_yawness"), "map": ("map_cls", "map_line"),
+    "motion": ("motion_cls", "motion_reg"), "plan": ("plan_cls", "plan_reg", "plan_style_cls", "plan_style_reg"),
+    "ego": ("ego_status",), "depth": ("depth",),
+}
+
+
+def task_losses(terms: dict[str, float]) -> dict[str, float]:
+    """Per task (:data:`TASK_TERMS`), the sum of its terms present in ``terms``."""
+    return {task: sum(terms[k] for k in keys if k in terms) for task, keys in TASK_TERMS.items()
+            if any(k in terms for k in keys)}
+
+
+def loss_on_cache(model: HipAD, cache: Path, gt: Path | None = None, *, image_root: str = "",
+                  reg_score_threshold: float = 0.05) -> dict[str, float]:
+    """The mean of every :class:`~hipad_data.model.losses.HipadLoss` term over every keyframe of ``cache``, in
+    eval mode (no dropout, no augmentation), each sequence in time order with the det memory carried: a fixed
+    measure of how well the network fits a set of clips (e.g. before and after training). The depth head runs
+    (it is trained-only) when the samples have depth targets."""
+    import torch
+
+    from hipad_data.loader.collate import collate
+    from hipad_data.loader.dataset import ClipDataset
+    from hipad_data.model.inputs import model_loader_config, network_batch, source_image_wh
+    from hipad_data.model.losses import HipadLoss
+
+    cfg = model.cfg
+    ds = ClipDataset(cache, gt=gt, config=model_loader_config(cfg, source_image_wh(cache), image_root=image_root))
+    crit = HipadLoss(cfg, reg_score_threshold=reg_score_threshold)
+    sums: dict[str, float] = {}
+    n = 0
+    model.eval()
+    with torch.no_grad():
+        for seq in ds.sequences:
+            memory = None
+            for i in seq:
+                batch = network_batch(collate([ds[int(i)]]), cfg)
+                out, memory = model(batch, memory)
+                if "focal_px" in batch:
+                    feats = model.extract_feat(batch["images"])
+                    out["depth"] = model.depth_branch(feats, batch["focal_px"])
+                for k, v in crit(out, batch).items():
+                    sums[k] = sums.get(k, 0.0) + float(v)
+                n += 1
+    return {k: v / max(n, 1) for k, v in sums.items()}
