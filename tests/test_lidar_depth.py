@@ -302,3 +302,31 @@ def test_bev_augmentation_leaves_the_depth_maps_unchanged(lidar_cache: tuple[Pat
         assert np.count_nonzero(a) > 500
         same = np.isclose(a, b, rtol=1e-5)
         assert same.mean() > 0.999  # a point exactly on a rounding boundary may move one cell
+
+
+def test_cli_with_lidar_then_adding_the_files_reconverts(tmp_path: Path) -> None:
+    """``synth nuscenes --with-lidar`` writes one file per keyframe; a cache converted before the files existed
+    has no ``lidar_path`` and is re-converted (not skipped) once they do."""
+    from typer.testing import CliRunner
+
+    from hipad_data.cli.data_app import app
+
+    data, cache = tmp_path / "data", tmp_path / "cache"
+    generate(data, SynthConfig(n_scenes=1, samples_per_scene=2, seed=9, tracks_per_scene=2))
+    first = run_conversion(nuscenes.convert, nuscenes.list_units(data, "v1.0-mini"), cache, executor="serial")
+    store = ClipStore(cache)
+    assert first.converted and "lidar_path" not in store.open(store.clip_ids()[0]).keyframes.extra
+    again = tmp_path / "again"
+    result = CliRunner().invoke(app, ["synth", "nuscenes", "--out", str(again), "--scenes", "1",
+                                      "--samples-per-scene", "2", "--seed", "9", "--tracks-per-scene", "2",
+                                      "--with-lidar"])
+    assert result.exit_code == 0, result.output
+    files = sorted((again / "samples" / "LIDAR_TOP").iterdir())
+    assert len(files) == 2 and all(f.stat().st_size > 0 and f.stat().st_size % 20 == 0 for f in files)
+    for f in files:  # the same dataset (same seed), now with its point clouds
+        (data / "samples" / "LIDAR_TOP").mkdir(parents=True, exist_ok=True)
+        (data / "samples" / "LIDAR_TOP" / f.name).write_bytes(f.read_bytes())
+    second = run_conversion(nuscenes.convert, nuscenes.list_units(data, "v1.0-mini"), cache, executor="serial")
+    assert second.converted and not second.skipped
+    clip = ClipStore(cache).open(store.clip_ids()[0])
+    assert [Path(str(p)).name for p in clip.keyframes.extra["lidar_path"]] == [f.name for f in files]
