@@ -284,7 +284,7 @@ def test_bad_lidar_file_in_a_sample_names_it(lidar_cache: tuple[Path, ClipStore]
     (copy / ref).write_bytes((data / ref).read_bytes()[:-3])
     with pytest.raises(HipadInputError, match="not a multiple of 20") as e:
         build_sample(clip, 1, config=LoaderConfig(image_root=str(copy), load_images=False))
-    assert ref in str(e.value)
+    assert ref in str(e.value) and f"{clip.clip_id} keyframe 1" in str(e.value) and "\n" not in str(e.value)
 
 
 def test_bev_augmentation_leaves_the_depth_maps_unchanged(lidar_cache: tuple[Path, ClipStore]) -> None:

@@ -43,19 +43,19 @@ DEPTH_KEYS = tuple(f"gt_depth_s{s}" for s in DEPTH_STRIDES)
 MIN_DEPTH_M = 0.1
 
 
-def read_lidar_points(path: str | Path) -> F32:
+def read_lidar_points(path: str | Path, record: str = "") -> F32:
     """(P, 5) float32 points of a nuScenes ``.pcd.bin`` file (x, y, z in the lidar frame, metres; intensity; ring).
 
-    Raises a one-line :class:`HipadInputError` naming the file when it is missing, unreadable, or its size is not
-    a multiple of 20 bytes (5 float32)."""
+    Raises a one-line :class:`HipadInputError` naming the file (and ``record``, e.g. the clip and keyframe) when
+    it is missing, unreadable, or its size is not a multiple of 20 bytes (5 float32)."""
     path = Path(path)
     try:
         raw = path.read_bytes()
     except OSError as e:
-        raise HipadInputError(f"unreadable lidar file ({e.strerror or e})", file=str(path)) from e
+        raise HipadInputError(f"unreadable lidar file ({e.strerror or e})", file=str(path), record=record) from e
     if len(raw) % (4 * POINT_DIMS):
         raise HipadInputError(f"size {len(raw)} bytes is not a multiple of {4 * POINT_DIMS} "
-                              f"({POINT_DIMS} float32 per point)", file=str(path))
+                              f"({POINT_DIMS} float32 per point)", file=str(path), record=record)
     return np.frombuffer(raw, dtype="<f4").reshape(-1, POINT_DIMS)
 
 

@@ -190,7 +190,7 @@ def _depth_keys(clip: Clip, frame_index: int, cfg: LoaderConfig, bev: BevAug, im
     ref = str(paths[frame_index]) if paths is not None else ""
     if not ref or clip.ego_from_lidar is None:
         return {}
-    points = read_lidar_points(reader.path_of(ref))
+    points = read_lidar_points(reader.path_of(ref), record=f"{clip.clip_id} keyframe {frame_index}")
     ego_aug = bev.matrix() if not bev.identity else np.eye(4)
     out: dict[str, Any] = depth_targets(points, clip.ego_from_lidar, ego_aug, img_from_ego, cfg.final_wh,
                                         clip.cameras.image_valid[frame_index], cfg.depth_max_m, cfg.depth_mode)
