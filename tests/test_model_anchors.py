@@ -32,7 +32,8 @@ from hipad_data.model.anchors import (
     rotate_to_agent,
     save_anchors,
 )
-from hipad_data.model.config import TINY, get_config
+from hipad_data.model.config import TINY_B2D as TINY
+from hipad_data.model.config import get_config
 from hipad_data.model.kmeans import kmeans
 
 runner = CliRunner()
@@ -222,7 +223,7 @@ def test_save_load_apply_round_trip(b2d: Path, tmp_path: Path) -> None:
     path = tmp_path / "anchors.safetensors"
     save_anchors(path, a, TINY)
     back = load_anchors(path)
-    assert back.seed == 4 and back.config == "tiny" and back.notes == a.notes and back.path == str(path)
+    assert back.seed == 4 and back.config == "tiny-b2d" and back.notes == a.notes and back.path == str(path)
     for k in a:
         np.testing.assert_array_equal(back[k], a[k])
     model = HipAD(TINY)
@@ -249,7 +250,7 @@ def test_wrong_shape_names_file_and_tensor(b2d: Path, tmp_path: Path) -> None:
     save_file(bad, str(path))
     with pytest.raises(HipadInputError) as e:
         apply_anchors(HipAD(TINY), load_anchors(path))
-    assert str(e.value) == f"{path}: field plan: shape (48, 12) != (40, 12) expected by config 'tiny'"
+    assert str(e.value) == f"{path}: field plan: shape (48, 12) != (40, 12) expected by config 'tiny-b2d'"
     assert "\n" not in str(e.value)
     with pytest.raises(HipadInputError, match="field plan: shape"):
         save_anchors(tmp_path / "x.safetensors", bad, TINY)
@@ -264,11 +265,11 @@ def test_cli_anchors_end_to_end(b2d: Path, tmp_path: Path) -> None:
     from hipad_data.cli.model_app import app
 
     out = tmp_path / "anchors.safetensors"
-    res = runner.invoke(app, ["anchors", "--cache", str(b2d), "--config", "tiny", "--out", str(out), "--seed", "3"])
+    res = runner.invoke(app, ["anchors", "--cache", str(b2d), "--config", "tiny-b2d", "--out", str(out), "--seed", "3"])
     assert res.exit_code == 0, res.output
     assert "det" in res.output and "40 x 11" in res.output and "911 box centres" not in res.stderr
     back = load_anchors(out)
-    assert back.seed == 3 and back.config == "tiny"
+    assert back.seed == 3 and back.config == "tiny-b2d"
     ref = compute_anchors(b2d, None, TINY, seed=3)
     for k in ref:
         np.testing.assert_array_equal(back[k], ref[k])
@@ -283,15 +284,15 @@ def test_cli_anchors_bad_inputs_exit_2_and_write_nothing(b2d: Path, tmp_path: Pa
     generate_gt(b2d, gt, GTConfig(spatial=(SpatialSpec("spatial_2m", 2.0, 6),)), executor="serial")
     out = tmp_path / "anchors.safetensors"
     cases = [
-        (["--cache", str(empty), "--config", "tiny"], ("no clips in the cache",), str(empty), None),
-        (["--cache", str(b2d), "--gt", str(gt), "--config", "tiny"], ("no GT granularity spatial_5m",), str(gt),
+        (["--cache", str(empty), "--config", "tiny-b2d"], ("no clips in the cache",), str(empty), None),
+        (["--cache", str(b2d), "--gt", str(gt), "--config", "tiny-b2d"], ("no GT granularity spatial_5m",), str(gt),
          "spatial_5m"),
         (["--cache", str(b2d), "--config", "paper-nuscenes"], ("no GT map polyline of the config's map classes",
                                                                "divider"), str(b2d), "gt_map_points"),
         (["--cache", str(b2d), "--config", "huge"], ("unknown model config 'huge'",), None, "--config"),
-        (["--cache", str(b2d), "--config", "tiny", "--map-mode", "both"], ("must be one of official, polylines",),
+        (["--cache", str(b2d), "--config", "tiny-b2d", "--map-mode", "both"], ("must be one of official, polylines",),
          None, "--map-mode"),
-        (["--cache", str(tmp_path / "nope"), "--config", "tiny"], ("no such folder",), None, "--cache"),
+        (["--cache", str(tmp_path / "nope"), "--config", "tiny-b2d"], ("no such folder",), None, "--cache"),
     ]
     before = files_under(tmp_path, b2d)
     for args, words, file, field in cases:

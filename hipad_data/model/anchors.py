@@ -32,6 +32,7 @@ per anchor set.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -45,10 +46,11 @@ from hipad_data._enums import ModeEnum, parse_mode
 from hipad_data.cache.store import ClipStore
 from hipad_data.errors import HipadInputError
 from hipad_data.gt import GTConfig
-from hipad_data.loader.config import BENCH2DRIVE_MAP_CLASSES, NUSCENES_MAP_CLASSES, LoaderConfig
+from hipad_data.loader.config import LoaderConfig
 from hipad_data.loader.gt_source import ClipGT, GTFile, compute_clip_gt
 from hipad_data.loader.sample import build_sample
 from hipad_data.model.config import ModelConfig
+from hipad_data.model.inputs import model_loader_config
 from hipad_data.model.kmeans import kmeans
 
 if TYPE_CHECKING:
@@ -101,21 +103,10 @@ def expected_shapes(cfg: ModelConfig) -> dict[str, tuple[int, ...]]:
             "motion": (len(cfg.det_classes), cfg.motion_modes, cfg.motion_steps, 2)}
 
 
-def loader_map_classes(names: tuple[str, ...]) -> tuple[tuple[str, tuple[str, ...], bool], ...]:
-    """The loader's map class tuples (name, cache selectors, closed) of the model's map class names (Bench2Drive's
-    lane-line types or MapTR's nuScenes classes); an unknown name is a :class:`HipadInputError`."""
-    known = {c[0]: c for c in (*BENCH2DRIVE_MAP_CLASSES, *NUSCENES_MAP_CLASSES)}
-    missing = [n for n in names if n not in known]
-    if missing:
-        raise HipadInputError(f"unknown map class {missing[0]!r} (known: {', '.join(known)})", field="map_classes")
-    return tuple(known[n] for n in names)
-
-
 def anchor_loader_config(cfg: ModelConfig) -> LoaderConfig:
     """The image-free :class:`LoaderConfig` whose targets match ``cfg`` (its classes, map classes and points,
     commands)."""
-    return LoaderConfig(load_images=False, class_names=cfg.det_classes, map_classes=loader_map_classes(cfg.map_classes),
-                        map_points=cfg.map_points, n_commands=cfg.num_commands)
+    return dataclasses.replace(model_loader_config(cfg), load_images=False, depth_targets=False)
 
 
 def rotate_to_agent(future: F64, yaw: F64) -> F64:
