@@ -117,6 +117,10 @@ def map_permutations(points: torch.Tensor, closed: torch.Tensor | None = None) -
     the minimum). Closed ones (first point == last, see :func:`closed_polylines`, or ``closed`` (M,) True): the
     ``P - 1`` distinct points rolled by 0 .. P - 2 (``np.roll``), then the reversed points rolled likewise, each
     closed again by repeating its first point (38 orders for P = 20)."""
+    return _permutations(points, closed)[0]
+
+
+def _permutations(points: torch.Tensor, closed: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
     m, p, _ = points.shape
     k = 2 * (p - 1)
     is_closed = closed_polylines(points) if m else torch.zeros(0, dtype=torch.bool, device=points.device)
@@ -132,7 +136,7 @@ def map_permutations(points: torch.Tensor, closed: torch.Tensor | None = None) -
         idx = (torch.arange(n, device=points.device)[None, :] - shift[:, None]) % n  # roll by s: out[i] = a[i - s]
         rolled = torch.cat([ring[:, idx], ring.flip(1)[:, idx]], dim=1)  # (Mc, 2 n, n, 2)
         out[is_closed] = torch.cat([rolled, rolled[:, :, :1]], dim=2)
-    return out
+    return out, is_closed
 
 
 def smooth_l1(pred: torch.Tensor, target: torch.Tensor, beta: float) -> torch.Tensor:
@@ -155,11 +159,17 @@ def map_match_cost(cls_logits: torch.Tensor, pred_points: torch.Tensor, gt_point
     with torch.no_grad():
         n, m = pred_points.shape[0], gt_points.shape[0]
         p = gt_points.shape[1]
-        perms = map_permutations(gt_points.to(pred_points.dtype), closed)
+        perms, is_closed = _permutations(gt_points.to(pred_points.dtype), closed)
         pred = normalize_map_points(pred_points.reshape(n, p, 2), map_range_m).flatten(1)
         gt = normalize_map_points(perms, map_range_m).flatten(2)  # (M, K, 2 P)
-        dist = smooth_l1(pred[:, None, None], gt[None], MAP_COST_BETA).sum(dim=-1) / p  # (N, M, K)
-        reg, perm_idx = dist.min(dim=-1)
+        reg = pred.new_zeros((n, m))
+        perm_idx = torch.zeros((n, m), dtype=torch.long, device=pred.device)
+        # open polylines: only their first two orders are real (the padding rows cost ~1e5 / ROI and never win),
+        # so the 2 (P - 1) - 2 padding rows are skipped: the same minimum, 19x less work on lane lines
+        for sel, rows in ((~is_closed, 2), (is_closed, gt.shape[1])):
+            if bool(sel.any()):
+                dist = smooth_l1(pred[:, None, None], gt[sel][None, :, :rows], MAP_COST_BETA).sum(dim=-1) / p
+                reg[:, sel], perm_idx[:, sel] = dist.min(dim=-1)
         cost = focal_cost(cls_logits, gt_labels) * MAP_COST_CLS_WEIGHT + reg * MAP_COST_REG_WEIGHT
         return torch.nan_to_num(cost), perm_idx, perms if m else perms.new_zeros((0, 2 * (p - 1), p, 2))
 
