@@ -311,3 +311,18 @@ def test_a_missing_granularity_is_named() -> None:
     batch = {"plan_temporal_2hz": torch.zeros(1, 6, 2), "plan_temporal_2hz_valid": torch.ones(1, 6, dtype=torch.bool)}
     with pytest.raises(KeyError, match="plan_spatial_2m"):
         HipadLoss(cfg).plan_layer(torch.zeros(1, 4, 12), torch.zeros(1, 4), batch)
+
+
+def test_half_precision_outputs_are_cast_to_float32() -> None:
+    cfg = _plan_cfg()
+    g = torch.Generator().manual_seed(0)
+    nl, nd, nm, p = 1, 6, 4, cfg.map_points
+    gm, t = len(cfg.plan_groups) * cfg.num_plan_modes, cfg.plan_steps
+    shapes = {"det_anchor": (1, nd, 11), "det_cls": (1, nd, 9), "det_quality": (1, nd, 2), "map_anchor": (1, nm, 2 * p),
+              "map_cls": (1, nm, 4), "motion_cls": (1, nd, 6), "motion_reg": (1, nd, 6, 6, 2), "ego_status": (1, 1, 6),
+              "plan_anchor": (1, gm, 2 * t), "plan_score": (1, gm)}
+    out16 = {k: [(torch.randn(*s, generator=g) * 3).bfloat16() for _ in range(nl)] for k, s in shapes.items()}
+    out32 = {k: [x.float() for x in v] for k, v in out16.items()}
+    batch = _loader_like_batch(cfg, batch=1, depth=False)
+    a, b = HipadLoss(cfg)(out16, batch), HipadLoss(cfg)(out32, batch)
+    assert a["loss"].dtype == torch.float32 and a["loss"].item() == b["loss"].item()

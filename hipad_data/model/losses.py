@@ -131,6 +131,13 @@ def reduce_avg(loss: torch.Tensor, avg_factor: float | torch.Tensor) -> torch.Te
     return loss.sum() / (avg_factor + AVG_EPS)
 
 
+def _fp32(x: Any) -> Any:
+    """Half / bfloat16 tensors -> float32 (the official loss runs under mmcv's ``force_fp32``)."""
+    if isinstance(x, torch.Tensor) and x.dtype in (torch.float16, torch.bfloat16):
+        return x.float()
+    return x
+
+
 def _speed_hz(granularity: str) -> float:
     m = re.search(r"(\d+(?:\.\d+)?)hz$", granularity)
     if m is None:
@@ -404,7 +411,8 @@ class HipadLoss:
         ``plan_cls``, ``plan_reg`` (align groups), ``plan_style_cls``, ``plan_style_reg`` (configs with speed
         groups), ``ego_status``, ``depth`` (when ``outputs`` has ``depth`` and the batch its targets); ``loss``
         their sum (the thing to backward); and, detached, ``num_pos_det`` / ``num_pos_map`` (the last layer's
-        matched GT count of the batch, at least 1)."""
+        matched GT count of the batch, at least 1). Half-precision outputs are cast to float32 first."""
+        outputs = {k: ([_fp32(x) for x in v] if isinstance(v, list) else v) for k, v in outputs.items()}
         out: dict[str, torch.Tensor] = {}
 
         def add(terms: dict[str, torch.Tensor]) -> None:
