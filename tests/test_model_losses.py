@@ -326,3 +326,15 @@ def test_half_precision_outputs_are_cast_to_float32() -> None:
     batch = _loader_like_batch(cfg, batch=1, depth=False)
     a, b = HipadLoss(cfg)(out16, batch), HipadLoss(cfg)(out32, batch)
     assert a["loss"].dtype == torch.float32 and a["loss"].item() == b["loss"].item()
+
+
+@pytest.mark.parametrize("detach", [False, True], ids=["official-quirk", "corrected"])
+def test_centerness_target_gradient_reaches_the_box_unless_detached(detach: bool) -> None:
+    cls, anchor, quality, gt, labels = _det_case()
+    anchor.requires_grad_()
+    terms, _, _ = HipadLoss(TINY, detach_centerness_target=detach).det_layer(cls, anchor, quality, [gt], [labels])
+    cns = terms["det_centerness"]
+    grad = torch.autograd.grad(cns, anchor)[0] if cns.requires_grad else torch.zeros_like(anchor)
+    # d/dx of BCE(q, exp(-|dx|)) through the target: -q * d target / dx = -0.3 * exp(-0.5) * (-1) at dx = 0.5
+    want = 0.0 if detach else 0.3 * math.exp(-0.5) / (2 + EPS32)
+    assert grad[0, 0, 0].item() == pytest.approx(want, rel=1e-9, abs=1e-15)

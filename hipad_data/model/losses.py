@@ -167,6 +167,8 @@ class HipadLoss:
     weights: overrides the stage's :class:`LossWeights`. reg_score_threshold: det / map regression only on
     matched queries whose max class sigmoid is above it (official ``cls_threshold_to_reg``). map_range_m: the
     map ROI (x_min, y_min, x_max, y_max) of the coordinate normalisation (ego frame, metres).
+    detach_centerness_target: False (the official quirk): the centerness target ``exp(-|pred xyz - GT xyz|)``
+    carries gradient into the predicted box centre; True detaches it (the corrected mode).
 
     Planning: the reference mode is taken on the ``spat_2m`` group's prediction against ``plan_spatial_2m``
     when the config has that group, else on the first align group (stage 1: ``temp_2hz``, as the official stage-1
@@ -180,8 +182,10 @@ class HipadLoss:
 
     def __init__(self, cfg: ModelConfig, stage: int = 2, weights: LossWeights | None = None,
                  reg_score_threshold: float = 0.05,
-                 map_range_m: tuple[float, float, float, float] = MAP_RANGE_M) -> None:
+                 map_range_m: tuple[float, float, float, float] = MAP_RANGE_M,
+                 detach_centerness_target: bool = False) -> None:
         self.cfg = cfg
+        self.detach_centerness_target = detach_centerness_target
         self.stage = stage
         self.weights = weights if weights is not None else LossWeights.for_stage(stage)
         self.reg_score_threshold = reg_score_threshold
@@ -240,8 +244,10 @@ class HipadLoss:
         weight = reg_w[mask] * box.new_tensor(w.det_reg_weights)
         box_loss = reduce_avg((pred - target).abs() * weight, num_pos) * w.det_box
         q = quality[mask]
-        # the centerness target keeps its gradient into the box, as the official code (no detach)
-        cns_target = torch.exp(-torch.linalg.norm(target[:, :3] - pred[:, :3], dim=-1))
+        # quirk: the official centerness target exp(-|dxyz|) is not detached, so the centerness BCE also pulls
+        # the box centre (through the target); detach_centerness_target=True is the corrected mode
+        centre = pred[:, :3].detach() if self.detach_centerness_target else pred[:, :3]
+        cns_target = torch.exp(-torch.linalg.norm(target[:, :3] - centre, dim=-1))
         cns = F.binary_cross_entropy_with_logits(q[:, 0], cns_target, reduction="none")
         yns_target = (F.cosine_similarity(target[:, 6:8], pred[:, 6:8], dim=-1) > 0).to(pred.dtype)
         yns = gaussian_focal_loss(q[:, 1].sigmoid(), yns_target)
