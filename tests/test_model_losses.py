@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -26,6 +27,15 @@ from hipad_data.model.losses import (  # noqa: E402
 from hipad_data.model.matching import encode_gt_boxes  # noqa: E402
 
 EPS32 = float(np.finfo(np.float32).eps)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> Iterator[None]:
+    """One intra-op thread: on the shared 2-core machine two threads thrash (the forward tests ran 5x slower)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
 LN2 = math.log(2.0)
 
 
