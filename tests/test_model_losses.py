@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -26,6 +27,15 @@ from hipad_data.model.losses import (  # noqa: E402
 from hipad_data.model.matching import encode_gt_boxes  # noqa: E402
 
 EPS32 = float(np.finfo(np.float32).eps)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> Iterator[None]:
+    """One intra-op thread: on the shared 2-core machine two threads thrash (the forward tests ran 5x slower)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
 LN2 = math.log(2.0)
 
 
@@ -311,3 +321,30 @@ def test_a_missing_granularity_is_named() -> None:
     batch = {"plan_temporal_2hz": torch.zeros(1, 6, 2), "plan_temporal_2hz_valid": torch.ones(1, 6, dtype=torch.bool)}
     with pytest.raises(KeyError, match="plan_spatial_2m"):
         HipadLoss(cfg).plan_layer(torch.zeros(1, 4, 12), torch.zeros(1, 4), batch)
+
+
+def test_half_precision_outputs_are_cast_to_float32() -> None:
+    cfg = _plan_cfg()
+    g = torch.Generator().manual_seed(0)
+    nl, nd, nm, p = 1, 6, 4, cfg.map_points
+    gm, t = len(cfg.plan_groups) * cfg.num_plan_modes, cfg.plan_steps
+    shapes = {"det_anchor": (1, nd, 11), "det_cls": (1, nd, 9), "det_quality": (1, nd, 2), "map_anchor": (1, nm, 2 * p),
+              "map_cls": (1, nm, 4), "motion_cls": (1, nd, 6), "motion_reg": (1, nd, 6, 6, 2), "ego_status": (1, 1, 6),
+              "plan_anchor": (1, gm, 2 * t), "plan_score": (1, gm)}
+    out16 = {k: [(torch.randn(*s, generator=g) * 3).bfloat16() for _ in range(nl)] for k, s in shapes.items()}
+    out32 = {k: [x.float() for x in v] for k, v in out16.items()}
+    batch = _loader_like_batch(cfg, batch=1, depth=False)
+    a, b = HipadLoss(cfg)(out16, batch), HipadLoss(cfg)(out32, batch)
+    assert a["loss"].dtype == torch.float32 and a["loss"].item() == b["loss"].item()
+
+
+@pytest.mark.parametrize("detach", [False, True], ids=["official-quirk", "corrected"])
+def test_centerness_target_gradient_reaches_the_box_unless_detached(detach: bool) -> None:
+    cls, anchor, quality, gt, labels = _det_case()
+    anchor.requires_grad_()
+    terms, _, _ = HipadLoss(TINY, detach_centerness_target=detach).det_layer(cls, anchor, quality, [gt], [labels])
+    cns = terms["det_centerness"]
+    grad = torch.autograd.grad(cns, anchor)[0] if cns.requires_grad else torch.zeros_like(anchor)
+    # d/dx of BCE(q, exp(-|dx|)) through the target: -q * d target / dx = -0.3 * exp(-0.5) * (-1) at dx = 0.5
+    want = 0.0 if detach else 0.3 * math.exp(-0.5) / (2 + EPS32)
+    assert grad[0, 0, 0].item() == pytest.approx(want, rel=1e-9, abs=1e-15)
