@@ -1,8 +1,9 @@
 """It learns (issue 15): ``tiny`` trained on one synthetic clip (rendered cameras, lidar sweeps, 16 keyframes) with
 the real recipe (anchors clustered from the clip, HiP-AD's losses and matching, the temporal sampler carrying the
 det memory) fits its plans, ego status and depth; map, motion and detection learn more slowly (asserted at
-the levels they reach; the issue's 80 % / mAP 0.3 goals for them are not met yet). The losses are measured before and after training by :func:`loss_on_cache` (eval mode, every
-keyframe in time order, every matched query regressed), not read from the noisy per-batch curve."""
+the levels they reach; the issue's 80 % / mAP 0.3 goals for them are not met yet). The losses are measured before
+and after training by :func:`loss_on_cache` (eval mode, every keyframe in time order, every matched query
+regressed), not read from the noisy per-batch curve."""
 
 from __future__ import annotations
 

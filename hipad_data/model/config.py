@@ -131,8 +131,9 @@ PAPER_NUSCENES = ModelConfig(
 
 #: Trains on 2 CPU cores with the same code paths: small images, backbone, width, queries and layers. The
 #: nuScenes flavour (its 10 detection classes, MapTR's 3 map classes, 3 commands, no target point, nuScenes ego
-#: size, 12 motion steps at 2 Hz). Its deformable sum is the ``grid`` form without recomputation: the same numbers,
-#: faster than ``bag`` at this size in training (0.18 vs 0.28 s CPU per step, batch 1). with all 10 HiP-AD plan groups, so that it trains on nuScenes-format caches (the model demo).
+#: size, 12 motion steps at 2 Hz) with all 10 HiP-AD plan groups, so that it trains on nuScenes-format caches (the
+#: model demo). Its deformable sum is the ``grid`` form without recomputation: the same numbers, faster than
+#: ``bag`` at this size in training (0.18 vs 0.28 s CPU per step, batch 1).
 TINY = ModelConfig(
     name="tiny", image_hw=(64, 128), backbone_depths=(1, 1, 1, 1), backbone_width=8, embed_dims=64, num_groups=4,
     num_decoder_layers=2, num_det=40, num_temp_det=24, num_map=10, num_plan_modes=4, ffn_dims=128,
