@@ -15,7 +15,8 @@ torch = pytest.importorskip("torch")
 
 from model_batches import synthetic_batch  # noqa: E402
 
-from hipad_data.model.config import TINY, ModelConfig, get_config  # noqa: E402
+from hipad_data.model.config import TINY_B2D as TINY  # noqa: E402
+from hipad_data.model.config import ModelConfig, get_config  # noqa: E402
 from hipad_data.model.hipad import HipAD  # noqa: E402
 from hipad_data.model.losses import (  # noqa: E402
     HipadLoss,
