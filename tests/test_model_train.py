@@ -49,7 +49,7 @@ def test_train_config_rejects_bad_fields() -> None:
 def image_cache(tmp_path_factory):  # type: ignore[no-untyped-def]
     from tests.loader_fixtures import nuscenes_with_images
 
-    data, store = nuscenes_with_images(tmp_path_factory.mktemp("train"), n_scenes=1, samples=6, seed=3)
+    data, store = nuscenes_with_images(tmp_path_factory.mktemp("train"), n_scenes=1, samples=16, seed=3)
     return data, store.root
 
 
@@ -86,7 +86,12 @@ def test_stage_two_starts_from_stage_one_non_strictly(image_cache, tmp_path) -> 
 
     data, cache = image_cache
     logs: list[str] = []
-    train(get_config("tiny"), train_preset("tiny", steps=1, stage=1), cache, tmp_path / "s1", image_root=str(data))
+    from hipad_data.model.anchors import compute_anchors, save_anchors
+
+    anchors = tmp_path / "anchors.safetensors"
+    save_anchors(anchors, compute_anchors(cache, None, get_config("tiny")), get_config("tiny"))
+    train(get_config("tiny"), train_preset("tiny", steps=1, stage=1), cache, tmp_path / "s1", image_root=str(data),
+          anchors=anchors)  # the full network's anchors: stage 1 takes the temp-2 Hz rows
     s1 = json.loads((tmp_path / "s1" / "model.json").read_text())
     assert [tuple(g) for g in s1["plan_groups"]] == [("temp_2hz", "align")]
     train(get_config("tiny"), train_preset("tiny", steps=1), cache, tmp_path / "s2", image_root=str(data),

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import torch
 
 from hipad_data.errors import HipadInputError
@@ -26,6 +28,19 @@ def stage_config(cfg: ModelConfig, stage: int) -> ModelConfig:
     if stage != 1:
         raise HipadInputError(f"stage must be 1 or 2, got {stage!r}", field="--stage")
     return dataclasses.replace(cfg, plan_groups=STAGE1_PLAN_GROUPS)
+
+
+def stage_anchors(anchors: dict[str, Any], cfg: ModelConfig, stage: int) -> dict[str, Any]:
+    """The anchors of ``cfg``'s full network (``hipad-model anchors``) for ``stage``'s network: stage 1 keeps the
+    plan rows of the temp-2 Hz group (the 5 m set, as the official stage 1); stage 2 returns them as they are."""
+    if stage == 2:
+        return anchors
+    names = [g for g, _ in cfg.plan_groups]
+    plan = np.asarray(anchors["plan"])
+    if "temp_2hz" not in names or plan.shape[0] != len(names) * cfg.num_plan_modes:
+        return anchors  # not the full network's file: apply_anchors names the shape that disagrees
+    rows = plan.reshape(len(names), cfg.num_plan_modes, -1)[names.index("temp_2hz")]
+    return {**anchors, "plan": rows}
 
 
 def init_from_checkpoint(model: HipAD, path: str | Path) -> tuple[list[str], list[str]]:

@@ -42,7 +42,7 @@ from hipad_data.model.config import GROUP_GRANULARITY, ModelConfig
 from hipad_data.model.hipad import HipAD
 from hipad_data.model.inputs import model_loader_config, network_batch, source_image_wh
 from hipad_data.model.schedule import scheduled_lr
-from hipad_data.model.stages import init_from_checkpoint, stage_config
+from hipad_data.model.stages import init_from_checkpoint, stage_anchors, stage_config
 from hipad_data.model.train_config import TrainConfig, train_config_from_json
 from hipad_data.model.train_state import TrainPosition, latest_checkpoint, load_train_state, save_train_state
 
@@ -253,7 +253,7 @@ def train(cfg: ModelConfig, tcfg: TrainConfig, cache: str | Path, run_dir: str |
         if anchors is not None:
             from hipad_data.model.anchors import apply_anchors, load_anchors
 
-            apply_anchors(model, load_anchors(anchors))
+            apply_anchors(model, stage_anchors(load_anchors(anchors), cfg, tcfg.stage))
             say(f"anchors from {anchors}")
         if init is not None:
             loaded, fresh = init_from_checkpoint(model, init)
