@@ -199,10 +199,24 @@ def train(cfg: ModelConfig, tcfg: TrainConfig, cache: str | Path, run_dir: str |
     anchors: an ``anchors.safetensors`` of ``hipad-model anchors``. resume: continue from the run folder's latest
     checkpoint (the run's saved configs; ``tcfg.steps`` may extend it). device: ``cuda`` / ``cpu`` (default: CUDA
     when available). log: one line per event. on_step(step, losses): after each iteration."""
+    prev = (torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled(),
+            torch.get_num_threads())
+    try:
+        return _train(cfg, tcfg, Path(cache), Path(run_dir), gt=gt, split=split, val_cache=val_cache, val_gt=val_gt,
+                      init=init, anchors=anchors, resume=resume, device=device, image_root=image_root, log=log,
+                      on_step=on_step)
+    finally:  # the process-wide settings a run changes
+        torch.use_deterministic_algorithms(prev[0], warn_only=prev[1])
+        torch.set_num_threads(prev[2])
+
+
+def _train(cfg: ModelConfig, tcfg: TrainConfig, cache: Path, run: Path, *, gt: str | Path | None,
+           split: str | None, val_cache: str | Path | None, val_gt: str | Path | None, init: str | Path | None,
+           anchors: str | Path | None, resume: bool, device: str | None, image_root: str, log: Log | None,
+           on_step: Callable[[int, dict[str, float]], None] | None) -> TrainResult:
     from hipad_data.model.losses import HipadLoss
 
     say: Log = log if log is not None else (lambda _m: None)
-    cache, run = Path(cache), Path(run_dir)
     gt_path = Path(gt) if gt is not None else None
     dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
     if tcfg.deterministic:
