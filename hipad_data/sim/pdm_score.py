@@ -97,14 +97,10 @@ def _batch_objects(scenes: Sequence[PDMScene], n_steps: int) -> BatchObjects:
         speed[i, :s, :k] = sc.object_speed[:s]
         agent[i, :k] = sc.object_is_agent
     radius = 0.5 * np.hypot(boxes[..., 3], boxes[..., 4])
-    bounds = np.empty((n, m, 4))
-    bounds[..., :2], bounds[..., 2:] = np.inf, -np.inf
-    for i, sc in enumerate(scenes):  # per scene: (S, M) arrays, the padding left out
-        s, k = min(sc.n_steps, n_steps), sc.objects.shape[1]
-        if k:
-            xy, r, v = boxes[i, :s, :k, :2], radius[i, :s, :k, None], valid[i, :s, :k, None]
-            bounds[i, :k, :2] = np.where(v, xy - r, np.inf).min(0)
-            bounds[i, :k, 2:] = np.where(v, xy + r, -np.inf).max(0)
+    # per object, the rectangle around its circles over the valid steps (padding and unknown steps: empty)
+    xy, r, v = boxes[..., :2], radius[..., None], valid[..., None]
+    bounds = np.concatenate([np.where(v, xy - r, np.inf).min(axis=1), np.where(v, xy + r, -np.inf).max(axis=1)],
+                            axis=-1)
     return BatchObjects(boxes, valid, speed, agent, radius, bounds)
 
 
