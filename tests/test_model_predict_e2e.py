@@ -32,7 +32,10 @@ def test_tiny_predicts_on_the_demo_cache_and_hipad_eval_scores_it(tmp_path) -> N
     assert doc["meta"]["model"] == "tiny" and len(doc["results"]) > 0
     report = tmp_path / "report.json"
     res = runner.invoke(eval_app, ["--pred", str(preds), "--cache", str(demo / "cache"), "--gt",
-                                   str(demo / "GT.parquet"), "--out", str(report)])
+                                   str(demo / "GT.parquet"), "--out", str(report),
+                                   "--metrics", "planning,detection,tracking,map,motion"])
     assert res.exit_code == 0, res.output
     scored = json.loads(report.read_text())
     assert scored["planning"]["n_samples"] > 0 and "mAP" in scored["detection"]
+    # every metric the toolkit has scores the model's file: tracking ids, map polylines and forecasts are in it
+    assert "amota" in scored["tracking"] and "mAP" in scored["map"] and "minADE" in scored["motion"]
