@@ -6,8 +6,9 @@
    The backbone + FPN alone is the floor (dense convolutions every implementation pays).
 2. The same on CUDA when a GPU exists, under fp16 and bf16 autocast, after warm-up (goal < 60 ms on an H100; the
    paper reports 138.9 ms on an RTX 3090 with flash-attention and the CUDA kernel).
-3. Training steps per second of ``tiny`` on CPU (batch 2, AdamW, a surrogate loss over every layer's outputs:
-   the HiP-AD losses are not part of this issue).
+3. Training steps per second of ``tiny`` on CPU (batch 2, AdamW, a surrogate loss over every layer's outputs, no
+   data loading; the real recipe's rate with HiP-AD's losses is ``samples_per_s`` in ``hipad-model train``'s
+   ``metrics.jsonl``).
 
     .venv/bin/python benchmarks/bench_model.py [--runs 3] [--skip-paper] [--skip-train]
 """
