@@ -15,7 +15,7 @@ from hipad_data.cli.common import check_input_dir, check_input_file, check_outpu
 from hipad_data.cli.model_demo import demo
 
 app = typer.Typer(name="hipad-model", pretty_exceptions_enable=False, add_completion=False, no_args_is_help=True,
-                  help="The reference HiP-AD model (plain PyTorch; the [model] extra).")
+                  help="The reference HiP-AD model (plain PyTorch; the \\[model] extra).")
 
 
 def _config(name: str) -> Any:
