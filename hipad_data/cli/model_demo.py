@@ -26,25 +26,25 @@ COLUMNS: tuple[tuple[str, tuple[str, ...], str], ...] = (
 )
 
 
-def _get(report: dict[str, Any], path: tuple[str, ...]) -> float | None:
-    node: Any = report
-    for key in path:
-        node = node.get(key) if isinstance(node, dict) else None
-    return float(node) if isinstance(node, int | float) else None
+def result_cells(report: dict[str, Any]) -> list[str]:
+    """The :data:`COLUMNS` of one open-loop report as text; '-' where a metric is absent."""
+    from hipad_data.model.validation import report_value
+
+    cells = []
+    for _, path, fmt in COLUMNS:
+        v = report_value(report, path)
+        cells.append("-" if v is None else (f"{100 * v:.2f}" if fmt == "pct" else fmt.format(v)))
+    return cells
 
 
 def result_table(rows: dict[str, dict[str, Any]], title: str) -> Table:
-    """The Rich table of :data:`COLUMNS` for each (name -> open-loop report); '-' where a metric is absent."""
+    """The Rich table of :data:`COLUMNS` for each (name -> open-loop report)."""
     table = Table(title=title)
     table.add_column("predictions", no_wrap=True)
     for head, _, _ in COLUMNS:
         table.add_column(head, justify="right", no_wrap=True)
     for name, report in rows.items():
-        cells = []
-        for _, path, fmt in COLUMNS:
-            v = _get(report, path)
-            cells.append("-" if v is None else (f"{100 * v:.2f}" if fmt == "pct" else fmt.format(v)))
-        table.add_row(name, *cells)
+        table.add_row(name, *result_cells(report))
     return table
 
 
@@ -52,12 +52,7 @@ def markdown_table(rows: dict[str, dict[str, Any]]) -> str:
     """The same table in Markdown (for README / BENCHMARKS.md)."""
     lines = ["| predictions | " + " | ".join(h for h, _, _ in COLUMNS) + " |",
              "|---|" + "---:|" * len(COLUMNS)]
-    for name, report in rows.items():
-        vals = []
-        for _, path, fmt in COLUMNS:
-            v = _get(report, path)
-            vals.append("-" if v is None else (f"{100 * v:.2f}" if fmt == "pct" else fmt.format(v)))
-        lines.append(f"| {name} | " + " | ".join(vals) + " |")
+    lines += [f"| {name} | " + " | ".join(result_cells(report)) + " |" for name, report in rows.items()]
     return "\n".join(lines)
 
 
@@ -81,8 +76,6 @@ def demo(
 
 def run_model_demo(out_dir: Path, steps: int, scenes: int, samples_per_scene: int, workers: int, seed: int) -> None:
     """The steps of :func:`demo` (see its help)."""
-    import torch
-
     from hipad_data.cli.eval_app import write_report
     from hipad_data.converters.driver import run_conversion
     from hipad_data.converters.registry import CONVERTERS
@@ -127,7 +120,6 @@ def run_model_demo(out_dir: Path, steps: int, scenes: int, samples_per_scene: in
     out.print(f"[4/7] anchors (k-means of the training GT) -> {anchors}", markup=False)
     run = out_dir / "run"
     tcfg = train_preset(cfg.name, steps=steps, seed=seed, num_workers=workers, val_every=0)
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     t_train = time.perf_counter()
     if not (run / "model.safetensors").is_file() or json.loads((run / "run.json").read_text())["train_config"][
             "steps"] != steps:

@@ -113,7 +113,8 @@ class GTFile:
         """Read both files (checked to be one gen-gt run) and the configuration they were written with."""
         self.path = Path(path)
         self.frames, agents = read_gt(self.path, agents=True)
-        assert agents is not None
+        if agents is None:  # read_gt(agents=True) always returns them; a guard that survives python -O
+            raise HipadInputError("no agent futures beside the GT file", file=str(agents_path(self.path)))
         self.agents = agents
         meta = self.frames.schema.metadata or {}
         try:

@@ -68,8 +68,9 @@ def model_loader_config(cfg: ModelConfig, source_wh: tuple[int, int] = DEFAULT_S
 
 def network_batch(batch: dict[str, Any], cfg: ModelConfig, device: torch.device | str = "cpu") -> dict[str, Any]:
     """A collated loader batch (``hipad_data.loader.collate``) on ``device``: tensors moved, float images, a zero
-    ``target_point`` where a sample has none (``target_valid`` False), ``focal_px`` kept when present. Lists of
-    per-sample tensors (boxes, map vectors) are moved element by element; strings are kept."""
+    ``target_point`` where a sample has none (``target_valid`` False); ``focal_px`` (with the depth targets) as the
+    loader made it. Lists of per-sample tensors (boxes, map vectors) are moved element by element; strings are
+    kept."""
     out: dict[str, Any] = {}
     for key, value in batch.items():
         if isinstance(value, torch.Tensor):
@@ -85,7 +86,5 @@ def network_batch(batch: dict[str, Any], cfg: ModelConfig, device: torch.device 
                                                else torch.zeros(2) for v in tp]).to(device)
         elif tp is None:
             out["target_point"] = torch.zeros(len(batch["timestamp_ns"]), 2, device=device)
-    if "intrinsics" in out and "focal_px" not in out and any(k.startswith("gt_depth_") for k in out):
-        out["focal_px"] = out["intrinsics"][..., 0, 0].float()
     out["images"] = out["images"].float()
     return out

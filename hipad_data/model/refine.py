@@ -6,6 +6,7 @@ Shorthand LRL(a, b) = :func:`linear_relu_ln`. Classification biases start at -lo
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 from torch import nn
@@ -44,9 +45,7 @@ class DetRefine(nn.Module):
         self.layers = reg_branch(embed_dims, 11)
         self.cls_layers = cls_branch(embed_dims, num_classes)
         self.quality_layers = cls_branch(embed_dims, 2)
-        quality_head = self.quality_layers[-1]
-        assert isinstance(quality_head, nn.Linear)
-        nn.init.zeros_(quality_head.bias)
+        nn.init.zeros_(cast(nn.Linear, self.quality_layers[-1]).bias)
 
     def forward(self, feature: torch.Tensor, anchor: torch.Tensor, embed: torch.Tensor, dt_s: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -20,16 +20,18 @@ VALIDATION_KEYS: dict[str, tuple[str, ...]] = {
 }
 
 
+def report_value(report: dict[str, Any], path: tuple[str, ...]) -> float | None:
+    """The number at key ``path`` of a nested report, or None where a key is missing or the value is no number."""
+    node: Any = report
+    for key in path:
+        node = node.get(key) if isinstance(node, dict) else None
+    return float(node) if isinstance(node, int | float) else None
+
+
 def flat_report(report: dict[str, Any]) -> dict[str, float]:
     """The :data:`VALIDATION_KEYS` numbers of an open-loop report (missing ones left out)."""
-    out: dict[str, float] = {}
-    for name, path in VALIDATION_KEYS.items():
-        node: Any = report
-        for key in path:
-            node = node.get(key) if isinstance(node, dict) else None
-        if isinstance(node, int | float):
-            out[name] = float(node)
-    return out
+    values = {name: report_value(report, path) for name, path in VALIDATION_KEYS.items()}
+    return {name: v for name, v in values.items() if v is not None}
 
 
 def validate(model: HipAD, cache: Path, gt: Path | None, out_dir: Path, step: int, image_root: str = "",
