@@ -78,3 +78,20 @@ def test_paper_b2d_forward_and_backward_on_cpu_at_batch_1() -> None:
     _loss(out).backward()
     assert model.img_backbone.conv1.weight.grad is not None
     assert model.head.plan_instance_bank.anchor.grad is not None
+
+
+def test_layer_one_prediction_is_the_refine_output_before_the_bank_update() -> None:
+    # Official ``det_prediction.append(det_anchor)`` comes before ``instance_bank.update``: layer 1's det boxes are
+    # its own refined anchors (paired with its classification), whatever the cache holds. Before the fix the head
+    # stored the post-update rows (600 cached + 300 fresh) next to the pre-update classes.
+    cfg = get_config("tiny")
+    torch.manual_seed(0)
+    model = HipAD(cfg).eval()
+    with torch.no_grad():
+        _, mem = model(synthetic_batch(cfg))
+        nxt = synthetic_batch(cfg, t_s=0.5, first=False, seed=1)  # dt = the default interval: same velocity term
+        with_mem, _ = model(nxt, mem)
+        without, _ = model(nxt, None)
+    assert torch.equal(with_mem["det_cls"][0], without["det_cls"][0])
+    assert torch.equal(with_mem["det_anchor"][0], without["det_anchor"][0])
+    assert not torch.equal(with_mem["det_anchor"][-1], without["det_anchor"][-1])  # the cache does act later

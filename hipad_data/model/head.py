@@ -163,6 +163,7 @@ class HipadHead(nn.Module):
             }
             feats = layer.feed_forward(sampled)
             det_a, det_cls, det_q = self.det_refine[i](feats["det"], det_a, emb["det"], dt)
+            det_pred = det_a  # the layer's prediction: the refined anchors BEFORE the bank update (official)
             motion_cls_source = det_cls
             if i == 0 and memory is not None and cached_a is not None:
                 feats["det"], det_a, instance_id = bank.update(feats["det"], det_a, det_cls, memory, cached_a, tmask)
@@ -178,7 +179,7 @@ class HipadHead(nn.Module):
             plan_a, plan_score, feats["plan"] = self.plan_refine[i](feats["plan"], emb["plan"], plan_a, feats["ego"],
                                                                     emb["ego"], extra)
             emb["plan"] = self.plan_anchor_encoder(plan_a)
-            for key, value in (("det_anchor", det_a), ("det_cls", det_cls), ("det_quality", det_q),
+            for key, value in (("det_anchor", det_pred), ("det_cls", det_cls), ("det_quality", det_q),
                                ("map_anchor", map_a), ("map_cls", map_cls), ("motion_cls", motion_cls),
                                ("motion_reg", motion_reg), ("ego_status", ego_status), ("plan_anchor", plan_a),
                                ("plan_score", plan_score)):
