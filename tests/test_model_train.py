@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -123,3 +124,26 @@ def test_a_gt_without_a_needed_granularity_is_named(image_cache, tmp_path) -> No
     with pytest.raises(HipadInputError, match="temporal_5hz"):
         check_gt_granularities(sample, get_config("tiny"), tmp_path / "GT.parquet")
     check_gt_granularities(sample, get_config("paper-nuscenes"), None)  # temp 2 Hz + spat 2 m: enough
+
+
+def test_memory_warmup_trains_the_first_steps_without_the_det_memory(image_cache, tmp_path, monkeypatch) -> None:
+    from hipad_data.model.hipad import HipAD
+    from hipad_data.model.trainer import train
+
+    data, cache = image_cache
+    seen: list[bool] = []
+    forward = HipAD.forward
+
+    def spy(self, batch, memory=None):  # type: ignore[no-untyped-def]
+        seen.append(memory is not None)
+        return forward(self, batch, memory)
+
+    monkeypatch.setattr(HipAD, "forward", spy)
+    tcfg = train_preset("tiny", steps=4, ckpt_every=0, log_every=0, batch_size=1, augment=False)
+    train(get_config("tiny"), tcfg, cache, tmp_path / "a", image_root=str(data))
+    assert seen == [False, True, True, True]  # the default (0): the memory is carried from the 2nd step on
+    seen.clear()
+    train(get_config("tiny"), replace(tcfg, memory_warmup_steps=2), cache, tmp_path / "b", image_root=str(data))
+    assert seen == [False, False, True, True]  # steps 0, 1 single-frame; step 2 gets step 1's cache
+    with pytest.raises(HipadInputError, match="memory_warmup_steps"):
+        TrainConfig(memory_warmup_steps=-1)

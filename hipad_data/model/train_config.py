@@ -33,6 +33,11 @@ class TrainConfig:
     ``reg_score_threshold``: matched predictions regress only above this max sigmoid score (0.05, §9).
     ``threads``: torch intra-op threads on CPU (0: torch's default; ``tiny``'s ops are too small to share: 1 is
     several times faster on a busy 2-core machine).
+    ``memory_warmup_steps``: a training aid, not in the official recipe (0: off, the official behaviour). For the
+    first N iterations the det memory is not carried (every frame is trained single-frame, as a sequence start),
+    so the temporal layers first see caches of a network that already localises; after it the memory is carried
+    as usual. For CPU budgets of a few hundred iterations, where early caches of random boxes are otherwise what
+    the temporal layers learn from.
     """
 
     steps: int = 1000
@@ -55,13 +60,15 @@ class TrainConfig:
     deterministic: bool = True
     reg_score_threshold: float = 0.05
     threads: int = 0
+    memory_warmup_steps: int = 0
 
     def __post_init__(self) -> None:
         """Check every field; a :class:`HipadInputError` names the first bad one."""
         for name in ("steps", "batch_size"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise HipadInputError(f"must be an integer >= 1, got {getattr(self, name)!r}", field=name)
-        for name in ("warmup_iters", "log_every", "val_every", "ckpt_every", "num_workers", "seed", "threads"):
+        for name in ("warmup_iters", "log_every", "val_every", "ckpt_every", "num_workers", "seed", "threads",
+                     "memory_warmup_steps"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 0:
                 raise HipadInputError(f"must be an integer >= 0, got {getattr(self, name)!r}", field=name)
         for name in ("lr", "weight_decay", "backbone_lr_factor", "warmup_ratio", "min_lr_ratio", "grad_clip",

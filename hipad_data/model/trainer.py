@@ -297,6 +297,8 @@ def _train(cfg: ModelConfig, tcfg: TrainConfig, cache: Path, run: Path, *, gt: s
         epoch, b, _ = next(positions)
         batch = network_batch(next(data), net_cfg, dev)
         lr = set_lr(opt, pos.step, tcfg)
+        if pos.step < tcfg.memory_warmup_steps:  # the training aid: single-frame iterations first
+            memory = None
         out, memory = model(batch, memory)
         losses = criterion(out, batch)
         total = losses["loss"]
