@@ -1,9 +1,9 @@
 """It learns (issue 15): ``tiny`` trained on one synthetic clip (rendered cameras, lidar sweeps, 16 keyframes) with
 the real recipe (anchors clustered from the clip, HiP-AD's losses and matching, the temporal sampler carrying the
-det memory) fits its plans, ego status and depth; map, motion and detection learn more slowly (asserted at
-the levels they reach; the issue's 80 % / mAP 0.3 goals for them are not met yet). The losses are measured before
-and after training by :func:`loss_on_cache` (eval mode, every keyframe in time order, every matched query
-regressed), not read from the noisy per-batch curve."""
+det memory from the second step on) fits its plans, ego status and depth; map, motion and detection learn more
+slowly (asserted at the levels they reach; the issue's 80 % / mAP 0.3 goals for them are not met yet). The losses
+are measured before and after training by :func:`loss_on_cache` (eval mode, every keyframe in time order, every
+matched query regressed), not read from the noisy per-batch curve. 600 steps: about 3 minutes on one idle core."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ from hipad_data.model.trainer import train  # noqa: E402
 from hipad_data.model.validation import loss_on_cache, task_losses  # noqa: E402
 from hipad_data.testing.nuscenes.generator import SynthConfig, generate  # noqa: E402
 
-STEPS = 300
+STEPS = 600
 
 
 @pytest.mark.slow
@@ -58,7 +58,8 @@ def test_tiny_fits_one_clip(tmp_path) -> None:
     assert report["planning"]["L2"]["avg"] < 0.5  # temporal 2 Hz, metres
     for task in ("plan", "ego", "depth"):
         assert falls[task] >= 0.8, (task, falls)
-    # Not yet the issue's goal (>= 80 % for every task, detection mAP > 0.3 on the clip): in 300 steps the map and
-    # motion losses fall by about 60 %, detection by about 25 % (mAP ~0.001); see the issue notes.
-    for task, least in (("map", 0.5), ("motion", 0.5), ("det", 0.1)):
+    # Not yet the issue's goal (>= 80 % for every task, detection mAP > 0.3 on the clip): in 600 steps (after the
+    # layer-1 det output fix) the map loss falls by about 74 %, motion by about 61 %, detection by about 55 %; the
+    # detection scores do not yet separate matched from unmatched queries (mAP ~0.001). See the README.
+    for task, least in (("map", 0.6), ("motion", 0.5), ("det", 0.4)):
         assert falls[task] >= least, (task, falls)
