@@ -12,7 +12,8 @@ measures in the same run, each with 2 worker processes, images / s:
 and prints loader / floor (goal >= 0.80) and loader / naive (goal >= 1.5). Then: sample assembly without images
 (ms per sample, wall and CPU; goal < 2 ms), opening a clip for random access (``ClipStore.open``) against a bare
 ``pyarrow.ipc`` memory-mapped open of the same file (+ ``get_batch(0)``) and the validated full read (goal
-<= 200 us), and the RSS of each worker over ``--memory-samples`` samples (no images; goal: flat).
+<= 200 us), the time to the first array both ways, and the RSS of each worker over ``--memory-samples``
+samples (no images; goal: flat).
 """
 
 from __future__ import annotations
@@ -131,11 +132,13 @@ def _assembly(store: ClipStore, reps: int) -> tuple[float, float]:
     return (time.perf_counter() - t) / n * 1e3, (time.process_time() - cpu) / n * 1e3
 
 
-def _open_times(store: ClipStore, reps: int) -> tuple[float, float, float]:
+def _open_times(store: ClipStore, reps: int) -> tuple[float, float, float, float, float]:
+    """Median us: ClipStore.open; bare pyarrow open + get_batch(0); the validated full read (mean); and the time to
+    the first array (open + the keyframe timestamps) ours vs bare (open + get_batch + that column to numpy)."""
     paths = {c: str(store.root / store.rows()[c].file) for c in store.clip_ids()}
     ids = list(paths)
     rng = np.random.default_rng(0)
-    ours, bare = [], []
+    ours, bare, ours_first, bare_first = [], [], [], []
     for _ in range(reps):
         for cid in rng.permutation(ids):
             t = time.perf_counter()
@@ -144,11 +147,19 @@ def _open_times(store: ClipStore, reps: int) -> tuple[float, float, float]:
             t = time.perf_counter()
             store.open(str(cid))
             ours.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            batch = pa.ipc.open_file(pa.memory_map(paths[cid])).get_batch(0)
+            batch.column(batch.schema.get_field_index("keyframes.timestamp_ns")).flatten().to_numpy()
+            bare_first.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            _ = store.open(str(cid)).keyframes.timestamp_ns
+            ours_first.append(time.perf_counter() - t)
     t = time.perf_counter()
     for cid in ids:
         store.read(cid, validate=True)
     full = (time.perf_counter() - t) / len(ids)
-    return float(np.median(ours)) * 1e6, float(np.median(bare)) * 1e6, full * 1e6
+    med = [float(np.median(x)) * 1e6 for x in (ours, bare, ours_first, bare_first)]
+    return med[0], med[1], full * 1e6, med[2], med[3]
 
 
 def _rss_kb(pid: int) -> int:
@@ -227,10 +238,12 @@ def main() -> None:
           f"loader / floor = {f_ms / o_ms:.2f}, loader / naive = {n_ms / o_ms:.2f} (throughput ratios)")
     wall, cpu = _assembly(store, reps=5)
     print(f"sample assembly without images: {wall:.3f} ms wall, {cpu:.3f} ms CPU per sample (goal < 2 ms)")
-    ours, bare, full = _open_times(store, reps=50)
-    print(f"clip open: ClipStore.open {ours:.0f} us, bare pyarrow.ipc mmap open + get_batch {bare:.0f} us "
-          f"(ratio {ours / bare:.2f}); validated full read {full:.0f} us (median over "
-          f"{50 * len(store.clip_ids())} opens; goal <= 200 us)")
+    ours, bare, full, ours_first, bare_first = _open_times(store, reps=50)
+    print(f"clip open: ClipStore.open {ours:.0f} us (the record batch is read at the first array), bare "
+          f"pyarrow.ipc mmap open + get_batch {bare:.0f} us (ratio {ours / bare:.2f}); validated full read "
+          f"{full:.0f} us (median over {50 * len(store.clip_ids())} opens; goal <= 200 us)")
+    print(f"open + first array (keyframe timestamps): ours {ours_first:.0f} us, bare pyarrow {bare_first:.0f} us "
+          f"(ratio {ours_first / bare_first:.2f})")
     if args.memory_samples:
         rows = _memory(store.root, args.memory_samples)
         for seen, rss in rows:

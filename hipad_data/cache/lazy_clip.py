@@ -1,7 +1,7 @@
-"""Opening a clip file for random access in microseconds: a :class:`~hipad_data.clip.Clip` whose arrays are read
-from the memory-mapped Arrow IPC file on first access, zero-copy for numbers (strings become numpy ``str`` arrays
-then), and not validated (clips are validated when they are built, before they are written, and by
-``hipad-data validate``).
+"""Opening a clip file for random access in microseconds: a :class:`~hipad_data.clip.Clip` whose arrays are read from
+the memory-mapped Arrow IPC file on first access (the record batch itself is read then, not at the open), zero-copy
+for numbers (strings become numpy ``str`` arrays then), and not validated (clips are validated when they are built,
+before they are written, and by ``hipad-data validate``).
 
 Each part is an instance of a subclass of its data-model class (``isinstance`` holds) whose fields are descriptors
 that load the column the first time it is read and keep it in the part's own slot.
@@ -24,20 +24,32 @@ from hipad_data.errors import CacheError
 
 
 class _Columns:
-    """The record batch of one open clip file and its column names."""
+    """The open Arrow IPC file of one clip; its record batch is read on the first column access (an open that
+    reads nothing pays only for the footer and the header)."""
 
-    __slots__ = ("_index", "batch", "path")
+    __slots__ = ("_batch", "_index", "_reader", "path")
 
-    def __init__(self, path: Path, batch: pa.RecordBatch) -> None:
+    def __init__(self, path: Path, reader: pa.ipc.RecordBatchFileReader) -> None:
         self.path = path
-        self.batch = batch
+        self._reader = reader
+        self._batch: pa.RecordBatch | None = None
         self._index: dict[str, int] | None = None
 
     @property
+    def batch(self) -> pa.RecordBatch:
+        """The clip's one record batch (zero-copy over the memory map)."""
+        if self._batch is None:
+            try:
+                self._batch = self._reader.get_batch(0)
+            except (pa.ArrowInvalid, OSError) as e:
+                raise CacheError(f"unreadable clip file ({e})", file=str(self.path)) from e
+        return self._batch
+
+    @property
     def index(self) -> dict[str, int]:
-        """Column name -> position (built on first use: an open that reads nothing pays nothing)."""
+        """Column name -> position (built on first use)."""
         if self._index is None:
-            self._index = {name: i for i, name in enumerate(self.batch.schema.names)}
+            self._index = {name: i for i, name in enumerate(self._reader.schema.names)}
         return self._index
 
     def array(self, name: str) -> NDArray[Any]:
@@ -116,10 +128,11 @@ def open_clip(path: str | Path) -> Clip:
     try:
         reader = pa.ipc.open_file(pa.memory_map(str(path)))
         header = _check_version(path, reader.schema)
-        batch = reader.get_batch(0)
+        if reader.num_record_batches != 1:
+            raise CacheError(f"{reader.num_record_batches} record batches, expected 1", file=str(path))
     except (pa.ArrowInvalid, OSError, json.JSONDecodeError) as e:
         raise CacheError(f"unreadable clip file ({e})", file=str(path)) from e
-    cols = _Columns(path, batch)
+    cols = _Columns(path, reader)
     parts: dict[str, Any] = {}
     for part, _ in _PARTS:
         obj = object.__new__(_LAZY[part])

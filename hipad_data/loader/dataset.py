@@ -133,15 +133,53 @@ class ClipDataset(Dataset[dict[str, Any]]):
         with its sequence's previous sample. ``(index, epoch)`` (what :class:`TemporalBatchSampler` yields, so
         that persistent workers see each epoch) draws that epoch's augmentation; a bare index uses
         :meth:`set_epoch`'s."""
+        return self._sample(index)
+
+    def __getitems__(self, indices: list[int | tuple[int, int]]) -> list[dict[str, Any]]:
+        """The samples of one batch (what ``DataLoader`` calls with a batch sampler): the same dicts as
+        :meth:`__getitem__`, except that ``images`` are torch views of one (B, C, 3, H, W) block, allocated in
+        shared memory inside a ``DataLoader`` worker, so that :func:`~hipad_data.loader.collate.collate` hands the
+        block on without stacking and the worker sends it without another copy."""
+        block = self._image_block(indices)
+        if block is None:
+            return [self._sample(i) for i in indices]
+        samples = [self._sample(i, block[b].numpy()) for b, i in enumerate(indices)]
+        for b, s in enumerate(samples):
+            s["images"] = block[b]
+        return samples
+
+    def _image_block(self, indices: list[int | tuple[int, int]]) -> Any:
+        """A (B, C, 3, H, W) tensor for the images of ``indices`` (shared memory in a worker), or None when the
+        batch has no images or its clips have different camera counts."""
+        if not self.config.load_images or not indices:
+            return None
+        n_cams = {self.clip(int(self.sample_clip[self._index(i)[0]]))[0].cameras.n_cameras for i in indices}
+        if len(n_cams) != 1:
+            return None
+        import torch
+        from torch.utils.data import get_worker_info
+
+        from hipad_data.loader.collate import shared_empty
+
+        fw, fh = self.config.final_wh
+        dtype = torch.float32 if self.config.image_dtype == "float32" else torch.uint8
+        shape = (len(indices), n_cams.pop(), 3, fh, fw)
+        return shared_empty(shape, dtype) if get_worker_info() is not None else torch.empty(shape, dtype=dtype)
+
+    def _index(self, index: int | tuple[int, int]) -> tuple[int, int]:
         i, epoch = (int(index[0]), int(index[1])) if isinstance(index, tuple) else (int(index), self.epoch)
         if not 0 <= i < len(self):
             raise IndexError(f"sample {i} outside [0, {len(self)})")
+        return i, epoch
+
+    def _sample(self, index: int | tuple[int, int], images_out: NDArray[Any] | None = None) -> dict[str, Any]:
+        i, epoch = self._index(index)
         clip, cgt = self.clip(int(self.sample_clip[i]))
         _, reader = self._worker_state()
         prev = int(self.sample_prev[i])
         return build_sample(clip, int(self.sample_frame[i]), cgt, self.config,
                             prev_frame_index=None if prev < 0 else prev, epoch=epoch, sample_key=i,
-                            sequence_key=int(self.sample_sequence[i]), reader=reader)
+                            sequence_key=int(self.sample_sequence[i]), reader=reader, images_out=images_out)
 
     def __getstate__(self) -> dict[str, Any]:
         # Spawned workers get the index arrays, never open clips or readers.

@@ -1,7 +1,7 @@
-"""Camera images of one keyframe: read (files, or MCAP messages ``<file>#<topic>@<ns>``), decoded at reduced
-size when the resize allows (``cv2.IMREAD_REDUCED_COLOR_2/4/8``), then resized, cropped, flipped and rotated in
-one ``cv2.warpAffine`` straight into the network's W x H (no full-size intermediate), photometric distortion,
-channel order and normalisation.
+"""Camera images of one keyframe: read (files, or log messages ``<file>#<topic>@<ns>`` of MCAP files, ROS 1 bags
+and rosbag2 folders), decoded at reduced size when the resize allows (``cv2.IMREAD_REDUCED_COLOR_2/4/8``), then
+resized, cropped, flipped and rotated in one ``cv2.warpAffine`` straight into the network's W x H (no full-size
+intermediate), photometric distortion, channel order and normalisation.
 
 Decoding at 1/f: libjpeg's scaled IDCT gives decoded pixel ``(x + 0.5) / f - 0.5`` for full-resolution pixel x
 (pixel centres at integers), the convention the warp uses, so the image matches
@@ -49,8 +49,9 @@ def _flag(cv2: Any, f: int) -> int:
 
 
 class ImageReader:
-    """Reads image bytes: files under ``root`` (or absolute), and MCAP messages with one open reader per log,
-    kept for the life of the reader (one reader per worker). ``missing`` counts images replaced by black."""
+    """Reads image bytes: files under ``root`` (or absolute), and messages of logs (MCAP files, ROS 1 bags,
+    rosbag2 folders) with one open reader per log, kept for the life of the reader (one reader per worker).
+    ``missing`` counts images replaced by black."""
 
     def __init__(self, root: str | Path = "") -> None:
         """``root``: the folder that relative image paths in the cache are relative to."""
@@ -73,10 +74,12 @@ class ImageReader:
         _, topic, ns = parse_ref(ref)
         return self._mcap(str(self.path_of(ref))).message(topic, ns)
 
-    def _mcap(self, path: str) -> _McapLog:
+    def _mcap(self, path: str) -> _McapLog | _RosLog:
         log_ = self._logs.get(path)
         if log_ is None:
-            log_ = self._logs[path] = _McapLog(path)
+            # ROS 1 bags and rosbag2 folders through rosbags; MCAP files (protobuf or ROS 2 CDR) through mcap
+            is_mcap_file = path.endswith(".mcap") and not Path(path).is_dir()
+            log_ = self._logs[path] = _McapLog(path) if is_mcap_file else _RosLog(path)
         return log_
 
     def close(self) -> None:
@@ -109,6 +112,35 @@ class _McapLog:
     def close(self) -> None:
         """Close the file."""
         self._f.close()
+
+
+class _RosLog:
+    """One open ROS log read through ``rosbags``: a ROS 1 ``.bag`` or a rosbag2 folder (sqlite3 or mcap storage);
+    messages looked up by (topic, log time) through the log's index."""
+
+    def __init__(self, path: str) -> None:
+        from rosbags.highlevel import AnyReader
+
+        from hipad_data.converters.mcap.ros import typestore
+
+        self._reader = AnyReader([Path(path)], default_typestore=typestore(path.endswith(".bag")))
+        try:
+            self._reader.open()
+        except Exception as e:  # rosbags raises its own error types for a file that is not a log
+            raise OSError(f"not a readable ROS log ({type(e).__name__}: {e})") from e
+
+    def message(self, topic: str, ns: int) -> bytes:
+        """The compressed image of the message on ``topic`` logged at ``ns``; KeyError when there is none."""
+        conns = [c for c in self._reader.connections if c.topic == topic]
+        for conn, t, raw in self._reader.messages(connections=conns, start=ns, stop=ns + 1):
+            if t == ns:
+                msg: Any = self._reader.deserialize(raw, conn.msgtype)
+                return bytes(np.asarray(msg.data, np.uint8).tobytes())
+        raise KeyError(f"no message on {topic} at {ns}")
+
+    def close(self) -> None:
+        """Close the log."""
+        self._reader.close()
 
 
 def _image_payload(encoding: str, data: bytes) -> bytes:
@@ -184,16 +216,22 @@ def photometric(img: NDArray[np.float32], p: PhotoParams) -> NDArray[np.float32]
 
 
 def load_images(refs: list[str], valid: NDArray[np.bool_], sizes: NDArray[np.int32], augs: list[ImageAug],
-                cfg: LoaderConfig, reader: ImageReader, where: tuple[str, int, list[str]]) -> NDArray[Any]:
+                cfg: LoaderConfig, reader: ImageReader, where: tuple[str, int, list[str]],
+                out: NDArray[Any] | None = None) -> NDArray[Any]:
     """(C, 3, H, W) images of one keyframe: uint8 in ``cfg.channel_order``, or float32 normalised.
 
     refs: (C,) cache references; valid: (C,) image present; sizes: (C, 2) full width, height (0: from the
     file); augs: one per camera; where: (clip id, frame index, camera names) for errors. A missing or
     unreadable image raises :class:`HipadInputError` naming clip, frame, camera and path, or, with
-    ``on_missing_image = "black"``, gives zeros and counts ``reader.missing`` with a warning.
+    ``on_missing_image = "black"``, gives zeros and counts ``reader.missing`` with a warning. out: an array of
+    that shape and dtype to write into (e.g. a slice of a shared-memory batch), or None for a new one.
     """
     fw, fh = cfg.final_wh
-    out = np.empty((len(refs), 3, fh, fw), np.float32 if cfg.image_dtype == "float32" else np.uint8)
+    shape, dtype = (len(refs), 3, fh, fw), np.dtype(np.float32 if cfg.image_dtype == "float32" else np.uint8)
+    if out is None:
+        out = np.empty(shape, dtype)
+    elif out.shape != shape or out.dtype != dtype:
+        raise ValueError(f"images out array {out.shape} {out.dtype}, expected {shape} {dtype}")
     clip_id, frame, cams = where
     for c, ref in enumerate(refs):
         img, problem = None, ""
@@ -230,7 +268,8 @@ def load_images(refs: list[str], valid: NDArray[np.bool_], sizes: NDArray[np.int
 
 def _finish(img: U8, aug: ImageAug, cfg: LoaderConfig, out: NDArray[Any]) -> None:
     """Write (3, H, W) ``out`` from an (H, W, 3) BGR uint8 image: photometric, channel order, dtype /
-    normalisation (uint8 planes are split by ``cv2.split``, much faster than a strided transpose)."""
+    normalisation (uint8 planes are written by ``cv2.split`` straight into ``out``, much faster than a strided
+    transpose)."""
     if aug.photo is not None:
         f = photometric(img.astype(np.float32), aug.photo)
         if cfg.image_dtype == "float32":
@@ -240,9 +279,11 @@ def _finish(img: U8, aug: ImageAug, cfg: LoaderConfig, out: NDArray[Any]) -> Non
     if cfg.image_dtype == "float32":
         out[:] = _normalise(img.astype(np.float32), cfg)
         return
-    planes = _cv2().split(np.ascontiguousarray(img))
-    for ch, plane in enumerate(planes[::-1] if cfg.channel_order == "rgb" else planes):
-        out[ch] = plane
+    planes = [out[2], out[1], out[0]] if cfg.channel_order == "rgb" else [out[0], out[1], out[2]]
+    written = _cv2().split(img, planes)  # straight into the output planes (contiguous (H, W) views)
+    for plane, got in zip(planes, written, strict=True):
+        if got is not plane and not np.shares_memory(got, plane):  # an OpenCV that allocated anyway
+            plane[:] = got
 
 
 def _normalise(bgr: NDArray[np.float32], cfg: LoaderConfig) -> NDArray[np.float32]:

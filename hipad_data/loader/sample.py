@@ -120,7 +120,7 @@ def temporal_keys(clip: Clip, frame_index: int, prev_frame_index: int | None, be
 def build_sample(clip: Clip, frame_index: int, gt: ClipGT | GTFile | str | Path | None = None,
                  config: LoaderConfig | None = None, *, prev_frame_index: int | None = None, epoch: int = 0,
                  sample_key: int | None = None, sequence_key: int | None = None,
-                 reader: ImageReader | None = None) -> dict[str, Any]:
+                 reader: ImageReader | None = None, images_out: NDArray[Any] | None = None) -> dict[str, Any]:
     """The training arrays of keyframe ``frame_index`` of ``clip`` (keys: :data:`SAMPLE_KEYS`).
 
     gt: the clip's ground truth (a :class:`ClipGT`, a ``GT.parquet`` path or :class:`GTFile`, or None: computed
@@ -128,7 +128,8 @@ def build_sample(clip: Clip, frame_index: int, gt: ClipGT | GTFile | str | Path 
     of this sample's sequence (None: ``is_first``). Augmentation draws come from ``config.seed``, ``epoch`` and
     ``sample_key`` (image) / ``sequence_key`` (BEV), both defaulting to the frame index, so a sample is the same
     whichever worker builds it. reader: where images are read from (default: files under
-    ``config.image_root``).
+    ``config.image_root``). images_out: a (C, 3, H, W) array of the configured dtype the images are written into
+    (``ClipDataset`` passes a slice of its batch block), or None.
     """
     cfg = config if config is not None else LoaderConfig()
     if not 0 <= frame_index < clip.n_frames:
@@ -163,7 +164,8 @@ def build_sample(clip: Clip, frame_index: int, gt: ClipGT | GTFile | str | Path 
     }
     if cfg.load_images:
         out["images"] = load_images([str(p) for p in rig.image_path[frame_index]], rig.image_valid[frame_index],
-                                    sizes, augs, cfg, reader, (clip.clip_id, frame_index, [str(n) for n in rig.name]))
+                                    sizes, augs, cfg, reader, (clip.clip_id, frame_index, [str(n) for n in rig.name]),
+                                    out=images_out)
     out["image_from_ego"] = image_from_ego(k_aug, cam_from_ego)
     out["camera_from_ego"] = cam_from_ego
     out["intrinsics"] = k_aug
