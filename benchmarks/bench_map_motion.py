@@ -87,12 +87,18 @@ def motion_data(n: int, rng: np.random.Generator) -> tuple[MotionGT, MotionPreds
     return gt, pred
 
 
+CPU: dict[str, float] = {"last": 0.0}  # the CPU time (s) of the best run of the last _best call
+
+
 def _best(fn, repeat: int) -> tuple[float, object]:
+    """(best wall time in s, the result); the best run's CPU time is left in CPU["last"] (robust to a shared
+    machine: this process is single-threaded)."""
     best, out = float("inf"), None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
+        if time.perf_counter() - t0 < best:
+            best, CPU["last"] = time.perf_counter() - t0, time.process_time() - c0
     return best, out
 
 
@@ -115,7 +121,8 @@ def main() -> int:
     for variant in ("maptr", "sparsedrive"):
         cfg = MapConfig.for_variant(variant)
         t, r = _best(lambda cfg=cfg: evaluate_map(pred, gt, tokens, cfg), a.repeat)
-        print(f"  {variant:11s} vectorised, {n} samples: {t:7.2f} s   mAP {r.mean_ap:.4f}")  # type: ignore[attr-defined]
+        print(f"  {variant:11s} vectorised, {n} samples: {t:7.2f} s wall, {CPU['last']:7.2f} s CPU   "
+              f"mAP {r.mean_ap:.4f}")  # type: ignore[attr-defined]
     # The peer on the first k samples (MapTR variant, the three thresholds), and ours on the same subset.
     g_k, p_k = _subset_map(gt, k), _subset_map(pred, k)
     samples = [([(int(p_k.cls[i]), float(p_k.score[i]), p_k.line(i)) for i in np.flatnonzero(p_k.sample == s)],
@@ -130,10 +137,11 @@ def main() -> int:
     print(f"motion: {n} samples, {len(gm)} GT agents, {len(pm)} predicted boxes (6 x 12 forecasts)")
     t, res = _best(lambda: evaluate_motion(pm, gm, MotionConfig()), a.repeat)
     car = res.per_class["car"].values  # type: ignore[attr-defined]
-    print(f"  sparsedrive vectorised, {n} samples: {t:7.2f} s   car minADE {car['minADE']:.4f} EPA {car['EPA']:.4f}")
+    print(f"  sparsedrive vectorised, {n} samples: {t:7.2f} s wall, {CPU['last']:.2f} s CPU   "
+          f"car minADE {car['minADE']:.4f} EPA {car['EPA']:.4f}")
     for proto in ("vip3d", "vad"):
         t, _ = _best(lambda proto=proto: evaluate_motion(pm, gm, MotionConfig.for_protocol(proto)), a.repeat)
-        print(f"  {proto:11s} vectorised, {n} samples: {t:7.2f} s")
+        print(f"  {proto:11s} vectorised, {n} samples: {t:7.2f} s wall, {CPU['last']:.2f} s CPU")
     gk = MotionGT(gm.sample[gm.sample < k], gm.cls[gm.sample < k], gm.center_m[gm.sample < k],
                   gm.num_pts[gm.sample < k], gm.future_m[gm.sample < k], gm.valid[gm.sample < k], gm.ego_xy_m[:k],
                   gm.ego_yaw_rad[:k], gm.tokens[:k])

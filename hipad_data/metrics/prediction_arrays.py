@@ -10,6 +10,7 @@ translation, size, rotation, class, score, attribute), then its plan. So an erro
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -17,18 +18,24 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hipad_data._arrays import Problem, check_array
+from hipad_data._values import is_number
 from hipad_data.categories import DETECTION_CLASSES
 from hipad_data.errors import HipadInputError
 from hipad_data.metrics.detection.config import ATTRIBUTE_INDEX, ATTRIBUTE_NAMES, CLASS_INDEX
 from hipad_data.metrics.detection.tables import index_in_sample
+from hipad_data.metrics.map.config import MAP_CLASSES
+from hipad_data.metrics.map.polylines import MapPolylines
+from hipad_data.metrics.prediction_extras import TRAJ_TYPES
 from hipad_data.metrics.predictions import (
     NON_FINITE,
     SIZE_RULE,
+    TRACKING_FIELDS,
     ZERO_QUATERNION,
     Predictions,
     too_many,
     unknown_class,
 )
+from hipad_data.metrics.tracking.boxes import TRACKING_INDEX
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -69,7 +76,10 @@ def predictions_from_arrays(tokens: Sequence[str], *, box_sample: ArrayLike | No
                             detection_name: ArrayLike | None, detection_score: ArrayLike | None,
                             velocity_mps: ArrayLike | None, attribute_name: ArrayLike | None,
                             plans: Mapping[str, ArrayLike] | None, meta: Mapping[str, Any] | None,
-                            max_boxes: int) -> Predictions:
+                            max_boxes: int, tracking_id: ArrayLike | None = None,
+                            tracking_name: ArrayLike | None = None, tracking_score: ArrayLike | None = None,
+                            trajs_m: ArrayLike | None = None, traj_scores: ArrayLike | None = None,
+                            traj_type: str = "global", map_lines: MapPolylines | None = None) -> Predictions:
     """:meth:`Predictions.from_arrays` (arguments documented there)."""
     toks = list(tokens) if not isinstance(tokens, str) else None
     if toks is None or not all(isinstance(t, str) for t in toks):
@@ -85,9 +95,12 @@ def predictions_from_arrays(tokens: Sequence[str], *, box_sample: ArrayLike | No
     arrays: dict[str, ArrayLike] = {k: v for k, v in given.items() if v is not None}
     if absent and len(absent) < len(REQUIRED):
         raise HipadInputError("missing (give every box array, or none)", field=absent[0])
-    if len(absent) == len(REQUIRED) and (velocity_mps is not None or attribute_name is not None):
-        raise HipadInputError("a box array without boxes (give box_sample and the other box arrays)",
-                              field="velocity_mps" if velocity_mps is not None else "attribute_name")
+    per_box = {"velocity_mps": velocity_mps, "attribute_name": attribute_name, "tracking_id": tracking_id,
+               "tracking_name": tracking_name, "tracking_score": tracking_score, "trajs_m": trajs_m,
+               "traj_scores": traj_scores}
+    stray = next((k for k, v in per_box.items() if v is not None), None)
+    if len(absent) == len(REQUIRED) and stray is not None:
+        raise HipadInputError("a box array without boxes (give box_sample and the other box arrays)", field=stray)
     boxes: dict[str, Any] = {}
     problems: list[tuple[tuple[int, int, int, int], str, str]] = []  # (order key, field, reason)
     n_s = len(toks)
@@ -139,6 +152,10 @@ def predictions_from_arrays(tokens: Sequence[str], *, box_sample: ArrayLike | No
         boxes = {"box_sample": sample, "translation_m": tr, "size_wlh_m": sz, "rotation_wxyz": rot,
                  "velocity_mps": vel, "velocity_missing": np.isnan(vel).all(axis=1), "cls": cls, "score": score,
                  "attribute": attr}
+        boxes.update(_tracking(tracking_id, tracking_name, tracking_score, sample, k_in, problems))
+        boxes.update(_forecasts(trajs_m, traj_scores, traj_type, tr, sample, k_in, problems))
+    if map_lines is not None:
+        boxes["map_lines"] = _map_lines(map_lines, n_s)
     plan_arrays = _plans(plans or {}, toks, problems)
     if problems:
         (s, *_), fld, reason = min(problems, key=lambda p: p[0])
@@ -148,6 +165,125 @@ def predictions_from_arrays(tokens: Sequence[str], *, box_sample: ArrayLike | No
                         has_boxes=bool(boxes) and len(boxes["box_sample"]) > 0, **boxes)
     preds.validate()
     return preds
+
+
+def _first_bad(bad: NDArray[np.bool_], sample: I64, k_in: I64) -> int:
+    """The row of the first True of ``bad`` in file order (token, then box within the token)."""
+    rows = np.flatnonzero(bad)
+    return int(rows[np.lexsort((k_in[rows], sample[rows]))[0]])
+
+
+def _tracking(tracking_id: ArrayLike | None, tracking_name: ArrayLike | None, tracking_score: ArrayLike | None,
+              sample: I64, k_in: I64, problems: list[tuple[tuple[int, int, int, int], str, str]]) -> dict[str, Any]:
+    """The tracking columns as the file reader makes them (all three arrays or none; a box whose id is '' or None
+    carries no tracking fields, as a file's box without them)."""
+    given = {"tracking_id": tracking_id, "tracking_name": tracking_name, "tracking_score": tracking_score}
+    have = [k for k, v in given.items() if v is not None]
+    if not have:
+        return {}
+    if len(have) < 3:
+        missing = next(k for k in given if given[k] is None)
+        raise HipadInputError(f"missing (with {have[0]} give all of {', '.join(TRACKING_FIELDS)})", field=missing)
+    n = len(sample)
+    ids = np.asarray(tracking_id, dtype=object)
+    if ids.shape != (n,):
+        raise HipadInputError(f"expected ({n},) ids (strings or integers; '' or None for an untracked box), got "
+                              f"shape {ids.shape}", field="tracking_id")
+    bad_id = np.array([not (v is None or isinstance(v, str) or (isinstance(v, int | np.integer)
+                                                                and not isinstance(v, bool))) for v in ids], bool)
+    if bad_id.any():
+        r = int(np.argmax(bad_id))
+        raise HipadInputError(f"row {r}: expected a string or integer id, got {ids[r]!r}", field="tracking_id")
+    ids_str = np.array(["" if v is None else str(v) for v in ids], dtype=object) if n else np.zeros(0, object)
+    tracked = ids_str != ""
+    if not tracked.any():
+        return {}
+    names = np.asarray(tracking_name, dtype=object)
+    if names.shape != (n,):
+        raise HipadInputError(f"expected ({n},) tracking class names, got shape {names.shape}", field="tracking_name")
+    codes = np.array([TRACKING_INDEX.get(v, -2) if isinstance(v, str) else
+                      (int(v) if isinstance(v, int | np.integer) and int(v) in TRACKING_INDEX.values() else -2)
+                      for v in names.tolist()], np.int64)
+    tscore = np.full(n, np.nan)
+    raw = np.asarray(tracking_score, dtype=object)
+    if raw.shape != (n,):
+        raise HipadInputError(f"expected ({n},) scores, got shape {raw.shape}", field="tracking_score")
+    ok_score = np.zeros(n, bool)
+    for r in np.flatnonzero(tracked).tolist():
+        v = raw[r]
+        if is_number(v) and math.isfinite(float(v)):
+            tscore[r], ok_score[r] = float(v), True
+    checks: list[tuple[Any, str, Any]] = [
+        (tracked & (codes < 0), "tracking_name", lambda r: f"unknown tracking class {_value(names[r])!r} (expected "
+                                                           f"one of {', '.join(TRACKING_INDEX)})"),
+        (tracked & ~ok_score, "tracking_score", lambda r: f"expected a finite number, got {_value(raw[r])!r}")]
+    for order, (bad, fld, reason) in enumerate(checks):
+        if bad.any():
+            r = _first_bad(bad, sample, k_in)
+            problems.append(((int(sample[r]), 1, int(k_in[r]), 10 + order), f"boxes[{int(k_in[r])}].{fld}",
+                             reason(r)))
+    return {"tracking_id": ids_str, "tracking_cls": np.where(tracked, codes, -1).astype(np.int64),
+            "tracking_score": tscore}
+
+
+def _forecasts(trajs_m: ArrayLike | None, traj_scores: ArrayLike | None, traj_type: str, translation: F64,
+               sample: I64, k_in: I64, problems: list[tuple[tuple[int, int, int, int], str, str]]) -> dict[str, Any]:
+    """``trajs_m`` (N, K, T, 2) as world positions (``traj_type`` "offset": added to the box centre) and
+    ``traj_scores`` (N, K) (NaN when not given)."""
+    if trajs_m is None:
+        if traj_scores is not None:
+            raise HipadInputError("given without trajs_m", field="traj_scores")
+        return {}
+    if traj_type not in TRAJ_TYPES:
+        raise HipadInputError(f"expected one of {', '.join(TRAJ_TYPES)}, got {traj_type!r}", field="traj_type")
+    n = len(sample)
+    t = np.asarray(trajs_m)
+    if t.dtype.kind not in "iuf" or t.dtype == np.bool_:
+        raise HipadInputError(f"expected numbers, got dtype {t.dtype}", field="trajs_m")
+    if t.ndim != 4 or t.shape[0] != n or t.shape[1] < 1 or t.shape[2] < 1 or t.shape[3] != 2:
+        raise HipadInputError(f"expected shape (N, K, T, 2) with N = {n}, K, T >= 1, got {t.shape}", field="trajs_m")
+    t = t.astype(np.float64)
+    if traj_type == "offset":
+        t = t + translation[:, None, None, :2]
+    scores = np.full(t.shape[:2], np.nan)
+    if traj_scores is not None:
+        scores = _numbers("traj_scores", traj_scores, t.shape[1], n)
+    for order, (bad, fld) in enumerate(((~np.isfinite(t).all(axis=(1, 2, 3)), "trajs"),
+                                        (~np.isfinite(scores).all(axis=1) if traj_scores is not None
+                                         else np.zeros(n, bool), "traj_scores"))):
+        if n and bad.any():
+            r = _first_bad(bad, sample, k_in)
+            problems.append(((int(sample[r]), 1, int(k_in[r]), 20 + order), f"boxes[{int(k_in[r])}].{fld}",
+                             NON_FINITE))
+    return {"trajs_m": t, "traj_scores": scores}
+
+
+def _map_lines(lines: MapPolylines, n_tokens: int) -> MapPolylines:
+    """``lines`` (its ``sample`` indexing the tokens), checked: a :class:`MapPolylines` whose lines have at least 2
+    finite points and known classes (build it with :meth:`MapPolylines.from_lines`)."""
+    if not isinstance(lines, MapPolylines):
+        raise HipadInputError(f"expected a MapPolylines (MapPolylines.from_lines), got {type(lines).__name__}",
+                              field="map_lines")
+    if len(lines) and (lines.sample.min() < 0 or lines.sample.max() >= n_tokens):
+        row = int(np.argmax((lines.sample < 0) | (lines.sample >= n_tokens)))
+        raise HipadInputError(f"line {row} has sample {int(lines.sample[row])}, not an index into the {n_tokens} "
+                              f"tokens", field="map_lines.sample")
+    n = len(lines)
+    off, pts = np.asarray(lines.offsets), np.asarray(lines.points_m)
+    counts = np.diff(off) if off.shape == (n + 1,) else None
+    for bad, fld, reason in (
+            (counts is None or off[0] != 0 or off[-1] != len(pts), "offsets", f"expected ({n + 1},) offsets from 0 "
+                                                                             f"to the point count"),
+            (counts is not None and bool((counts < 2).any()), "offsets", "a polyline needs at least 2 points"),
+            (pts.ndim != 2 or pts.shape[1:] != (2,) or not np.isfinite(pts).all(), "points_m",
+             "expected (P, 2) finite metres"),
+            (np.shape(lines.cls) != (n,) or bool(((lines.cls < 0) | (lines.cls >= len(MAP_CLASSES))).any()), "cls",
+             f"expected ({n},) indices into {', '.join(MAP_CLASSES)}"),
+            (np.shape(lines.score) != (n,) or not np.isfinite(lines.score).all(), "score",
+             f"expected ({n},) finite scores")):
+        if bad:
+            raise HipadInputError(reason, field=f"map_lines.{fld}")
+    return lines
 
 
 def _value(v: Any) -> Any:

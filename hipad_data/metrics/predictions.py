@@ -110,7 +110,11 @@ class Predictions:
                     rotation_wxyz: ArrayLike | None = None, detection_name: ArrayLike | None = None,
                     detection_score: ArrayLike | None = None, velocity_mps: ArrayLike | None = None,
                     attribute_name: ArrayLike | None = None, plans: Mapping[str, ArrayLike] | None = None,
-                    meta: Mapping[str, Any] | None = None, max_boxes: int = MAX_BOXES_PER_SAMPLE) -> Predictions:
+                    meta: Mapping[str, Any] | None = None, max_boxes: int = MAX_BOXES_PER_SAMPLE,
+                    tracking_id: ArrayLike | None = None, tracking_name: ArrayLike | None = None,
+                    tracking_score: ArrayLike | None = None, trajs_m: ArrayLike | None = None,
+                    traj_scores: ArrayLike | None = None, traj_type: str = "global",
+                    map_lines: MapPolylines | None = None) -> Predictions:
         """A model's outputs as Predictions, scored without a file; validated with the file readers' rules, the
         first problem raising :class:`HipadInputError` that names the token and the field as they do
         (``record <token>: field boxes[2].size: sizes must be > 0``; ``boxes[k]`` counts the token's boxes).
@@ -121,7 +125,16 @@ class Predictions:
         ``detection_score`` (N,) finite. Optional: ``velocity_mps`` (N, 2) global, NaN for none (default: none; a
         row of NaN counts as without velocity, as a file's absent velocity does); ``attribute_name`` (N,) names
         ('' for none) or :data:`ATTRIBUTE_INDEX` indices (-1 for none). ``plans``: granularity -> (S, n, 2)
-        points (prediction frame, metres), row ``i`` the plan of ``tokens[i]``. ``max_boxes``: per sample."""
+        points (prediction frame, metres), row ``i`` the plan of ``tokens[i]``. ``max_boxes``: per sample.
+
+        Tracking (all three or none; every box tracked): ``tracking_id`` (N,) strings or integers (read as their
+        decimal strings), ``tracking_name`` (N,) tracking class names or :data:`CLASS_INDEX` indices of tracking
+        classes, ``tracking_score`` (N,) finite. Motion: ``trajs_m`` (N, K, T, 2) forecasts, ``traj_type``
+        ``"global"`` (world x, y positions at +1 .. +T steps, 2 Hz) or ``"offset"`` (displacements from the box
+        centre, world axes); ``traj_scores`` (N, K) finite (default NaN: not given). Map: ``map_lines`` a
+        :class:`~hipad_data.metrics.map.MapPolylines` (``MapPolylines.from_lines``) in the prediction frame whose
+        ``sample`` indexes ``tokens``. Problems name ``boxes[k].tracking_name``, ``boxes[k].trajs``,
+        ``map_lines.<field>`` as the file reader names its fields."""
         # Imported here: prediction_arrays builds on this module's type and reasons (one module would pass 500 lines).
         from hipad_data.metrics.prediction_arrays import predictions_from_arrays
 
@@ -129,7 +142,9 @@ class Predictions:
                                        size_wlh_m=size_wlh_m, rotation_wxyz=rotation_wxyz,
                                        detection_name=detection_name, detection_score=detection_score,
                                        velocity_mps=velocity_mps, attribute_name=attribute_name, plans=plans,
-                                       meta=meta, max_boxes=max_boxes)
+                                       meta=meta, max_boxes=max_boxes, tracking_id=tracking_id,
+                                       tracking_name=tracking_name, tracking_score=tracking_score, trajs_m=trajs_m,
+                                       traj_scores=traj_scores, traj_type=traj_type, map_lines=map_lines)
 
     def problems(self) -> list[Problem]:
         """Every violated structural rule (types, shapes, dtypes, ranges), each naming its field; [] when

@@ -15,7 +15,6 @@ runs of the other line's points), then by the distance itself; the buffer gate i
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 from typing import Any
 
@@ -116,9 +115,11 @@ def chunk_boxes(pts: F64) -> F64:
     n = pts.shape[1]
     if n % CHUNKS:
         raise ValueError(f"{n} points do not split into {CHUNKS} equal runs")
-    edges = np.arange(0, n + 1, n // CHUNKS)
-    lo = np.stack([pts[:, a:b].min(axis=1) for a, b in itertools.pairwise(edges)], axis=1)
-    hi = np.stack([pts[:, a:b].max(axis=1) for a, b in itertools.pairwise(edges)], axis=1)
+    runs = pts.reshape(len(pts), CHUNKS, n // CHUNKS, 2)
+    lo, hi = runs[:, :, 0].copy(), runs[:, :, 0].copy()
+    for k in range(1, n // CHUNKS):  # elementwise over whole arrays: much faster than a min over a middle axis
+        np.minimum(lo, runs[:, :, k], out=lo)
+        np.maximum(hi, runs[:, :, k], out=hi)
     return np.concatenate([lo, hi], axis=2)
 
 
@@ -149,19 +150,27 @@ def chamfer(pred_pts: F64, gt_pts: F64, p_rows: I64, g_rows: I64,
     out = np.empty(k)
     ci, cj = np.zeros(k, np.int64), np.zeros(k, np.int64)
     step = max(1, _PAIR_BLOCK // max(1, n * n))
+    # Two work arrays reused by every block: fresh (B, N, N) temporaries cost more than the arithmetic here.
+    work, tmp = np.empty((min(step, k), n, n)), np.empty((min(step, k), n, n))
     for lo in range(0, k, step):
         a = pred_pts[p_rows[lo:lo + step]]  # (B, N, 2)
         b = gt_pts[g_rows[lo:lo + step]]
-        if variant is MapVariant.MAPTR:
-            dx = a[:, :, None, 0] - b[:, None, :, 0]
-            dy = a[:, :, None, 1] - b[:, None, :, 1]
-            d2 = dx * dx + dy * dy
-        else:
+        d2, t2 = work[:len(a)], tmp[:len(a)]
+        if variant is MapVariant.MAPTR:  # dx * dx + dy * dy
+            np.subtract(a[:, :, None, 0], b[:, None, :, 0], out=d2)
+            np.multiply(d2, d2, out=d2)
+            np.subtract(a[:, :, None, 1], b[:, None, :, 1], out=t2)
+            np.multiply(t2, t2, out=t2)
+            np.add(d2, t2, out=d2)
+        else:  # ((-2 ax) bx + (-2 ay) by + |a|^2) + |b|^2, clamped at 1e-30
             an = a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1]
             bn = b[..., 0] * b[..., 0] + b[..., 1] * b[..., 1]
-            d2 = ((-2.0 * a[:, :, None, 0]) * b[:, None, :, 0] + (-2.0 * a[:, :, None, 1]) * b[:, None, :, 1]
-                  + an[:, :, None]) + bn[:, None, :]
-            d2 = np.maximum(d2, 1e-30)
+            np.multiply(-2.0 * a[:, :, None, 0], b[:, None, :, 0], out=d2)
+            np.multiply(-2.0 * a[:, :, None, 1], b[:, None, :, 1], out=t2)
+            np.add(d2, t2, out=d2)
+            np.add(d2, an[:, :, None], out=d2)
+            np.add(d2, bn[:, None, :], out=d2)
+            np.maximum(d2, 1e-30, out=d2)
         m_ab = d2.min(axis=2)
         ab = np.sqrt(m_ab)  # each predicted point to the GT line
         ba = np.sqrt(d2.min(axis=1))

@@ -17,6 +17,37 @@ I64 = NDArray[np.int64]
 _BLOCK = 1 << 17  # padded elements per step (small enough to stay in the CPU cache)
 
 
+def _count_below(t: F64, v: F64) -> I64:
+    """(B, m): per element of ``v`` (B, m), how many of its row's ``t`` (B, n; nondecreasing, from 0 to its last
+    value at equal steps, as ``np.linspace`` makes them) are < it, i.e. ``np.searchsorted(t[b], v[b],
+    side="left")``, exactly: estimated from the step, then corrected by comparisons with ``t`` itself (rows the
+    corrections do not settle, if any, are searched one by one)."""
+    b, n = t.shape
+    rows = np.arange(b)[:, None]
+    tp = np.concatenate([t, np.full((b, 1), np.inf)], axis=1)  # t[n] = +inf
+    step = t[:, -1:] / max(n - 1, 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        est = np.where(step > 0, np.ceil(v / np.where(step > 0, step, 1.0)), 0.0)
+    c = np.clip(est, 0, n).astype(np.int64)
+    for _ in range(2):
+        c -= (c > 0) & (tp[rows, np.maximum(c - 1, 0)] >= v)
+        c += tp[rows, c] < v
+    settled = ((c == 0) | (tp[rows, np.maximum(c - 1, 0)] < v)) & (tp[rows, c] >= v)
+    for r in np.flatnonzero(~settled.all(axis=1)).tolist():
+        c[r] = np.searchsorted(t[r], v[r], side="left")
+    return c
+
+
+def _count_at_most(cum: F64, t: F64) -> I64:
+    """(B, n): per element of ``t`` (B, n, linspace rows), how many of its row's ``cum`` (B, w; nondecreasing) are
+    <= it (``np.searchsorted(cum[b], t[b], side="right")``), in O(w + n) per row: ``cum[m] <= t[k]`` exactly when
+    ``k >= #{t < cum[m]}``, so the answer is the running count of those positions."""
+    b, n = t.shape
+    first_k = _count_below(t, cum)  # (B, w) in 0..n
+    hist = np.bincount((np.arange(b)[:, None] * (n + 1) + first_k).ravel(), minlength=b * (n + 1))
+    return np.cumsum(hist.reshape(b, n + 1), axis=1)[:, :n]
+
+
 def _block(points: F64, starts: I64, counts: I64, width: int, n: int) -> F64:
     """(B, n, 2) resampled points of B lines of at most ``width`` vertices."""
     col = np.minimum(np.arange(width)[None, :], counts[:, None] - 1)  # pad by repeating the last vertex
@@ -26,12 +57,8 @@ def _block(points: F64, starts: I64, counts: I64, width: int, n: int) -> F64:
     seg = np.sqrt(dx * dx + dy * dy)  # (B, w - 1); padding segments are 0
     cum = np.cumsum(seg, axis=1)  # sequential, as GEOS's running total
     t = np.linspace(0.0, cum[:, -1], n, axis=-1)  # (B, n)
-    if width <= 8:  # first segment whose running end exceeds t
-        j = np.count_nonzero(cum[:, None, :] <= t[:, :, None], axis=-1)
-    else:
-        j = np.empty(t.shape, np.int64)
-        for r in range(len(t)):
-            j[r] = np.searchsorted(cum[r], t[r], side="right")
+    # first segment whose running end exceeds t: j = #{segments with cum <= t} (searchsorted side="right")
+    j = _count_at_most(cum, t)
     jj = np.minimum(j, width - 2)
     before = np.take_along_axis(np.concatenate([np.zeros((len(t), 1)), cum], axis=1), jj, axis=1)
     seg_len = np.take_along_axis(seg, jj, axis=1)
@@ -64,7 +91,7 @@ def resample_polylines(points_m: F64, offsets: I64, n: int) -> F64:
     width = np.maximum(2, 1 << np.ceil(np.log2(np.maximum(counts, 1))).astype(np.int64))
     for w in np.unique(width).tolist():
         rows = np.flatnonzero(width == w)
-        step = max(1, _BLOCK // (w * n))
+        step = max(1, _BLOCK // (w + n))  # the block's arrays are (B, w) and (B, n)
         for lo in range(0, len(rows), step):
             r = rows[lo:lo + step]
             out[r] = _block(points_m, offsets[r], counts[r], int(w), n)
