@@ -22,6 +22,12 @@ def _axes(corners: F64) -> F64:
     return e / np.where(n > 0, n, 1.0)
 
 
+def _low_high(p: F64) -> tuple[F64, F64]:
+    """Min and max over a last axis of length 4, elementwise (numpy's reductions over tiny axes are slow)."""
+    a, b, c, d = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    return np.minimum(np.minimum(a, b), np.minimum(c, d)), np.maximum(np.maximum(a, b), np.maximum(c, d))
+
+
 def boxes_overlap(a: F64, b: F64) -> BOOL:
     """Whether rectangles ``a`` and ``b`` (broadcastable (..., 4, 2) corners) overlap or touch. Returns (...)."""
     a, b = np.broadcast_arrays(a, b)
@@ -29,8 +35,9 @@ def boxes_overlap(a: F64, b: F64) -> BOOL:
     # projections (..., 4 axes, 4 corners), written out: einsum is slow on these tiny trailing dimensions
     pa = axes[..., :, None, 0] * a[..., None, :, 0] + axes[..., :, None, 1] * a[..., None, :, 1]
     pb = axes[..., :, None, 0] * b[..., None, :, 0] + axes[..., :, None, 1] * b[..., None, :, 1]
-    sep = (pa.max(-1) < pb.min(-1) - TOUCH_TOL_M) | (pb.max(-1) < pa.min(-1) - TOUCH_TOL_M)
-    return np.asarray(~sep.any(-1), bool)
+    (a_lo, a_hi), (b_lo, b_hi) = _low_high(pa), _low_high(pb)
+    sep = (a_hi < b_lo - TOUCH_TOL_M) | (b_hi < a_lo - TOUCH_TOL_M)  # (..., 4 axes)
+    return np.asarray(~(sep[..., 0] | sep[..., 1] | sep[..., 2] | sep[..., 3]), bool)
 
 
 def segment_hits_box(p0: F64, p1: F64, box: F64) -> BOOL:

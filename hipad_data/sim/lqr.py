@@ -73,12 +73,15 @@ def curvature_profile(poses: F64, speeds: F64, dt_s: float, rate_penalty: float,
     """Fit kappa0 and T - 1 curvature rates to the heading changes of ``poses`` (B, T + 1, 3) at ``speeds``
     (B, T). Returns (B, T) curvatures (1/m)."""
     dh = wrap_angle(np.diff(poses[:, :, 2], axis=1))
-    t = dh.shape[1]
-    a = _tril_design(speeds, dt_s)
+    b, t = dh.shape
+    # The design is A_b = diag(v_b) A0 (row k of the shared A0 scaled by the speed), so the normal matrix is
+    # sum_k v_bk^2 a_k a_k' and the right-hand side (v_b * dh_b) A0: two matrix products for the whole batch.
+    a0 = _tril_design(np.ones((1, t)), dt_s)[0]  # (T, T)
+    outer = (a0[:, :, None] * a0[:, None, :]).reshape(t, t * t)
     q = rate_penalty * np.eye(t)
     q[0, 0] = initial_penalty
-    lhs = np.einsum("bki,bkj->bij", a, a) + q[None]
-    rhs = np.einsum("bki,bk->bi", a, dh)
+    lhs = ((speeds * speeds) @ outer).reshape(b, t, t) + q[None]
+    rhs = (speeds * dh) @ a0
     x = np.linalg.solve(lhs, rhs[..., None])[..., 0]
     return np.concatenate([x[:, :1], x[:, :1] + dt_s * np.cumsum(x[:, 1:], axis=1)], axis=1)
 

@@ -83,9 +83,11 @@ def candidate_pairs(ego_xy: F64, ego_r: float, objs: BatchObjects) -> tuple[NDAr
     ego centres ego_xy (N, ..., 2) grown by the ego radius; every other pair can never touch."""
     n = ego_xy.shape[0]
     flat = ego_xy.reshape(n, -1, 2)
-    lo, hi = flat.min(1) - ego_r, flat.max(1) + ego_r  # (N, 2)
+    x, y = flat[..., 0], flat[..., 1]  # per coordinate: numpy's reductions over a middle axis of 2 are slow
+    lox, loy, hix, hiy = x.min(1) - ego_r, y.min(1) - ego_r, x.max(1) + ego_r, y.max(1) + ego_r  # (N,)
     b = objs.bounds
-    cand = ((b[..., :2] <= hi[:, None]) & (b[..., 2:] >= lo[:, None])).all(-1)
+    cand = ((b[..., 0] <= hix[:, None]) & (b[..., 1] <= hiy[:, None]) & (b[..., 2] >= lox[:, None])
+            & (b[..., 3] >= loy[:, None]))
     pn, pm = np.nonzero(cand)
     return pn.astype(np.int64), pm.astype(np.int64)
 

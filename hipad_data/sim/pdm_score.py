@@ -98,9 +98,10 @@ def _batch_objects(scenes: Sequence[PDMScene], n_steps: int) -> BatchObjects:
         agent[i, :k] = sc.object_is_agent
     radius = 0.5 * np.hypot(boxes[..., 3], boxes[..., 4])
     # per object, the rectangle around its circles over the valid steps (padding and unknown steps: empty)
-    xy, r, v = boxes[..., :2], radius[..., None], valid[..., None]
-    bounds = np.concatenate([np.where(v, xy - r, np.inf).min(axis=1), np.where(v, xy + r, -np.inf).max(axis=1)],
-                            axis=-1)
+    xy, r = boxes[..., :2], radius[..., None]
+    lo, hi = xy - r, xy + r
+    lo[~valid], hi[~valid] = np.inf, -np.inf
+    bounds = np.concatenate([lo.min(axis=1), hi.max(axis=1)], axis=-1)
     return BatchObjects(boxes, valid, speed, agent, radius, bounds)
 
 
