@@ -81,6 +81,7 @@ class ClipDataset(Dataset[dict[str, Any]]):
         self._pid = -1
         self._cache: OrderedDict[int, tuple[Clip, ClipGT]] = OrderedDict()
         self._reader: ImageReader | None = None
+        self._n_cams: dict[int, int] = {}
 
     def __len__(self) -> int:
         return len(self.sample_clip)
@@ -153,7 +154,7 @@ class ClipDataset(Dataset[dict[str, Any]]):
         batch has no images or its clips have different camera counts."""
         if not self.config.load_images or not indices:
             return None
-        n_cams = {self.clip(int(self.sample_clip[self._index(i)[0]]))[0].cameras.n_cameras for i in indices}
+        n_cams = {self._camera_count(int(self.sample_clip[self._index(i)[0]])) for i in indices}
         if len(n_cams) != 1:
             return None
         import torch
@@ -165,6 +166,14 @@ class ClipDataset(Dataset[dict[str, Any]]):
         dtype = torch.float32 if self.config.image_dtype == "float32" else torch.uint8
         shape = (len(indices), n_cams.pop(), 3, fh, fw)
         return shared_empty(shape, dtype) if get_worker_info() is not None else torch.empty(shape, dtype=dtype)
+
+    def _camera_count(self, clip_index: int) -> int:
+        """The camera count of clip ``clip_index`` (opened without its ground truth, remembered per process)."""
+        n = self._n_cams.get(clip_index)
+        if n is None:
+            store, _ = self._worker_state()
+            n = self._n_cams[clip_index] = store.open(self.clip_ids[clip_index]).cameras.n_cameras
+        return n
 
     def _index(self, index: int | tuple[int, int]) -> tuple[int, int]:
         i, epoch = (int(index[0]), int(index[1])) if isinstance(index, tuple) else (int(index), self.epoch)
