@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -67,9 +68,15 @@ def _project(k: F64, p: F64) -> NDArray[np.int32]:
     return np.clip(np.round(uv * 4), -(2**28), 2**28).astype(np.int32)  # 2 fractional bits for cv2 shift=2
 
 
-def _band(spec: SceneSpec, s0: float, s1: float, d0: float, d1: float, step: float = 2.0) -> list[F64]:
+#: Pose of the road's reference line (the ego path) at arc lengths s: ((n, 2) world xy, (n,) heading rad).
+PoseAtS = Callable[[F64], tuple[F64, F64]]
+#: One box to draw: (8, 3) world corners (``_box_corners`` order) and its BGR edge colour.
+WorldBox = tuple[F64, tuple[int, int, int]]
+
+
+def _band(pose_at_s: PoseAtS, s0: float, s1: float, d0: float, d1: float, step: float = 2.0) -> list[F64]:
     s = np.arange(s0, s1 + step, step)
-    xy, h = spec.motion.pose_at_s(s)
+    xy, h = pose_at_s(s)
     n = np.stack([-np.sin(h), np.cos(h)], axis=-1)
     right, left = xy + d0 * n, xy + d1 * n
     quads = []
@@ -79,9 +86,9 @@ def _band(spec: SceneSpec, s0: float, s1: float, d0: float, d1: float, step: flo
     return quads
 
 
-def _line(spec: SceneSpec, s0: float, s1: float, d: float, step: float = 2.0) -> F64:
+def _line(pose_at_s: PoseAtS, s0: float, s1: float, d: float, step: float = 2.0) -> F64:
     s = np.arange(s0, s1 + step, step)
-    xy, h = spec.motion.pose_at_s(s)
+    xy, h = pose_at_s(s)
     pts = xy + d * np.stack([-np.sin(h), np.cos(h)], axis=-1)
     return np.concatenate([pts, np.zeros((len(s), 1))], axis=1)
 
@@ -120,52 +127,61 @@ def _boxes_in_camera(spec: SceneSpec, shot: CameraShot, cam_from_world: F64) -> 
 def box_corner_pixels(spec: SceneSpec, shot: CameraShot) -> list[F64]:
     """(8, 2) pixel positions (OpenCV convention, quarter-pixel precision) at which :func:`render_shot` draws the
     corners of each box that lies wholly in front of the camera and inside the image (no near-plane clipping)."""
-    w, h = IMAGE_SIZE
-    out = []
-    for _, corners in _boxes_in_camera(spec, shot, _cam_from_world(spec, shot)):
-        if (corners[:, 2] >= NEAR_M).all():
-            uv = _project(shot.intrinsic, corners) / 4.0
-            if ((uv >= 0) & (uv <= [w - 1, h - 1])).all():
-                out.append(uv)
-    return out
+    return corner_pixels([c for _, c in _boxes_in_camera(spec, shot, _cam_from_world(spec, shot))], shot.intrinsic)
+
+
+def box_color(category: str) -> tuple[int, int, int]:
+    """BGR edge colour of a box of nuScenes ``category`` (its faces are drawn at 0.7 of it)."""
+    c = _COLORS[CATEGORIES[category][1]]
+    return (int(c[0]), int(c[1]), int(c[2]))
 
 
 def render_shot(spec: SceneSpec, shot: CameraShot) -> NDArray[np.uint8]:
     """One keyframe camera image (H, W, 3) BGR: sky, ground, road, lane lines and the annotated boxes."""
+    t_s = spec.t_s(np.array([spec.sample_us[shot.sample_index]]))
+    boxes = [(_box_corners(tr.position(t_s)[0], tr.size_wlh, tr.yaw_rad), box_color(tr.category))
+             for tr in spec.tracks if shot.sample_index in tr.samples]
+    s_now = float(spec.motion.arc_length(spec.t_s(np.array([shot.timestamp_us])))[0])
+    return draw_view(spec.motion.pose_at_s, s_now, _cam_from_world(spec, shot), shot.intrinsic, boxes)
+
+
+def draw_view(pose_at_s: PoseAtS, s_now: float, cam_from_world: F64, k: F64,
+              boxes: list[WorldBox]) -> NDArray[np.uint8]:
+    """The synthetic scene seen by one camera, (H, W, 3) BGR uint8 at ``IMAGE_SIZE``: sky above the row of the
+    principal point, ground, the verge and road bands and the four lane lines of the generator's road layout
+    (offsets from the reference line ``pose_at_s``, drawn from ``s_now - 60`` to ``s_now + 120`` m in 2-m steps)
+    and ``boxes`` far to near. cam_from_world (4, 4): camera (x right, y down, z forward) <- world; k (3, 3)."""
     import cv2
 
     w, h = IMAGE_SIZE
     img = np.empty((h, w, 3), np.uint8)
-    horizon = round(float(shot.intrinsic[1, 2]))
+    horizon = round(float(k[1, 2]))
     img[:horizon] = (235, 206, 135)  # sky (BGR)
     img[horizon:] = (90, 120, 100)  # ground
-    cam_from_world = _cam_from_world(spec, shot)
-    k = shot.intrinsic
 
     def to_cam(p: F64) -> F64:
         return np.asarray(p @ cam_from_world[:3, :3].T + cam_from_world[:3, 3])
 
-    s_now = float(spec.motion.arc_length(spec.t_s(np.array([shot.timestamp_us])))[0])
     s0, s1 = s_now - 60.0, s_now + 120.0
-    for quad in _band(spec, s0, s1, ROAD[0] - 3.0, ROAD[1] + 3.0):
+    for quad in _band(pose_at_s, s0, s1, ROAD[0] - 3.0, ROAD[1] + 3.0):
         poly = _clip_polygon(to_cam(quad))
         if len(poly) >= 3:
             cv2.fillConvexPoly(img, _project(k, poly), (150, 150, 150), cv2.LINE_AA, shift=2)
-    for quad in _band(spec, s0, s1, *ROAD):
+    for quad in _band(pose_at_s, s0, s1, *ROAD):
         poly = _clip_polygon(to_cam(quad))
         if len(poly) >= 3:
             cv2.fillConvexPoly(img, _project(k, poly), (70, 70, 70), cv2.LINE_AA, shift=2)
     for d, color in ((ROAD[0], (240, 240, 240)), (LANE_W / 2, (240, 240, 240)), (1.5 * LANE_W, (0, 200, 255)),
                      (ROAD[1], (240, 240, 240))):
-        pts = to_cam(_line(spec, s0, s1, d))
+        pts = to_cam(_line(pose_at_s, s0, s1, d))
         for a, b in itertools.pairwise(pts):
             seg = _clip_segment(a, b)
             if seg is not None:
                 uv = _project(k, np.stack(seg))
                 cv2.line(img, tuple(uv[0]), tuple(uv[1]), color, 3, cv2.LINE_AA, shift=2)
-    boxes = [(float(np.mean(corners[:, 2])), corners, _COLORS[CATEGORIES[tr.category][1]])
-             for tr, corners in _boxes_in_camera(spec, shot, cam_from_world)]
-    for _, corners, color in sorted(boxes, key=lambda b: -b[0]):  # far to near
+    cam_boxes = [(corners, to_cam(corners), color) for corners, color in boxes]
+    drawn = [(float(np.mean(cc[:, 2])), cc, color) for _, cc, color in cam_boxes]
+    for _, corners, color in sorted(drawn, key=lambda b: -b[0]):  # far to near
         if (corners[:, 2] < NEAR_M).all():
             continue
         for face in ((4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7), (0, 1, 2, 3)):
@@ -178,6 +194,19 @@ def render_shot(spec: SceneSpec, shot: CameraShot) -> NDArray[np.uint8]:
                 uv = _project(k, np.stack(seg))
                 cv2.line(img, tuple(uv[0]), tuple(uv[1]), color, 2, cv2.LINE_AA, shift=2)
     return img
+
+
+def corner_pixels(cam_corners: list[F64], k: F64) -> list[F64]:
+    """(8, 2) pixel positions (quarter-pixel precision) at which :func:`draw_view` draws the corners of each box
+    (given as (8, 3) camera-frame corners) that lies wholly in front of the camera and inside the image."""
+    w, h = IMAGE_SIZE
+    out = []
+    for corners in cam_corners:
+        if (corners[:, 2] >= NEAR_M).all():
+            uv = _project(k, corners) / 4.0
+            if ((uv >= 0) & (uv <= [w - 1, h - 1])).all():
+                out.append(uv)
+    return out
 
 
 #: Beside the images: image path -> the (8, 2) corner pixels of every box drawn whole (``box_corner_pixels``).
