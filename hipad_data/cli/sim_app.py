@@ -13,6 +13,11 @@ app = typer.Typer(help="CARLA-free closed loop: log-replay routes on converted c
                        "that `hipad-eval --closed-loop` scores) and the vehicle-model fit.", no_args_is_help=True)
 
 
+#: ``--cameras``: None (the logged images) or the renderer factory (``module:callable``) that draws them.
+RENDERERS: dict[str, str | None] = {"log": None,
+                                    "render": "hipad_data.testing.nuscenes.sim_render:renderer_for_clip"}
+
+
 @app.command("run")
 @handle_errors
 def run_cmd(cache: Path = typer.Option(..., "--cache", help="clip cache folder"),
@@ -20,15 +25,28 @@ def run_cmd(cache: Path = typer.Option(..., "--cache", help="clip cache folder")
             planner: str = typer.Option("expert", "--planner", help="constant-velocity | expert | module:Class"),
             agents: str = typer.Option("log", "--agents", help="log (non-reactive replay) | idm"),
             clips: str = typer.Option("*", "--clips", help="glob on clip ids"),
-            workers: int = typer.Option(1, "--workers", help="worker processes (one route each at a time)")) -> None:
+            workers: int = typer.Option(1, "--workers", help="worker processes (one route each at a time)"),
+            cameras: str = typer.Option(
+                "log", "--cameras", help="camera-based planners (uses_cameras = True): log (the logged images; the "
+                "run stops at the 2 m / 15 deg pose gate) | render (the six cameras re-drawn at the simulated pose "
+                "each tick by the synthetic renderer; synthetic nuScenes clips only; no gate)"),
+            camera_hz: float = typer.Option(
+                0.0, "--camera-hz", help="with --cameras render: re-draw at this rate (e.g. 12, the nuScenes camera "
+                "rate; the images are held in between) instead of every 20 Hz tick (0, the default)")) -> None:
     """One 20 Hz log-replay route per clip (the logged ego path is the route). Scores are "log-replay DS / SR",
     not comparable with CARLA's."""
     from rich.progress import Progress
 
+    from hipad_data.errors import HipadInputError
     from hipad_data.sim.log_replay import SimConfig
     from hipad_data.sim.run import RunConfig, run_cache
 
-    cfg = RunConfig(planner=planner, clips=clips, sim=SimConfig(agents=agents))
+    if cameras not in RENDERERS:
+        raise HipadInputError(f"unknown camera mode {cameras!r} ({' or '.join(RENDERERS)})", field="--cameras")
+    if not camera_hz >= 0:
+        raise HipadInputError(f"must be >= 0, got {camera_hz}", field="--camera-hz")
+    cfg = RunConfig(planner=planner, clips=clips, renderer=RENDERERS[cameras],
+                    sim=SimConfig(agents=agents, camera_hz=camera_hz or None))
     with Progress() as bar:
         task = bar.add_task("routes", total=None)
         records = run_cache(cache, out, cfg, progress=lambda i, n: bar.update(task, completed=i, total=n),

@@ -2,6 +2,9 @@
 PID controller -> ``carla_mkz_fit`` vehicle -> agents (log or IDM) -> criteria -> termination.
 
 The route is the logged ego path resampled every 1 m; the ego starts at the first logged pose and speed.
+A camera-based planner (``uses_cameras = True``) either reads the log's images (the pose gate stops the run once
+the simulated pose leaves the logged one) or, given a :class:`~hipad_data.sim.cameras.CameraRenderer`, gets the
+cameras re-drawn at the simulated pose (``Observation.cameras``; no gate).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from numpy.typing import NDArray
 from hipad_data.clip import Clip
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import yaw_from_quat
+from hipad_data.sim.cameras import CameraFeed, CameraRenderer, TickActors, pose_matrix
 from hipad_data.sim.criteria import (
     Blocked,
     Collisions,
@@ -54,8 +58,12 @@ class SimConfig:
     max_ticks: int = MAX_TICKS
     ego: VehicleParameters | None = None
     #: Camera-based planners (``uses_cameras = True``) see the log's images: the run stops once the simulated pose
-    #: leaves the logged one by more than these metres / degrees (proposed, not upstream). None: never.
+    #: leaves the logged one by more than these metres / degrees (proposed, not upstream). None: never. Not
+    #: applied when ``run_route`` gets a renderer (the cameras are then re-drawn at the simulated pose).
     pose_gate: tuple[float, float] | None = (2.0, 15.0)
+    #: With a renderer: re-draw the cameras at this rate (Hz; the images are held in between, their
+    #: ``image_from_ego`` following the ego). None: every 20 Hz tick.
+    camera_hz: float | None = None
 
 
 @dataclass
@@ -64,6 +72,8 @@ class RouteRun:
 
     outcome: RouteOutcome
     metric_info: dict[str, Any] = field(default_factory=dict)
+    #: how many times the cameras were re-drawn (0 without a renderer or for a BEV planner)
+    camera_renders: int = 0
 
 
 def _lane_lines(clip: Clip) -> list[F64]:
@@ -148,9 +158,12 @@ def _check_plan(out: object, clip_id: str, tick: int) -> PlannerOutput:
     return out
 
 
-def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> RouteRun:
-    """Drive ``planner`` along the logged route of ``clip``. Raises :class:`HipadInputError` naming the clip and
-    the tick when the planner raises or returns a wrong shape."""
+def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig(),
+              renderer: CameraRenderer | None = None) -> RouteRun:
+    """Drive ``planner`` along the logged route of ``clip``. With ``renderer`` and a camera-based planner, each
+    observation carries the cameras drawn at the simulated pose (at ``cfg.camera_hz``) and the pose gate is off.
+    Raises :class:`HipadInputError` naming the clip and the tick when the planner raises or returns a wrong
+    shape."""
     wall = time.perf_counter()
     ego_track = clip.ego
     t0 = int(ego_track.timestamp_ns[0])
@@ -175,7 +188,10 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
     completion = RouteCompletion(route)
     controller = PIDController(cfg.controller)
     planner.reset()
-    gated = bool(getattr(planner, "uses_cameras", False)) and cfg.pose_gate is not None
+    uses_cameras = bool(getattr(planner, "uses_cameras", False))
+    feed = CameraFeed(renderer, cfg.camera_hz) if uses_cameras and renderer is not None else None
+    log_z = ego_track.translation_m[:, 2]
+    gated = uses_cameras and cfg.pose_gate is not None and feed is None
     gate_m, gate_deg = cfg.pose_gate if cfg.pose_gate is not None else (np.inf, np.inf)
     state = VehicleState(float(log_xy[0, 0]), float(log_xy[0, 1]), float(log_yaw[0]), float(log_v[0]))
     log_end = float(min(log_t[-1], tracks.t_s[-1])) if len(tracks.t_s) else float(log_t[-1])
@@ -200,8 +216,12 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
         agents_ego[:, :2] = world_to_ego(agents_ego[:, :2], ego_xy, state.yaw)
         agents_ego[:, 2] -= state.yaw
         kf = max(int(np.searchsorted(tracks.t_s, t + 1e-9, side="right")) - 1, 0) if len(tracks.t_s) else 0
+        cams = None
+        if feed is not None:
+            pose = pose_matrix(state.x, state.y, float(np.interp(t, log_t, log_z)), state.yaw)
+            cams = feed.frame(t, pose, TickActors(tracks.id, boxes, present))
         obs = Observation(t, ego_xy, state.yaw, state.speed, world_to_ego(route_ahead, ego_xy, state.yaw),
-                          agents_ego, log_t, log_xy, log_v, kf)
+                          agents_ego, log_t, log_xy, log_v, kf, cams)
         try:
             out = planner.plan(obs)
         except Exception as e:  # a user planner: name the clip and tick
@@ -265,4 +285,4 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
     infractions.update(extra)
     outcome = RouteOutcome(completion.completion, infractions, pct, failure, route.length_m, t,
                            time.perf_counter() - wall)
-    return RouteRun(outcome, mlog.to_json())
+    return RouteRun(outcome, mlog.to_json(), feed.renders if feed is not None else 0)

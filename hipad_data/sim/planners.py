@@ -14,6 +14,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data.sim.cameras import CameraFrame
+
 F64 = NDArray[np.float64]
 SPEED_POINT_DT_S = 0.2
 PATH_POINT_SPACING_M = 2.0
@@ -22,13 +24,15 @@ N_POINTS = 6
 
 @dataclass(frozen=True)
 class Observation:
-    """What a planner sees at one tick (privileged, BEV-level inputs; no camera images).
+    """What a planner sees at one tick (privileged, BEV-level inputs; camera images when re-rendered).
 
     t_s: simulated time since the start. ego_xy (2,), ego_yaw (rad), speed_mps: the simulated ego (world).
     route_ego: (R, 2) the route points ahead in the ego frame. agents_ego: (M, 5) boxes x, y, yaw, length,
     width of the other actors in the ego frame. logged_t_s / logged_xy (T, 2) / logged_speed (T,): the log.
-    keyframe: index of the logged keyframe at or before t_s (a camera-based planner reads that keyframe's images;
-    they show the logged pose, not the simulated one - see the pose gate of ``SimConfig``).
+    keyframe: index of the logged keyframe at or before t_s (a camera-based planner without ``cameras`` reads
+    that keyframe's images; they show the logged pose, not the simulated one - see the pose gate of ``SimConfig``).
+    cameras: for a camera-based planner when the simulator re-renders the cameras (``hipad-sim run --cameras
+    render``): the images drawn at the simulated pose and their calibration (:class:`CameraFrame`); else None.
     """
 
     t_s: float
@@ -41,6 +45,7 @@ class Observation:
     logged_xy: F64
     logged_speed: F64
     keyframe: int = 0
+    cameras: CameraFrame | None = None
 
 
 @dataclass(frozen=True)
@@ -54,8 +59,9 @@ class PlannerOutput:
 
 @runtime_checkable
 class Planner(Protocol):
-    """``plan(observation) -> PlannerOutput``; ``reset()`` before each route. A planner that reads the logged
-    camera images sets a class attribute ``uses_cameras = True`` (the simulator then applies the pose gate)."""
+    """``plan(observation) -> PlannerOutput``; ``reset()`` before each route. A camera-based planner sets a class
+    attribute ``uses_cameras = True``: it gets ``Observation.cameras`` when the simulator re-renders them, else it
+    reads the logged images and the simulator applies the pose gate."""
 
     def reset(self) -> None:
         """Forget any state of the previous route."""

@@ -20,6 +20,7 @@ from hipad_data.cache.store import ClipStore
 from hipad_data.clip import Clip
 from hipad_data.errors import HipadInputError
 from hipad_data.parallel import make_executor
+from hipad_data.sim.cameras import load_renderer
 from hipad_data.sim.log_replay import SimConfig, run_route
 from hipad_data.sim.planners import load_planner
 from hipad_data.sim.records import make_record, results_file
@@ -27,11 +28,15 @@ from hipad_data.sim.records import make_record, results_file
 
 @dataclass(frozen=True)
 class RunConfig:
-    """planner: 'constant-velocity', 'expert' or 'module:Class'; clips: fnmatch pattern on clip ids; sim."""
+    """planner: 'constant-velocity', 'expert' or 'module:Class'; clips: fnmatch pattern on clip ids; sim.
+    renderer: None (camera-based planners read the log's images, under the pose gate) or 'module:callable', a
+    :data:`~hipad_data.sim.cameras.RendererFactory` that draws each clip's cameras at the simulated pose
+    (``hipad-sim run --cameras render`` names the synthetic one)."""
 
     planner: str = "expert"
     clips: str = "*"
     sim: SimConfig = field(default_factory=SimConfig)
+    renderer: str | None = None
 
 
 def route_names(clip: Clip, index: int) -> tuple[str, str, str, str]:
@@ -48,7 +53,8 @@ def route_names(clip: Clip, index: int) -> tuple[str, str, str, str]:
 def run_one(clip: Clip, index: int, cfg: RunConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     """(record, metric_info) of one clip."""
     planner = load_planner(cfg.planner)
-    r = run_route(clip, planner, cfg.sim)
+    renderer = load_renderer(cfg.renderer, clip) if cfg.renderer else None
+    r = run_route(clip, planner, cfg.sim, renderer)
     rid, scen, town, weather = route_names(clip, index)
     return make_record(r.outcome, rid, scen, town, weather, index), r.metric_info
 
