@@ -179,7 +179,9 @@ def test_held_frames_follow_the_ego() -> None:
         ego_from_camera = np.stack([matrix_from_pose(np.array([1.5, 0.0, 1.5]),
                                                      np.array([0.5, -0.5, 0.5, -0.5]))] * 2)
         image_size = (1600, 900)
-        calls: list[float] = []
+
+        def __init__(self) -> None:
+            self.calls: list[float] = []
 
         def render(self, t_s: float, world_from_ego: np.ndarray, actors: TickActors | None) -> np.ndarray:
             self.calls.append(t_s)

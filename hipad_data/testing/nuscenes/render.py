@@ -7,7 +7,7 @@ exactly where their boxes are.
 
 from __future__ import annotations
 
-import itertools
+import functools
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -74,6 +74,26 @@ PoseAtS = Callable[[F64], tuple[F64, F64]]
 WorldBox = tuple[F64, tuple[int, int, int]]
 
 
+@functools.lru_cache(maxsize=8)
+def _background(horizon: int) -> NDArray[np.uint8]:
+    """(H, W, 3) BGR: sky above row ``horizon``, ground from it on (cached; callers copy it)."""
+    w, h = IMAGE_SIZE
+    img = np.empty((h, w, 3), np.uint8)
+    img[:horizon] = (235, 206, 135)  # sky (BGR)
+    img[horizon:] = (90, 120, 100)  # ground
+    img.flags.writeable = False
+    return img
+
+
+def _off_image(uv: NDArray[np.int32], margin_px: int) -> NDArray[np.bool_]:
+    """(...) whether the quarter-pixel points (..., n, 2) of each shape all lie beyond one edge of the image by
+    more than ``margin_px`` (so drawing the shape, anti-aliased, touches no pixel)."""
+    w, h = IMAGE_SIZE
+    m = 4 * margin_px
+    x, y = uv[..., 0], uv[..., 1]
+    return np.asarray((x < -m).all(-1) | (x > 4 * w + m).all(-1) | (y < -m).all(-1) | (y > 4 * h + m).all(-1))
+
+
 def _band(pose_at_s: PoseAtS, s0: float, s1: float, d0: float, d1: float, step: float = 2.0) -> list[F64]:
     s = np.arange(s0, s1 + step, step)
     xy, h = pose_at_s(s)
@@ -102,6 +122,7 @@ def _box_corners(center: F64, wlh: tuple[float, float, float], yaw: float) -> F6
     return np.stack([center[0] + c * x - s * y, center[1] + s * x + c * y, center[2] + z], axis=1)
 
 
+_FACES = ((4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7), (0, 1, 2, 3))
 _EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
 
 
@@ -153,41 +174,66 @@ def draw_view(pose_at_s: PoseAtS, s_now: float, cam_from_world: F64, k: F64,
     and ``boxes`` far to near. cam_from_world (4, 4): camera (x right, y down, z forward) <- world; k (3, 3)."""
     import cv2
 
-    w, h = IMAGE_SIZE
-    img = np.empty((h, w, 3), np.uint8)
-    horizon = round(float(k[1, 2]))
-    img[:horizon] = (235, 206, 135)  # sky (BGR)
-    img[horizon:] = (90, 120, 100)  # ground
+    img = _background(round(float(k[1, 2]))).copy()
 
     def to_cam(p: F64) -> F64:
         return np.asarray(p @ cam_from_world[:3, :3].T + cam_from_world[:3, 3])
 
     s0, s1 = s_now - 60.0, s_now + 120.0
-    for quad in _band(pose_at_s, s0, s1, ROAD[0] - 3.0, ROAD[1] + 3.0):
-        poly = _clip_polygon(to_cam(quad))
-        if len(poly) >= 3:
-            cv2.fillConvexPoly(img, _project(k, poly), (150, 150, 150), cv2.LINE_AA, shift=2)
-    for quad in _band(pose_at_s, s0, s1, *ROAD):
-        poly = _clip_polygon(to_cam(quad))
-        if len(poly) >= 3:
-            cv2.fillConvexPoly(img, _project(k, poly), (70, 70, 70), cv2.LINE_AA, shift=2)
+    for (d0, d1), color in (((ROAD[0] - 3.0, ROAD[1] + 3.0), (150, 150, 150)), (ROAD, (70, 70, 70))):
+        quads = _band(pose_at_s, s0, s1, d0, d1)
+        if not quads:
+            continue
+        cam = to_cam(np.concatenate(quads)).reshape(-1, 4, 3)
+        front = cam[:, :, 2] >= NEAR_M
+        whole = front.all(axis=1)
+        uv_all = _project(k, cam.reshape(-1, 3)).reshape(-1, 4, 2)
+        skip = np.where(whole, _off_image(uv_all, 8), ~front.any(axis=1))  # off the image, or all behind
+        for q in np.flatnonzero(~skip):
+            if whole[q]:
+                uv = uv_all[q]
+            else:
+                poly = _clip_polygon(cam[q])
+                if len(poly) < 3:
+                    continue
+                uv = _project(k, poly)
+            cv2.fillConvexPoly(img, uv, color, cv2.LINE_AA, shift=2)
     for d, color in ((ROAD[0], (240, 240, 240)), (LANE_W / 2, (240, 240, 240)), (1.5 * LANE_W, (0, 200, 255)),
                      (ROAD[1], (240, 240, 240))):
         pts = to_cam(_line(pose_at_s, s0, s1, d))
-        for a, b in itertools.pairwise(pts):
-            seg = _clip_segment(a, b)
-            if seg is not None:
+        front = pts[:, 2] >= NEAR_M
+        uv_pts = _project(k, pts)
+        both = front[:-1] & front[1:]
+        pairs = np.stack([uv_pts[:-1], uv_pts[1:]], axis=1)
+        skip = np.where(both, _off_image(pairs, 12), ~(front[:-1] | front[1:]))
+        for i in np.flatnonzero(~skip):
+            if both[i]:
+                uv = pairs[i]
+            else:
+                seg = _clip_segment(pts[i], pts[i + 1])
+                if seg is None:
+                    continue
                 uv = _project(k, np.stack(seg))
-                cv2.line(img, tuple(uv[0]), tuple(uv[1]), color, 3, cv2.LINE_AA, shift=2)
+            cv2.line(img, tuple(uv[0]), tuple(uv[1]), color, 3, cv2.LINE_AA, shift=2)
     cam_boxes = [(corners, to_cam(corners), color) for corners, color in boxes]
     drawn = [(float(np.mean(cc[:, 2])), cc, color) for _, cc, color in cam_boxes]
     for _, corners, color in sorted(drawn, key=lambda b: -b[0]):  # far to near
         if (corners[:, 2] < NEAR_M).all():
             continue
-        for face in ((4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7), (0, 1, 2, 3)):
+        face_color = tuple(int(c * 0.7) for c in color)
+        if (corners[:, 2] >= NEAR_M).all():  # wholly in front: no clipping, project the corners once
+            uv8 = _project(k, corners)
+            if _off_image(uv8, 8):
+                continue
+            for face in _FACES:
+                cv2.fillConvexPoly(img, uv8[list(face)], face_color, cv2.LINE_AA, shift=2)
+            for i, j in _EDGES:
+                cv2.line(img, tuple(uv8[i]), tuple(uv8[j]), color, 2, cv2.LINE_AA, shift=2)
+            continue
+        for face in _FACES:
             poly = _clip_polygon(corners[list(face)])
             if len(poly) >= 3:
-                cv2.fillConvexPoly(img, _project(k, poly), tuple(int(c * 0.7) for c in color), cv2.LINE_AA, shift=2)
+                cv2.fillConvexPoly(img, _project(k, poly), face_color, cv2.LINE_AA, shift=2)
         for i, j in _EDGES:
             seg = _clip_segment(corners[i], corners[j])
             if seg is not None:

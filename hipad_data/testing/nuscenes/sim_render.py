@@ -226,13 +226,16 @@ class SyntheticCameraRenderer:
     def render(self, t_s: float, world_from_ego: F64, actors: TickActors | None = None) -> U8:
         """(C, H, W, 3) RGB uint8: each camera c drawn from ego pose ``world_from_ego[c]`` (C, 4, 4) with the
         boxes at ``t_s`` (seconds since the clip's first ego pose)."""
+        import cv2
+
         boxes = self._world_boxes(t_s, actors)
         cam_from_world = self._cam_from_world(world_from_ego)
         w, h = self.image_size
         out = np.empty((len(self.names), h, w, 3), np.uint8)
         for c in range(len(self.names)):
             s_now = self.path.project(np.asarray(world_from_ego[c][:2, 3], float))
-            out[c] = draw_view(self.path.pose_at_s, s_now, cam_from_world[c], self.intrinsics[c], boxes)[..., ::-1]
+            bgr = draw_view(self.path.pose_at_s, s_now, cam_from_world[c], self.intrinsics[c], boxes)
+            cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB, dst=out[c])
         return out
 
     def box_corner_pixels(self, t_s: float, world_from_ego: F64) -> list[list[F64]]:
