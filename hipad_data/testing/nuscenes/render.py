@@ -186,9 +186,9 @@ def draw_view(pose_at_s: PoseAtS, s_now: float, cam_from_world: F64, k: F64,
             continue
         cam = to_cam(np.concatenate(quads)).reshape(-1, 4, 3)
         front = cam[:, :, 2] >= NEAR_M
-        whole = front.all(axis=1)
+        whole = np.asarray(front.all(axis=1))
         uv_all = _project(k, cam.reshape(-1, 3)).reshape(-1, 4, 2)
-        skip = np.where(whole, _off_image(uv_all, 8), ~front.any(axis=1))  # off the image, or all behind
+        skip = np.asarray(np.where(whole, _off_image(uv_all, 8), ~front.any(axis=1)))  # off the image / behind
         for q in np.flatnonzero(~skip):
             if whole[q]:
                 uv = uv_all[q]
@@ -205,12 +205,12 @@ def draw_view(pose_at_s: PoseAtS, s_now: float, cam_from_world: F64, k: F64,
         uv_pts = _project(k, pts)
         both = front[:-1] & front[1:]
         pairs = np.stack([uv_pts[:-1], uv_pts[1:]], axis=1)
-        skip = np.where(both, _off_image(pairs, 12), ~(front[:-1] | front[1:]))
-        for i in np.flatnonzero(~skip):
-            if both[i]:
-                uv = pairs[i]
+        keep = ~np.where(both, _off_image(pairs, 12), ~(front[:-1] | front[1:]))
+        for n in np.flatnonzero(keep):
+            if both[n]:
+                uv = pairs[n]
             else:
-                seg = _clip_segment(pts[i], pts[i + 1])
+                seg = _clip_segment(pts[n], pts[n + 1])
                 if seg is None:
                     continue
                 uv = _project(k, np.stack(seg))
@@ -227,8 +227,8 @@ def draw_view(pose_at_s: PoseAtS, s_now: float, cam_from_world: F64, k: F64,
                 continue
             for face in _FACES:
                 cv2.fillConvexPoly(img, uv8[list(face)], face_color, cv2.LINE_AA, shift=2)
-            for i, j in _EDGES:
-                cv2.line(img, tuple(uv8[i]), tuple(uv8[j]), color, 2, cv2.LINE_AA, shift=2)
+            for a, b in _EDGES:
+                cv2.line(img, tuple(uv8[a]), tuple(uv8[b]), color, 2, cv2.LINE_AA, shift=2)
             continue
         for face in _FACES:
             poly = _clip_polygon(corners[list(face)])
