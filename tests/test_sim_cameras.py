@@ -214,9 +214,9 @@ def test_camera_planner_passes_the_gate_with_render(synth: dict[str, Any], tmp_p
     gated = run_route(clip, CameraConstantVelocity(), SimConfig()).outcome
     assert gated.failure is not None and gated.failure.startswith("Pose gate")
     planner = CameraConstantVelocity()
-    run = run_route(clip, planner, SimConfig(camera_hz=2.0), renderer_for_clip(clip))
+    run = run_route(clip, planner, SimConfig(), renderer_for_clip(clip))  # the default: every 20 Hz tick
     assert run.outcome.failure == "Log ended" and planner.max_deviation_m > 2.0
-    assert planner.frames == round(run.outcome.duration_game_s / 0.05) and run.camera_renders == 10
+    assert planner.frames == run.camera_renders == round(run.outcome.duration_game_s / 0.05)
     out = tmp_path / "res"
     args = ["run", "--cache", str(synth["cache"]), "--out", str(out), "--clips", clip.clip_id, "--planner",
             "hipad_data.testing.camera_planner:CameraConstantVelocity"]
@@ -252,3 +252,28 @@ def test_render_on_a_clip_it_cannot_draw_is_one_line(synth: dict[str, Any], tmp_
     assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".res")]
     r = CliRunner().invoke(sim_app, ["run", "--cache", str(cache), "--out", str(out), "--cameras", "bogus"])
     assert r.exit_code == 2 and "--cameras" in r.output and not out.exists()
+
+
+def test_simulator_actors_override_the_log(synth: dict[str, Any]) -> None:
+    """Boxes the simulator moves (IDM) are drawn where it puts them; tracks it does not move (here every other
+    track) keep the log's interpolation (centre linear between keyframes: exact for the generator's tracks)."""
+    from hipad_data.testing.nuscenes.sim_render import renderer_for_clip
+
+    clip = _clip(synth, "straight")
+    r = renderer_for_clip(clip)
+    t = 0.5 * (_t(clip, 3) + _t(clip, 4))
+    log, pres = r.boxes_at(t)
+    ag = clip.agents
+    for i in np.flatnonzero(pres)[:5]:
+        a = (ag.track_id == r.ids[i]) & (ag.frame_index == 3)
+        b = (ag.track_id == r.ids[i]) & (ag.frame_index == 4)
+        np.testing.assert_allclose(log[i, :3], 0.5 * (ag.center_m[a][0] + ag.center_m[b][0]), atol=1e-9)
+    moved_id = r.ids[np.flatnonzero(pres)[0]]
+    actors = TickActors(np.array([moved_id, "not-a-track"]), np.array([[1.0, 2.0, 0.3, 4.0, 2.0]] * 2),
+                        np.array([True, True]))
+    got, got_pres = r.boxes_at(t, actors)
+    row = int(np.flatnonzero(r.ids == moved_id)[0])
+    assert got[row, 0] == 1.0 and got[row, 1] == 2.0 and got[row, 3] == 0.3 and got_pres[row]
+    others = np.arange(len(r.ids)) != row
+    np.testing.assert_array_equal(got[others], log[others])
+    np.testing.assert_array_equal(got_pres[others], pres[others])
