@@ -54,12 +54,13 @@ def main() -> None:
         poses = [matrix_from_pose(ego.translation_m[i], ego.rotation_wxyz[i]) @ shift for i in idx]
         times = [(int(ego.timestamp_ns[i]) - t0) * 1e-9 for i in idx]
         r.render(times[0], np.broadcast_to(poses[0], (6, 4, 4)))  # warm-up
-        c0 = time.perf_counter()
+        c0, p0 = time.perf_counter(), time.process_time()
         for t, p in zip(times, poses, strict=True):
             r.render(t, np.broadcast_to(p, (6, 4, 4)))
         render_ms = (time.perf_counter() - c0) / len(times) * 1e3
+        render_cpu = (time.process_time() - p0) / len(times) * 1e3
         files = [[(root / "data" / p).read_bytes() for p in row] for row in clip.cameras.image_path]
-        c0 = time.perf_counter()
+        c0, p0 = time.perf_counter(), time.process_time()
         n = 0
         for _ in range(max(1, args.ticks // len(files))):
             for row in files:
@@ -67,18 +68,21 @@ def main() -> None:
                     cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR)
                 n += 1
         floor_ms = (time.perf_counter() - c0) / n * 1e3
+        floor_cpu = (time.process_time() - p0) / n * 1e3
         w, h = r.image_size
-        print(f"six cameras {w} x {h}: render {render_ms:.1f} ms per tick, JPEG-decode floor {floor_ms:.1f} ms "
-              f"per frame, ratio {render_ms / floor_ms:.2f}x")
+        print(f"six cameras {w} x {h}: render {render_ms:.1f} ms wall / {render_cpu:.1f} ms CPU per tick; "
+              f"JPEG-decode floor {floor_ms:.1f} ms wall / {floor_cpu:.1f} ms CPU per frame; render / floor "
+              f"{render_ms / floor_ms:.2f}x wall, {render_cpu / floor_cpu:.2f}x CPU")
         for label, cfg, rend in (("log images (gate off)", SimConfig(pose_gate=None), None),
                                  ("render every 20 Hz tick", SimConfig(), r),
                                  ("render at 12 Hz", SimConfig(camera_hz=12.0), r)):
-            c0 = time.perf_counter()
+            c0, p0 = time.perf_counter(), time.process_time()
             out = run_route(clip, CameraConstantVelocity(), cfg, rend)
-            wall = time.perf_counter() - c0
+            wall, cpu = time.perf_counter() - c0, time.process_time() - p0
             ticks = round(out.outcome.duration_game_s / 0.05)
-            print(f"route {label:24s}: {ticks} ticks, {out.camera_renders:3d} renders, {wall * 1e3 / ticks:7.1f} ms "
-                  f"per tick, {out.outcome.duration_game_s / wall:6.2f}x real time")
+            print(f"route {label:24s}: {ticks} ticks, {out.camera_renders:3d} renders, {wall * 1e3 / ticks:6.1f} ms "
+                  f"wall / {cpu * 1e3 / ticks:6.1f} ms CPU per tick, {out.outcome.duration_game_s / cpu:6.2f}x real "
+                  "time per core")
 
 
 if __name__ == "__main__":
