@@ -277,3 +277,45 @@ def test_simulator_actors_override_the_log(synth: dict[str, Any]) -> None:
     others = np.arange(len(r.ids)) != row
     np.testing.assert_array_equal(got[others], log[others])
     np.testing.assert_array_equal(got_pres[others], pres[others])
+
+
+def test_network_inputs_match_the_loader(synth: dict[str, Any]) -> None:
+    """A frame of re-rendered cameras, through ``network_inputs``, gives the training loader's test-time images
+    (as close as the generator's own pre-JPEG images through the same path, + 0.05 grey level) and exactly its
+    augmented ``image_from_ego``."""
+    from hipad_data.loader.config import LoaderConfig
+    from hipad_data.loader.projection import camera_from_keyframe_ego
+    from hipad_data.loader.sample import build_sample
+    from hipad_data.sim.camera_inputs import network_inputs
+    from hipad_data.sim.cameras import CameraFrame
+    from hipad_data.testing.nuscenes.sim_render import renderer_for_clip
+
+    clip = _clip(synth, "left_turn")
+    r = renderer_for_clip(clip)
+    k = 4
+    rig = clip.cameras
+    poses = matrix_from_pose(rig.image_ego_translation_m[k], rig.image_ego_rotation_wxyz[k])
+    cam_from_ego = camera_from_keyframe_ego(clip, k)
+    frame = CameraFrame(r.names, r.render(_t(clip, k), poses), image_from_ego(r.intrinsics, cam_from_ego),
+                        cam_from_ego, r.intrinsics, r.ego_from_camera, _t(clip, k),
+                        matrix_from_pose(clip.keyframes.ego_translation_m[k], clip.keyframes.ego_rotation_wxyz[k]))
+    cfg = LoaderConfig(image_root=str(synth["data"]))
+    got = network_inputs(frame, cfg)
+    want = build_sample(clip, k, config=cfg)
+    np.testing.assert_allclose(got["image_from_ego"], want["image_from_ego"], rtol=1e-12, atol=1e-9)
+    assert got["images"].shape == want["images"].shape and got["images"].dtype == want["images"].dtype
+    mad = np.abs(got["images"].astype(np.int16) - want["images"].astype(np.int16)).mean(axis=(1, 2, 3))
+    # the floor: the generator's raw (pre-JPEG) images of these shots through network_inputs, against the loader
+    # reading their JPEGs (JPEG noise, resized, and the loader's reduced decode)
+    from hipad_data.testing.nuscenes.render import CameraShot, render_shot
+
+    spec = synth["specs"][clip.provenance.scene_name]
+    raw = np.stack([render_shot(spec, CameraShot(Path("x.jpg"), int(rig.image_timestamp_ns[k, c]) // 1000, k,
+                                                 rig.ego_from_camera[c], rig.intrinsics[c]))[..., ::-1]
+                    for c in range(len(r.names))])
+    floor_in = network_inputs(replace(frame, images=raw), cfg)["images"]
+    floor = np.abs(floor_in.astype(np.int16) - want["images"].astype(np.int16)).mean(axis=(1, 2, 3))
+    assert (floor < 1.0).all() and (mad <= floor + 0.05).all(), (mad, floor)
+    # a float32 config normalises the same pixels
+    f32 = network_inputs(frame, LoaderConfig(image_root=str(synth["data"]), image_dtype="float32"))
+    assert f32["images"].dtype == np.float32 and abs(float(f32["images"].mean())) < 3.0

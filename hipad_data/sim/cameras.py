@@ -80,13 +80,16 @@ class CameraFrame:
 
     names (C,): channels in the cache's camera order. images (C, H, W, 3) RGB uint8. image_from_ego (C, 4, 4):
     ``[u d, v d, d, 1] <- [x, y, z, 1]`` from the current simulated ego frame (the loader's definition, no 2-D
-    augmentation). intrinsics (C, 3, 3), ego_from_camera (C, 4, 4): the rig. rendered_t_s: when the images were
-    drawn (= the tick's time unless the camera rate is below 20 Hz); world_from_ego (4, 4): the current pose.
+    augmentation) = K_h @ camera_from_ego, camera_from_ego (C, 4, 4): camera <- current ego (the inverse
+    extrinsic when the images were drawn this tick). intrinsics (C, 3, 3), ego_from_camera (C, 4, 4): the rig.
+    rendered_t_s: when the images were drawn (= the tick's time unless the camera rate is below 20 Hz);
+    world_from_ego (4, 4): the current pose.
     """
 
     names: tuple[str, ...]
     images: U8
     image_from_ego: F64
+    camera_from_ego: F64
     intrinsics: F64
     ego_from_camera: F64
     rendered_t_s: float
@@ -100,15 +103,16 @@ def pose_matrix(x: float, y: float, z: float, yaw: float) -> F64:
 
 
 def image_from_ego_matrices(intrinsics: F64, ego_from_camera: F64, world_from_render_ego: F64,
-                            world_from_ego: F64) -> F64:
-    """(C, 4, 4) image <- current ego for images drawn from ego pose ``world_from_render_ego`` (4, 4) seen now
-    from ``world_from_ego`` (4, 4): K_h @ camera <- render ego <- world <- current ego (the loader's chain)."""
+                            world_from_ego: F64) -> tuple[F64, F64]:
+    """((C, 4, 4) image <- current ego, (C, 4, 4) camera <- current ego) for images drawn from ego pose
+    ``world_from_render_ego`` (4, 4) seen now from ``world_from_ego`` (4, 4): K_h @ camera <- render ego <- world
+    <- current ego (the loader's chain)."""
     k = np.zeros((len(intrinsics), 4, 4))
     k[:, :2, :3] = intrinsics[:, :2, :3]
     k[:, 2, 2] = 1.0
     k[:, 3, 3] = 1.0
-    render_from_now = invert_rigid(world_from_render_ego) @ world_from_ego
-    return np.asarray(k @ invert_rigid(ego_from_camera) @ render_from_now)
+    cam_from_now = np.asarray(invert_rigid(ego_from_camera) @ (invert_rigid(world_from_render_ego) @ world_from_ego))
+    return np.asarray(k @ cam_from_now), cam_from_now
 
 
 class CameraFeed:
@@ -137,5 +141,5 @@ class CameraFeed:
             self._pose, self._t, self._period = world_from_ego.copy(), t_s, period
             self.renders += 1
         r = self.renderer
-        ife = image_from_ego_matrices(r.intrinsics, r.ego_from_camera, self._pose, world_from_ego)
-        return CameraFrame(r.names, self._images, ife, r.intrinsics, r.ego_from_camera, self._t, world_from_ego)
+        ife, cfe = image_from_ego_matrices(r.intrinsics, r.ego_from_camera, self._pose, world_from_ego)
+        return CameraFrame(r.names, self._images, ife, cfe, r.intrinsics, r.ego_from_camera, self._t, world_from_ego)
