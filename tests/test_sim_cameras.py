@@ -252,6 +252,13 @@ def test_render_on_a_clip_it_cannot_draw_is_one_line(synth: dict[str, Any], tmp_
     assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".res")]
     r = CliRunner().invoke(sim_app, ["run", "--cache", str(cache), "--out", str(out), "--cameras", "bogus"])
     assert r.exit_code == 2 and "--cameras" in r.output and not out.exists()
+    r = CliRunner().invoke(sim_app, ["run", "--cache", str(cache), "--out", str(out), "--cameras", "render",
+                                     "--camera-hz", "-1"])
+    assert r.exit_code == 2 and "--camera-hz" in r.output and not out.exists()
+    # a BEV planner ignores --cameras (no renderer is made for it)
+    r = CliRunner().invoke(sim_app, ["run", "--cache", str(cache), "--out", str(out), "--cameras", "render",
+                                     "--planner", "expert"])
+    assert r.exit_code == 0, r.output
 
 
 def test_simulator_actors_override_the_log(synth: dict[str, Any]) -> None:

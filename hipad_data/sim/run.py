@@ -31,7 +31,8 @@ class RunConfig:
     """planner: 'constant-velocity', 'expert' or 'module:Class'; clips: fnmatch pattern on clip ids; sim.
     renderer: None (camera-based planners read the log's images, under the pose gate) or 'module:callable', a
     :data:`~hipad_data.sim.cameras.RendererFactory` that draws each clip's cameras at the simulated pose
-    (``hipad-sim run --cameras render`` names the synthetic one)."""
+    (``hipad-sim run --cameras render`` names the synthetic one); only planners with ``uses_cameras = True`` get
+    one (a BEV planner runs as without it)."""
 
     planner: str = "expert"
     clips: str = "*"
@@ -53,7 +54,8 @@ def route_names(clip: Clip, index: int) -> tuple[str, str, str, str]:
 def run_one(clip: Clip, index: int, cfg: RunConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     """(record, metric_info) of one clip."""
     planner = load_planner(cfg.planner)
-    renderer = load_renderer(cfg.renderer, clip) if cfg.renderer else None
+    uses_cameras = bool(getattr(planner, "uses_cameras", False))
+    renderer = load_renderer(cfg.renderer, clip) if cfg.renderer and uses_cameras else None
     r = run_route(clip, planner, cfg.sim, renderer)
     rid, scen, town, weather = route_names(clip, index)
     return make_record(r.outcome, rid, scen, town, weather, index), r.metric_info
