@@ -3,7 +3,8 @@
 PDMS: 6,000 nuScenes-size samples (150 scenes x 40 keyframes; 40 tracked objects per sample, 24 lane polygons
 per scene map), scored vectorised over samples in batches vs the floor, the same code one sample at a time.
 Goal: >= 1,000 samples/s on one core. Log replay: the expert planner on a 200 s synthetic route (4,000 ticks)
-at 20 Hz. Goal: >= 50x real time (< 4 s). Both report process CPU time (one core) and wall time.
+at 20 Hz. Goal: >= 50x real time (< 4 s). Both report process CPU time (one core: BLAS is held to one thread
+unless OMP_NUM_THREADS says otherwise) and wall time.
 
     .venv/bin/python benchmarks/bench_sim.py [--samples 6000] [--batch 500]
 """
@@ -11,8 +12,10 @@ at 20 Hz. Goal: >= 50x real time (< 4 s). Both report process CPU time (one core
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core: BLAS threads would add their CPU time (and spin)
 import numpy as np
 from shapely.geometry import box
 
