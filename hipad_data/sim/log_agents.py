@@ -89,6 +89,20 @@ def logged_tracks(clip: Clip, t0_ns: int) -> LoggedTracks:
                             np.where(np.isin(cat, list(VEHICLE_CLASSES)), "collisions_vehicle", "collisions_layout")))
     type_id = np.where(cat == "pedestrian", "walker.pedestrian", np.where(is_static, "static.prop." + cat,
                                                                           "vehicle." + cat))
+    # A CARLA type_id in the source (Bench2Drive) is the message's type and decides the list as CollisionTest
+    # does: 'static' / 'traffic' (not 'sidewalk') -> layout, else 'vehicle' -> vehicle, else 'walker' -> pedestrian.
+    src = np.empty(n, dtype=ag.source_category.dtype)
+    src[col] = ag.source_category[keep]
+    src = src.astype(str)
+    carla = np.zeros(n, bool)
+    for prefix in ("vehicle.", "walker.", "static.", "traffic."):
+        carla |= np.char.startswith(src, prefix)
+    layout = (np.char.find(src, "static") >= 0) | (np.char.find(src, "traffic") >= 0)
+    layout &= np.char.find(src, "sidewalk") < 0
+    carla_key = np.where(layout, "collisions_layout", np.where(np.char.find(src, "vehicle") >= 0,
+                                                               "collisions_vehicle", "collisions_pedestrian"))
+    key = np.where(carla, carla_key, key)
+    type_id = np.where(carla, src, type_id)
     t_s = np.asarray((clip.keyframes.timestamp_ns - t0_ns) * 1e-9, float)
     return LoggedTracks(t_s, boxes, present, ids.astype(str), cat.astype(str), key.astype(str),
                         type_id.astype(str), is_static)

@@ -17,20 +17,22 @@ from numpy.typing import NDArray
 from hipad_data.clip import Clip
 from hipad_data.errors import HipadInputError
 from hipad_data.geometry import yaw_from_quat
-from hipad_data.sim.criteria import (
-    Blocked,
-    Collisions,
+from hipad_data.sim.criteria import Blocked, Collisions
+from hipad_data.sim.criteria_lanes import InRoute, OutsideRouteLanes
+from hipad_data.sim.criteria_route import (
+    DEFAULT_SPEED_LIMIT_KMH,
     MinSpeed,
-    OutsideRouteLanes,
-    StopLines,
-    StopSigns,
-    route_deviated,
+    RouteTimeout,
+    YieldToEmergencyVehicle,
+    is_emergency,
 )
+from hipad_data.sim.criteria_signals import RedLights, StopSigns, light_triggers, stop_triggers
+from hipad_data.sim.lane_map import lane_map
 from hipad_data.sim.log_agents import VEHICLE_CLASSES, IDMAgents, LoggedTracks, logged_tracks
 from hipad_data.sim.metric_info import MetricLog
 from hipad_data.sim.pid_controller import HIPAD, ControllerConfig, PIDController
 from hipad_data.sim.planners import Observation, Planner, PlannerOutput, world_to_ego
-from hipad_data.sim.records import INFRACTION_KEYS, RouteOutcome, fmt_location
+from hipad_data.sim.records import INFRACTION_KEYS, RouteOutcome
 from hipad_data.sim.route import Route, RouteCompletion, resample_route
 from hipad_data.sim.vehicle_model import CARLA_MKZ_FIT, VehicleModelParams, VehicleState, step
 from hipad_data.sim.vehicle_params import MKZ_2020, NUSCENES_EGO, VehicleParameters
@@ -40,6 +42,7 @@ F64 = NDArray[np.float64]
 TICK_S = 0.05
 MAX_TICKS = 4000  # leaderboard TickRuntimeError when tick_count > 4000 (200 s)
 ROUTE_AHEAD_M = 60.0
+LANE_MARGIN_M = 60.0  # lanes farther than this from the route are dropped (speed only)
 
 
 @dataclass(frozen=True)
@@ -56,6 +59,8 @@ class SimConfig:
     #: Camera-based planners (``uses_cameras = True``) see the log's images: the run stops once the simulated pose
     #: leaves the logged one by more than these metres / degrees (proposed, not upstream). None: never.
     pose_gate: tuple[float, float] | None = (2.0, 15.0)
+    #: The road speed limit of ``route_timeout`` (km/h; the cache has none: CARLA's default).
+    speed_limit_kmh: float = DEFAULT_SPEED_LIMIT_KMH
 
 
 @dataclass
@@ -64,35 +69,6 @@ class RouteRun:
 
     outcome: RouteOutcome
     metric_info: dict[str, Any] = field(default_factory=dict)
-
-
-def _lane_lines(clip: Clip) -> list[F64]:
-    m = clip.map
-    out = []
-    for k in range(len(m)):
-        if m.kind[k] == "lane_centerline" or (m.kind[k] == "lane_line" and m.subtype[k] == "Center"):
-            p = m.points(k)[:, :2]
-            if len(p) >= 2:
-                out.append(p)
-    return out
-
-
-def _light_triggers(clip: Clip) -> tuple[StopLines, StopSigns]:
-    m = clip.map
-    lines, ids, normals, boxes, sids = [], [], [], [], []
-    for k in range(len(m)):
-        p = m.points(k)[:, :2]
-        if m.kind[k] == "stop_sign_trigger" and len(p) >= 3:
-            c, half = p.mean(0), (p.max(0) - p.min(0)) / 2 * 1.2
-            boxes.append([*(c - half), *(c + half)])
-            sids.append(str(m.element_id[k]))
-        elif m.kind[k] == "traffic_light_trigger" and len(p) >= 3:
-            lines.append(p[:2])
-            ids.append(str(m.element_id[k]))
-            d = p[1] - p[0]
-            normals.append(np.array([d[1], -d[0]]) / max(float(np.linalg.norm(d)), 1e-9))
-    return (StopLines(np.array(lines).reshape(-1, 2, 2), ids, np.array(normals).reshape(-1, 2)),
-            StopSigns(np.array(boxes).reshape(-1, 4), sids))
 
 
 def _ego_box(x: float, y: float, yaw: float, v: VehicleParameters) -> F64:
@@ -119,19 +95,33 @@ def _dynamic_vehicle_speed(tracks: LoggedTracks) -> F64:
     return out
 
 
-def _ego_light_red(clip: Clip) -> NDArray[np.bool_]:
-    """(K,) whether a traffic light that affects the ego is red at each keyframe (B2D ``light_state`` /
-    ``affects_ego``); all False where the source has no light states."""
-    out = np.zeros(max(clip.n_frames, 1), bool)
+def _ego_light_red(clip: Clip) -> tuple[NDArray[np.bool_], list[str], F64]:
+    """Per keyframe (K,): whether a traffic light that affects the ego is red (B2D ``light_state`` /
+    ``affects_ego``), that light's id and location (K, 2); all False where the source has no light states. The
+    triggers of the map all take that state (the cache does not tie a trigger to its light)."""
+    k = max(clip.n_frames, 1)
+    out, ids, xy = np.zeros(k, bool), [""] * k, np.zeros((k, 2))
     ag = clip.agents
     st, aff = ag.extra.get("light_state"), ag.extra.get("affects_ego")
     if st is None:
-        return out
+        return out, ids, xy
     red = (ag.category == "traffic_light") & (np.char.lower(np.asarray(st, str)) == "red")
     if aff is not None:
         red &= np.asarray(aff, bool)
-    out[ag.frame_index[red]] = True
-    return out
+    for i in np.flatnonzero(red):
+        f = int(ag.frame_index[i])
+        out[f], ids[f], xy[f] = True, str(ag.track_id[i]), ag.center_m[i, :2]
+    return out, ids, xy
+
+
+def _emergency_track(clip: Clip, tracks: LoggedTracks) -> int | None:
+    """The emergency vehicle of a YieldToEmergencyVehicle clip (the first EV track), else None."""
+    attrs = clip.provenance.attributes
+    scen = str(attrs.get("scenario_type", attrs.get("scenario", "")))
+    if not scen.startswith("YieldToEmergencyVehicle"):
+        return None
+    ev = [i for i, t in enumerate(tracks.type_id) if is_emergency(str(t))]
+    return ev[0] if ev else None
 
 
 def _check_plan(out: object, clip_id: str, tick: int) -> PlannerOutput:
@@ -168,10 +158,14 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
     idm = IDMAgents(tracks) if cfg.agents == "idm" else None
     if cfg.agents not in ("log", "idm"):
         raise HipadInputError(f"unknown agents mode {cfg.agents!r} (log or idm)", field="--agents")
-    lines = _lane_lines(clip)
-    outside = OutsideRouteLanes(lines, [3.5] * len(lines))
-    red_lights, stop_signs = _light_triggers(clip)
-    collisions, blocked, min_speed = Collisions(), Blocked(), MinSpeed()
+    lanes = lane_map(clip.map).near(route.points, LANE_MARGIN_M)
+    start = _ego_box(float(log_xy[0, 0]), float(log_xy[0, 1]), float(log_yaw[0]), vehicle).mean(0)
+    outside = OutsideRouteLanes(route, lanes, start)
+    red_lights = RedLights(light_triggers(clip.map), lanes)
+    stop_signs = StopSigns(stop_triggers(clip.map), lanes)
+    collisions, blocked, min_speed, in_route = Collisions(), Blocked(), MinSpeed(route), InRoute(route)
+    timeout = RouteTimeout(route, cfg.speed_limit_kmh)
+    ev_track, yield_ev = _emergency_track(clip, tracks), YieldToEmergencyVehicle()
     completion = RouteCompletion(route)
     controller = PIDController(cfg.controller)
     planner.reset()
@@ -180,13 +174,12 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
     state = VehicleState(float(log_xy[0, 0]), float(log_xy[0, 1]), float(log_yaw[0]), float(log_v[0]))
     log_end = float(min(log_t[-1], tracks.t_s[-1])) if len(tracks.t_s) else float(log_t[-1])
     mlog = MetricLog(TICK_S)
-    red_at = _ego_light_red(clip)
+    red_at, red_ids, red_xy = _ego_light_red(clip)
     other_speed = _dynamic_vehicle_speed(tracks)
     failure: str | None = None
-    extra: dict[str, list[str]] = {"route_dev": [], "vehicle_blocked": []}
+    extra: dict[str, list[str]] = {"route_dev": [], "vehicle_blocked": [], "route_timeout": []}
     tick = 0
     t = 0.0
-    prev_index = 0
     while True:
         ego_xy = np.array([state.x, state.y])
         ego_box = _ego_box(state.x, state.y, state.yaw, vehicle)
@@ -220,25 +213,34 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
         centre = ego_box.mean(0)
         mlog.add(state)
         collisions.update(t, ego_box, centre, state.speed, objs)
-        comp = completion.update(centre)
-        progress = float(route.cum_m[max(completion.index - 1, 0)] - route.cum_m[max(prev_index - 1, 0)])
-        prev_index = completion.index
-        outside.update(centre, state.yaw, progress)
-        red = np.full(len(red_lights.ids), bool(red_at[min(int(np.searchsorted(tracks.t_s, t)), len(red_at) - 1)]))
-        red_lights.update(centre, state.yaw, vehicle.length_m / 2, red)
-        stop_signs.update(centre, state.yaw, state.speed)
+        completion.update(centre)
+        outside.update(centre, state.yaw)
+        if red_lights.triggers:
+            kfi = min(int(np.searchsorted(tracks.t_s, t)), len(red_at) - 1) if len(tracks.t_s) else 0
+            trig = red_lights.triggers
+            red_lights.update(centre, state.yaw, vehicle.length_m / 2, np.full(len(trig), bool(red_at[kfi])),
+                              [red_ids[kfi] or g.trigger_id for g in trig],
+                              np.array([red_xy[kfi] if red_ids[kfi] else g.centre for g in trig]))
+        heading = np.array([math.cos(state.yaw), math.sin(state.yaw)])
+        stop_signs.update(centre, state.yaw, state.speed * heading, state.speed)
         kf = min(int(np.searchsorted(tracks.t_s, t, side="right")) - 1, len(other_speed) - 1)
         other_v = None if kf < 0 or math.isnan(other_speed[kf]) else float(other_speed[kf])
-        min_speed.update(comp, state.speed, other_v)
+        min_speed.update(centre, state.speed, other_v)
+        if ev_track is not None and present[ev_track]:
+            yield_ev.update(centre, boxes[ev_track, :2], float(boxes[ev_track, 2]))
         if completion.complete:
             break
-        if route_deviated(route, completion.index, centre):
+        if in_route.update(centre):
             failure = "Agent deviated from the route"
-            extra["route_dev"].append(f"Agent deviated from the route at {fmt_location(state.x, state.y)}")
+            extra["route_dev"].append(str(in_route.message))
             break
         if blocked.update(t, state.speed, centre):
             failure = "Agent got blocked"
             extra["vehicle_blocked"].append(str(blocked.message))
+            break
+        if timeout.update(centre, t):
+            failure = "Agent timed out"
+            extra["route_timeout"].append("Route timeout.")
             break
         if gated:
             dev_m = float(np.hypot(np.interp(t, log_t, log_xy[:, 0]) - state.x,
@@ -255,6 +257,7 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
         if t > log_end + 1e-9:
             failure = "Log ended"
             break
+    min_speed.terminate()
     pct, outside_msgs = outside.result()
     infractions: dict[str, list[str]] = {k: [] for k in INFRACTION_KEYS}
     infractions.update(collisions.messages)
@@ -262,6 +265,7 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig()) -> Rou
     infractions["stop_infraction"] = stop_signs.messages
     infractions["outside_route_lanes"] = outside_msgs
     infractions["min_speed_infractions"] = min_speed.messages
+    infractions["yield_emergency_vehicle_infractions"] = yield_ev.messages()
     infractions.update(extra)
     outcome = RouteOutcome(completion.completion, infractions, pct, failure, route.length_m, t,
                            time.perf_counter() - wall)
