@@ -63,7 +63,8 @@ class RouteCompletion:
 
     def update(self, ego_xy: F64) -> float:
         """Advance over points index .. index + 2 passed by the ego ((ego - p) . forward > 0); returns the
-        completion in percent (2 decimals), 100 once > 99 % and within 10 m of the last point."""
+        completion in percent (2 decimals), 100 once the rounded completion is > 99 % and the ego is within 10 m of
+        the last point."""
         r = self.route
         for i in range(self.index, min(self.index + WINDOWS_SIZE + 1, len(r.points))):
             if float(np.dot(ego_xy - r.points[i], r.forward[i])) > 0:
@@ -71,7 +72,9 @@ class RouteCompletion:
         passed = self.index - 1
         frac = r.cum_m[passed] / r.length_m if passed >= 0 else 0.0
         self.completion = round(100.0 * frac, 2)
-        if frac > COMPLETE_FRACTION and float(np.linalg.norm(ego_xy - r.points[-1])) < COMPLETE_DISTANCE_M:
+        # the leaderboard compares the *rounded* percentage with 99
+        if self.completion > 100 * COMPLETE_FRACTION and \
+                float(np.linalg.norm(ego_xy - r.points[-1])) < COMPLETE_DISTANCE_M:
             self.complete = True
         if self.complete:
             self.completion = 100.0
