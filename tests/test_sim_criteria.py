@@ -257,3 +257,60 @@ def test_blocked_counts_from_the_last_valid_tick() -> None:
     b = Blocked()
     fired = [k * 0.5 for k in range(1, 200) if b.update(k * 0.5, 1.0 if k == 1 else 0.0, np.zeros(2))]
     assert fired[0] == 61.0
+
+
+# --- wired into run_route --------------------------------------------------------------------------------------
+
+class _Crawl:
+    """Plans 2 m/s straight ahead."""
+
+    def reset(self) -> None:
+        pass
+
+    def plan(self, obs: object) -> object:
+        from hipad_data.sim.planners import PlannerOutput
+
+        k = np.arange(1, 7.0)
+        return PlannerOutput(np.stack([0.4 * k, np.zeros(6)], -1), np.stack([2 * k, np.zeros(6)], -1))
+
+
+def test_route_timeout_fires_with_a_raised_tick_limit() -> None:
+    """The 4000-tick limit (200 s) comes first at CARLA's 30 km/h; with 8000 ticks and a 3600 km/h limit
+    (timeout speed 100 m/s) the ego at about 2 m/s times out after 300 s + (metres advanced) / 100 m/s."""
+    from hipad_data.sim.log_replay import SimConfig, run_route
+    from hipad_data.testing.sim_clips import make_sim_clip
+
+    r = run_route(make_sim_clip("straight", duration_s=320.0), _Crawl(), SimConfig(max_ticks=8000,
+                                                                                  speed_limit_kmh=3600.0))
+    o = r.outcome
+    assert o.failure == "Agent timed out" and o.infractions["route_timeout"] == ["Route timeout."]
+    advanced_m = o.completion / 100 * o.route_length_m
+    assert o.duration_game_s == pytest.approx(300.0 + advanced_m / 100.0, abs=0.1)
+
+
+def _ev_clip(behind: bool, scenario: str = "YieldToEmergencyVehicle") -> object:
+    from dataclasses import replace
+
+    from hipad_data.testing.sim_clips import make_sim_clip
+
+    clip = make_sim_clip("straight", duration_s=8.0)
+    ag = clip.agents
+    lead = ag.track_id == "lead"
+    src = np.where(lead, "vehicle.ford.ambulance", ag.source_category)
+    centre = ag.center_m.copy()
+    if behind:
+        centre[lead, 0] -= 40.0  # 20 m behind the ego instead of 20 m ahead
+    prov = replace(clip.provenance, attributes={"scenario": scenario})
+    return replace(clip, agents=replace(ag, source_category=strings(src.tolist()), center_m=centre), provenance=prov)
+
+
+def test_yield_to_emergency_vehicle_in_the_loop() -> None:
+    from hipad_data.sim.log_replay import run_route
+    from hipad_data.sim.planners import Expert
+
+    def ev_list(clip: object) -> list[str]:
+        return run_route(clip, Expert()).outcome.infractions["yield_emergency_vehicle_infractions"]  # type: ignore
+
+    assert ev_list(_ev_clip(behind=True)) == ["Agent failed to yield to an emergency vehicle"]
+    assert ev_list(_ev_clip(behind=False)) == []
+    assert ev_list(_ev_clip(behind=True, scenario="Straight")) == []  # only in YieldToEmergencyVehicle routes
