@@ -161,7 +161,7 @@ def test_commands_targets_scenario_and_map(b2d) -> None:  # type: ignore[no-unty
     assert clip.provenance.location == "Town05" and clip.provenance.attributes["route_id"] == "2401"
     kinds = set(clip.map.kind.tolist())
     assert kinds == {"lane_line", "stop_sign_trigger", "lane", "intersection", "drivable_area"}
-    assert set(clip.map.subtype.tolist()) == {"Solid", "Center", "Broken", "SolidSolid", "StopSign", ""}
+    assert set(clip.map.subtype.tolist()) == {"Solid", "Center", "Broken", "SolidSolid", "NONE", "StopSign", ""}
     centre = clip.map.points(int(np.nonzero(clip.map.subtype == "Center")[0][0]))[:, :2]
     dense, _ = m.pose_at_s(np.linspace(-40, 200, 50_000))
     d = np.min(np.linalg.norm(centre[:, None] - dense[None, ::10], axis=2), axis=1)
@@ -320,19 +320,37 @@ def test_good_values_of_unplain_types_convert_the_same(tmp_path: Path) -> None:
 
 
 def test_schema2_lane_intersection_and_drivable_layers(b2d) -> None:  # type: ignore[no-untyped-def]
-    """The Center line buffered by 1.75 m is the lane polygon (area = 3.5 m x the line length), the in_junction
-    stretch (20-30 m, 10 m of line) is an intersection, and the drivable area is their union."""
-    from shapely.geometry import LineString, Polygon
+    """The ego's lane: its left line (Broken, 1.75 m) and no right line (the 1.75-m fallback): area = 3.5 m x
+    the Center line's length; its in_junction stretch (20-30 m, 10 m of line) is an intersection. The opposite
+    lane (Center 3.5 m left, driven the other way): its (NONE) line 1.75 m away on one side and its SolidSolid
+    line 2.25 m away on the other, a 4-m lane from 1.75 to 5.75 m (the +-1.75-m rule would give 1.75 .. 5.25 m).
+    The drivable area is their union (one part: the lanes share the line at 1.75 m)."""
+    from shapely.geometry import LineString, Point, Polygon
 
     _, _, clips = b2d
     for clip in clips.values():
         m = clip.map
         by = {k: [i for i in range(len(m)) if m.kind[i] == k] for k in ("lane", "intersection", "drivable_area")}
-        assert len(by["lane"]) == 1 and len(by["intersection"]) == 1 and len(by["drivable_area"]) == 1
-        centre = m.points(int(np.nonzero(m.subtype == "Center")[0][0]))[:, :2]
-        lane = Polygon(m.points(by["lane"][0])[:, :2])
+        assert len(by["lane"]) == 2 and len(by["intersection"]) == 1 and len(by["drivable_area"]) == 1
+        ids = [str(m.element_id[i]) for i in by["lane"]]
+        assert ids == ["lane:road10_lane-1_0", "lane:road10_lane1_0"]
+        centre_ids = [str(m.element_id[i]) for i in np.nonzero(m.subtype == "Center")[0]]
+        assert centre_ids == ["road10_lane-1_0", "road10_lane1_0"]
+        centre, opposite_centre = (m.points(int(np.nonzero(m.element_id == c)[0][0]))[:, :2] for c in centre_ids)
+        lane, opposite = (Polygon(m.points(i)[:, :2]) for i in by["lane"])
         assert lane.area == pytest.approx(3.5 * LineString(centre).length, rel=2e-3)
+        t = np.gradient(centre, axis=0)
+        t /= np.linalg.norm(t, axis=1, keepdims=True)
+        band_mid = centre + 3.75 * np.stack([-t[:, 1], t[:, 0]], -1)  # midway between 1.75 and 5.75 m
+        assert opposite.area == pytest.approx(4.0 * LineString(band_mid).length, rel=2e-3)
+        assert len(opposite_centre) == len(centre)
+        mid = len(centre) // 2
+        d = centre[mid + 1] - centre[mid - 1]
+        nrm = np.array([-d[1], d[0]]) / np.linalg.norm(d)
+        for off, inside in ((5.6, True), (5.9, False), (1.9, True), (1.6, False)):
+            assert opposite.contains(Point(centre[mid] + off * nrm)) is inside, off
         junction = Polygon(m.points(by["intersection"][0])[:, :2])
-        assert junction.area == pytest.approx(3.5 * 10.0, rel=2e-3)  # points 20, 22, ..., 30 m along
-        assert str(m.element_id[by["lane"][0]]).startswith("lane:")
-        assert Polygon(m.points(by["drivable_area"][0])[:, :2]).area == pytest.approx(lane.area, rel=1e-6)
+        # points 20, 22, ..., 30 m along; offsets along the vertex normals of the curved line lose up to 0.5 %
+        assert junction.area == pytest.approx(3.5 * 10.0, rel=5e-3)
+        assert Polygon(m.points(by["drivable_area"][0])[:, :2]).area == pytest.approx(lane.area + opposite.area,
+                                                                                      rel=1e-4)

@@ -151,7 +151,10 @@ def test_map_layers_match_the_clip(data: dict[str, Any], source: str, tmp_path: 
             _, mesh, _ = _node(scene, f"map/{kind}" if not lines else f"map/{kind}/area")
             want_area = sum(shapely.Polygon((r_ew.apply(np.array(mp.points(r))) + t_ew)[:, :2]).area for r in polys)
             assert mesh.area == pytest.approx(want_area, rel=1e-5)  # flat triangles cover the outline once
-            assert np.ptp(mesh.vertices[:, 2]) < 1e-3 * max(1.0, float(np.abs(mesh.vertices[:, 2]).max()))
+            # each polygon is flat at its own outline's mean height (several polygons of a kind may differ)
+            z = np.asarray(mesh.vertices)[:, 2].reshape(-1, 3)
+            assert np.ptp(z, axis=1).max() < 1e-3 * max(1.0, float(np.abs(z).max()))
+            assert len(np.unique(np.round(z, 6))) <= len(polys)
 
 
 def _gt_points(gt: Path, token: str) -> dict[str, np.ndarray]:

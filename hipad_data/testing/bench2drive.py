@@ -349,15 +349,22 @@ def _write_hd_map(path: Path, cs: B2DClipSpec) -> None:
     xy, h = motion.pose_at_s(s)
     normal = np.stack([-np.sin(h), np.cos(h)], -1)
     lanes: dict[str, Any] = {}
-    for k, (d, kind) in enumerate(((-1.75, "Solid"), (0.0, "Center"), (1.75, "Broken"), (5.25, "SolidSolid"))):
-        pts = xy + d * normal
+    # road 10: the ego's lane -1 (its Center line and its left line; no right line, so that side of the lane
+    # polygon falls back to 1.75 m), the Solid line of the shoulder (lane -2, no Center line), and the opposite
+    # lane 1 (Center 3.5 m left, driven the other way; like gen_hdmap it stores its own copy of the shared line
+    # 1.75 m to its left - typed NONE here so that the map GT does not hold the Broken divider twice - and its
+    # SolidSolid line 2.25 m to its right: a 4-m lane from both lines).
+    for lane_id, d, kind in (("-1", 0.0, "Center"), ("-1", 1.75, "Broken"), ("-2", -1.75, "Solid"),
+                             ("1", 3.5, "Center"), ("1", 1.75, "NONE"), ("1", 5.75, "SolidSolid")):
+        order = slice(None, None, -1) if lane_id == "1" else slice(None)
+        pts, hh, ss_ = (xy + d * normal)[order], (h + (math.pi if lane_id == "1" else 0.0))[order], s[order]
         z = cs.ground_z(pts)
-        lanes.setdefault("10", {})[str(-k - 1)] = [{
-            # the Center line's points 20-30 m along are in a junction (exercises the intersection layer)
+        lanes.setdefault("10", {}).setdefault(lane_id, []).append({
+            # the ego lane's Center points 20-30 m along are in a junction (exercises the intersection layer)
             "Points": [((float(p[0]), -float(p[1]), float(zz)), (0.0, 0.0, -math.degrees(float(a))),
-                        bool(kind == "Center" and 20.0 <= ss <= 30.0))
-                       for p, zz, a, ss in zip(pts, z, h, s, strict=True)], "Type": kind, "Color": "White",
-            "Topology": []}]
+                        bool(kind == "Center" and lane_id == "-1" and 20.0 <= ss <= 30.0))
+                       for p, zz, a, ss in zip(pts, z, hh, ss_, strict=True)], "Type": kind, "Color": "White",
+            "Topology": []})
     light = motion.pose_at_s(np.array([25.0]))[0][0]
     tv = np.array([[light[0] + dx, -(light[1] + dy), 0.0] for dx, dy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
     doc = {**lanes, "Trigger_Volumes": [{"Points": tv, "Type": "StopSign",
