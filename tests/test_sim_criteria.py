@@ -314,3 +314,21 @@ def test_yield_to_emergency_vehicle_in_the_loop() -> None:
     assert ev_list(_ev_clip(behind=True)) == ["Agent failed to yield to an emergency vehicle"]
     assert ev_list(_ev_clip(behind=False)) == []
     assert ev_list(_ev_clip(behind=True, scenario="Straight")) == []  # only in YieldToEmergencyVehicle routes
+
+
+def test_lane_map_prefilter_finds_the_brute_force_nearest() -> None:
+    """A map of more than BRUTE_FORCE_SEGMENTS segments (k-d tree candidates) answers like the full scan."""
+    from hipad_data.sim import lane_map as lm
+
+    rng = np.random.default_rng(0)
+    lines = [np.cumsum(rng.normal(0, 1.5, (60, 2)), axis=0) + rng.uniform(-80, 80, 2) for _ in range(60)]
+    big = LaneMap(lines, [f"l{i}" for i in range(60)], [3.5] * 60, [np.zeros(59, bool)] * 60)
+    assert big._tree is not None
+    for xy in rng.uniform(-100, 100, (200, 2)):
+        got = big.nearest(xy)
+        big_tree, big._tree = big._tree, None
+        want = big.nearest(xy)
+        big._tree = big_tree
+        assert got is not None and want is not None
+        assert (got.lane, got.s_m, got.dist_m) == pytest.approx((want.lane, want.s_m, want.dist_m))
+    assert lm.BRUTE_FORCE_SEGMENTS < 60 * 59

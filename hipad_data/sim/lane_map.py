@@ -28,6 +28,8 @@ from hipad_data.clip import MapElements
 F64 = NDArray[np.float64]
 
 DEFAULT_LANE_WIDTH_M = 3.5
+#: Above this many segments :meth:`LaneMap.nearest` prefilters them with a k-d tree of their end points.
+BRUTE_FORCE_SEGMENTS = 2000
 _PIECE = re.compile(r"_\d+$")
 
 
@@ -74,6 +76,12 @@ class LaneMap:
         self.s0 = np.concatenate(s0) if s0 else np.zeros(0)
         self.junction = np.concatenate(jn) if jn else np.zeros(0, bool)
         self.ll = np.maximum((self.d * self.d).sum(-1), 1e-12)
+        self._tree = None
+        if len(self.a) > BRUTE_FORCE_SEGMENTS:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(np.concatenate([self.a, self.a + self.d]))
+            self._half_max = 0.5 * math.sqrt(float(self.ll.max()))
 
     def __len__(self) -> int:
         return len(self.lines)
@@ -82,15 +90,28 @@ class LaneMap:
         """The nearest lane centre point of ``xy`` (2,) (first segment on ties); None without lanes."""
         if not len(self.a):
             return None
-        t = np.clip(((xy - self.a) * self.d).sum(-1) / self.ll, 0.0, 1.0)
-        p = self.a + t[:, None] * self.d
+        cand = self._candidates(xy)
+        a, d = self.a[cand], self.d[cand]
+        t = np.clip(((xy - a) * d).sum(-1) / self.ll[cand], 0.0, 1.0)
+        p = a + t[:, None] * d
         dist2 = ((xy - p) ** 2).sum(-1)
-        k = int(np.argmin(dist2))
+        j = int(np.argmin(dist2))
+        k = int(cand[j])
         i = int(self.lane[k])
         dx, dy = self.d[k]
-        s = float(self.s0[k] + t[k] * math.sqrt(self.ll[k]))
-        return LanePoint(i, self.keys[i], p[k], math.sqrt(float(dist2[k])), math.atan2(dy, dx),
+        s = float(self.s0[k] + t[j] * math.sqrt(self.ll[k]))
+        return LanePoint(i, self.keys[i], p[j], math.sqrt(float(dist2[j])), math.atan2(dy, dx),
                          float(self.widths[i]), bool(self.junction[k]), s)
+
+    def _candidates(self, xy: F64) -> NDArray[np.int64]:
+        """Segment indices (sorted) that contain every nearest segment of ``xy``: all of them on a small map; on
+        a large one those with an end point within sqrt(d^2 + (L_max / 2)^2) of ``xy``, d being the distance to
+        the nearest end point (a segment closer than d has an end point that near)."""
+        if self._tree is None:
+            return np.arange(len(self.a))
+        d0 = float(self._tree.query(xy)[0])
+        idx = np.asarray(self._tree.query_ball_point(xy, math.hypot(d0, self._half_max) + 1e-9), np.int64)
+        return np.unique(idx % len(self.a))
 
     def ahead(self, wp: LanePoint, step_m: float, n: int) -> F64:
         """(n + 1, 2) points at stations s, s + step, ..., s + n step along ``wp``'s lane (straight past its end)."""
