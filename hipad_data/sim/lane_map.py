@@ -29,7 +29,7 @@ F64 = NDArray[np.float64]
 
 DEFAULT_LANE_WIDTH_M = 3.5
 #: Above this many segments :meth:`LaneMap.nearest` prefilters them with a k-d tree of their end points.
-BRUTE_FORCE_SEGMENTS = 2000
+BRUTE_FORCE_SEGMENTS = 256
 _PIECE = re.compile(r"_\d+$")
 
 
