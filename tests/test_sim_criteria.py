@@ -332,3 +332,44 @@ def test_lane_map_prefilter_finds_the_brute_force_nearest() -> None:
         assert got is not None and want is not None
         assert (got.lane, got.s_m, got.dist_m) == pytest.approx((want.lane, want.s_m, want.dist_m))
     assert lm.BRUTE_FORCE_SEGMENTS < 60 * 59
+
+
+def test_red_light_needs_the_tail_in_the_lights_lane() -> None:
+    """A second lane at y = 3.5: the far tail point of an ego at (2.5, 2.0) is nearer that lane (1.5 m vs 2.0 m),
+    so crossing the light's stop line there is not running the light (tail_wp lane != the light's lane)."""
+    m = _map([("road1_lane-1_0", "lane_line", "Center", False, _lane(-50, 80)),
+              ("road1_lane-2_0", "lane_line", "Center", False, _lane(-50, 80, y=3.5)),
+              ("trigger0", "traffic_light_trigger", "TrafficLight", True, _light_polygon(0.0, 1.4))])
+    rl = RedLights(light_triggers(m), lane_map(m))
+    _run_light(rl, (2.5, 2.0))
+    assert rl.messages == []
+
+
+def test_stop_sign_ignored_against_the_lane() -> None:
+    """Driving the lane against its direction (forward . lane direction = -1 < -0.17): no stop target."""
+    ss = _stop_signs((10.0, 0.5), 1.5)
+    x = 20.0
+    for _ in range(400):
+        x -= 0.05 * 0.2 * 20
+        ss.update(np.array([x, 0.0]), math.pi, np.array([-4.0, 0.0]), 4.0)
+    assert ss.target is None and ss.messages == []
+
+
+def test_collision_lists_follow_the_sources_type_id() -> None:
+    """Bench2Drive's type_id decides the list as CollisionTest does: 'static.prop.mesh' (a parked car) ->
+    collisions_layout, 'vehicle.*' -> collisions_vehicle, 'walker.*' -> collisions_pedestrian; the message names
+    the type_id."""
+    from dataclasses import replace
+
+    from hipad_data.sim.log_agents import logged_tracks
+    from hipad_data.testing.sim_clips import make_sim_clip
+
+    clip = make_sim_clip("straight", duration_s=2.0)
+    ag = clip.agents
+    names = {"lead": "vehicle.tesla.model3", "parked": "static.prop.mesh", "walker": "walker.pedestrian.0001"}
+    src = strings([names[str(t)] for t in ag.track_id])
+    tr = logged_tracks(replace(clip, agents=replace(ag, source_category=src)), int(clip.ego.timestamp_ns[0]))
+    got = dict(zip(tr.id.tolist(), zip(tr.type_id.tolist(), tr.key.tolist(), strict=True), strict=True))
+    assert got == {"lead": ("vehicle.tesla.model3", "collisions_vehicle"),
+                   "parked": ("static.prop.mesh", "collisions_layout"),
+                   "walker": ("walker.pedestrian.0001", "collisions_pedestrian")}
