@@ -326,3 +326,38 @@ def test_network_inputs_match_the_loader(synth: dict[str, Any]) -> None:
     # a float32 config normalises the same pixels
     f32 = network_inputs(frame, LoaderConfig(image_root=str(synth["data"]), image_dtype="float32"))
     assert f32["images"].dtype == np.float32 and abs(float(f32["images"].mean())) < 3.0
+
+
+class _BadRenderer:
+    """A user renderer that fails on its third call (``mode`` "raise") or returns the wrong shape ("shape")."""
+
+    names = ("CAM_FRONT",)
+    intrinsics = np.array([[[500.0, 0.0, 320.0], [0.0, 500.0, 180.0], [0.0, 0.0, 1.0]]])
+    ego_from_camera = np.array([[[0.0, 0.0, 1.0, 1.5], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 1.5],
+                                 [0.0, 0.0, 0.0, 1.0]]])  # optical frame looking forward, 1.5 m up
+    image_size = (640, 360)
+
+    def __init__(self, mode: str) -> None:
+        self.mode, self.calls = mode, 0
+
+    def render(self, t_s: float, world_from_ego: np.ndarray, actors: object) -> np.ndarray:
+        self.calls += 1
+        if self.mode == "raise" and self.calls == 3:
+            raise RuntimeError("GPU lost")
+        shape = (1, 360, 640, 3) if self.mode == "raise" else (360, 640, 3)
+        return np.zeros(shape, np.uint8)
+
+
+@pytest.mark.parametrize(("mode", "words"), [("raise", "renderer raised RuntimeError: GPU lost"),
+                                             ("shape", "expected (1, H, W, 3) uint8")])
+def test_a_failing_renderer_names_the_clip_and_tick(mode: str, words: str) -> None:
+    from hipad_data.sim.log_replay import run_route
+    from hipad_data.testing.camera_planner import CameraConstantVelocity
+    from hipad_data.testing.sim_clips import make_sim_clip
+
+    clip = make_sim_clip("straight", duration_s=4.0)
+    with pytest.raises(HipadInputError) as err:
+        run_route(clip, CameraConstantVelocity(), renderer=_BadRenderer(mode))
+    msg = str(err.value)
+    assert clip.clip_id in msg and words in msg and "field cameras" in msg
+    assert ("tick 2" in msg) if mode == "raise" else ("tick 0" in msg)

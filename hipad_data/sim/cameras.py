@@ -137,7 +137,12 @@ class CameraFeed:
         period = -2 if self.rate_hz is None else math.floor(t_s * self.rate_hz + 1e-9)
         if self._images is None or period == -2 or period != self._period:
             r = self.renderer
-            self._images = r.render(t_s, np.broadcast_to(world_from_ego, (len(r.names), 4, 4)), actors)
+            images = np.asarray(r.render(t_s, np.broadcast_to(world_from_ego, (len(r.names), 4, 4)), actors))
+            if images.dtype != np.uint8 or images.ndim != 4 or images.shape[0] != len(r.names) or \
+                    images.shape[3] != 3:
+                raise ValueError(f"render returned {images.dtype} {images.shape}, expected ({len(r.names)}, H, W, 3) "
+                                 f"uint8")
+            self._images = images
             self._pose, self._t, self._period = world_from_ego.copy(), t_s, period
             self.renders += 1
         r = self.renderer

@@ -212,7 +212,13 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig(),
         cams = None
         if feed is not None:
             pose = pose_matrix(state.x, state.y, float(np.interp(t, log_t, log_z)), state.yaw)
-            cams = feed.frame(t, pose, TickActors(tracks.id, boxes, present))
+            try:
+                cams = feed.frame(t, pose, TickActors(tracks.id, boxes, present))
+            except HipadInputError:
+                raise
+            except Exception as e:  # a user renderer (--cameras module:Class): name the clip and tick
+                raise HipadInputError(f"the camera renderer raised {type(e).__name__}: {e}", file=clip.clip_id,
+                                      record=f"tick {tick}", field="cameras") from e
         obs = Observation(t, ego_xy, state.yaw, state.speed, world_to_ego(route_ahead, ego_xy, state.yaw),
                           agents_ego, log_t, log_xy, log_v, kf, cams)
         try:
