@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from test_prediction_arrays import _arrays_of as base_arrays_of
 
 from hipad_data.cache import ClipStore
 from hipad_data.errors import HipadInputError
@@ -20,29 +21,24 @@ from hipad_data.metrics.predictions import Predictions, load_predictions
 
 
 def _arrays_of(doc: dict[str, Any], traj_type: str = "global") -> dict[str, Any]:
-    """The from_arrays arguments of a predictions document, tracking, forecasts and map included."""
-    tokens = list(doc["results"])
+    """The from_arrays arguments of a predictions document (boxes, plans: ``test_prediction_arrays``' helper),
+    tracking, forecasts and map added."""
+    args = base_arrays_of(doc)
+    tokens = args["tokens"]
     rows = [(i, b) for i, t in enumerate(tokens) for b in doc["results"][t]["boxes"]]
     els = [(i, el) for i, t in enumerate(tokens) for el in doc["results"][t].get("map", [])]
     trajs = np.array([b["trajs"] for _, b in rows], np.float64)
     if traj_type == "offset":
         trajs = trajs - np.array([b["translation"][:2] for _, b in rows])[:, None, None, :]
-    return {"tokens": tokens, "box_sample": [i for i, _ in rows],
-            "translation_m": [b["translation"] for _, b in rows], "size_wlh_m": [b["size"] for _, b in rows],
-            "rotation_wxyz": [b["rotation"] for _, b in rows], "detection_name": [b["detection_name"] for _, b in rows],
-            "detection_score": [b["detection_score"] for _, b in rows],
-            "velocity_mps": [b.get("velocity") or [math.nan, math.nan] for _, b in rows],
-            "attribute_name": [b.get("attribute_name", "") for _, b in rows],
-            "tracking_id": [b.get("tracking_id", "") for _, b in rows],
-            "tracking_name": [b.get("tracking_name", "") for _, b in rows],
-            "tracking_score": [b.get("tracking_score", math.nan) for _, b in rows], "trajs_m": trajs,
-            "traj_type": traj_type,
-            "traj_scores": [b["traj_scores"] for _, b in rows],
-            "map_lines": MapPolylines.from_lines([i for i, _ in els], [el["label"] for _, el in els],
-                                                 [np.asarray(el["points"]) for _, el in els],
-                                                 [el["score"] for _, el in els]),
-            "plans": {g: [doc["results"][t]["plan"][g] for t in tokens] for g in doc["results"][tokens[0]]["plan"]},
-            "meta": doc.get("meta")}
+    args.update({
+        "tracking_id": [b.get("tracking_id", "") for _, b in rows],
+        "tracking_name": [b.get("tracking_name", "") for _, b in rows],
+        "tracking_score": [b.get("tracking_score", math.nan) for _, b in rows], "trajs_m": trajs,
+        "traj_type": traj_type, "traj_scores": [b["traj_scores"] for _, b in rows],
+        "map_lines": MapPolylines.from_lines([i for i, _ in els], [el["label"] for _, el in els],
+                                             [np.asarray(el["points"]) for _, el in els],
+                                             [el["score"] for _, el in els])})
+    return args
 
 
 @pytest.fixture(scope="module")

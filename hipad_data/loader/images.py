@@ -72,9 +72,9 @@ class ImageReader:
         from hipad_data.converters.mcap.images import parse_ref
 
         _, topic, ns = parse_ref(ref)
-        return self._mcap(str(self.path_of(ref))).message(topic, ns)
+        return self._log(str(self.path_of(ref))).message(topic, ns)
 
-    def _mcap(self, path: str) -> _McapLog | _RosLog:
+    def _log(self, path: str) -> _McapLog | _RosLog:
         log_ = self._logs.get(path)
         if log_ is None:
             # ROS 1 bags and rosbag2 folders through rosbags; MCAP files (protobuf or ROS 2 CDR) through mcap
@@ -262,11 +262,11 @@ def load_images(refs: list[str], valid: NDArray[np.bool_], sizes: NDArray[np.int
             log.warning("black image for %s frame %d camera %s (%s); %d so far", clip_id, frame, cams[c], msg,
                         reader.missing)
             continue
-        _finish(img, augs[c], cfg, out[c])
+        finish_image(img, augs[c], cfg, out[c])
     return out
 
 
-def _finish(img: U8, aug: ImageAug, cfg: LoaderConfig, out: NDArray[Any]) -> None:
+def finish_image(img: U8, aug: ImageAug, cfg: LoaderConfig, out: NDArray[Any]) -> None:
     """Write (3, H, W) ``out`` from an (H, W, 3) BGR uint8 image: photometric, channel order, dtype /
     normalisation (uint8 planes are written by ``cv2.split`` straight into ``out``, much faster than a strided
     transpose)."""

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from hipad_data.loader.augment import draw_image_aug, image_aug_matrix
 from hipad_data.loader.config import LoaderConfig
-from hipad_data.loader.images import _finish, warp
+from hipad_data.loader.images import finish_image, warp
 from hipad_data.loader.projection import image_from_ego
 from hipad_data.sim.cameras import CameraFrame
 
@@ -35,7 +35,7 @@ def network_inputs(frame: CameraFrame, config: LoaderConfig | None = None) -> di
         aug = draw_image_aug(cfg, w, h, None)
         aug_m[c] = image_aug_matrix(aug, w, h, cfg.aug_matrix)
         bgr = np.ascontiguousarray(frame.images[c][..., ::-1])
-        _finish(warp(bgr, aug, w, h, 1, cfg.final_wh), aug, cfg, out[c])
+        finish_image(warp(bgr, aug, w, h, 1, cfg.final_wh), aug, cfg, out[c])
     k_aug = aug_m @ frame.intrinsics
     return {"images": out, "image_from_ego": image_from_ego(k_aug, frame.camera_from_ego), "intrinsics": k_aug,
             "image_aug": aug_m, "world_from_ego": frame.world_from_ego}

@@ -29,13 +29,10 @@ EMERGENCY_TYPES = ("ambulance", "police", "firetruck")
 
 
 def _last_passed(route: Route, index: int, window: int, ego_xy: F64) -> int:
-    """The last route point among index .. index + window that the ego passed ((ego - p) . forward > 0), else
+    """The last route point among index .. index + window that the ego passed (:meth:`Route.last_passed`), else
     ``index``."""
-    out = index
-    for i in range(index, min(index + window + 1, len(route.points))):
-        if float(np.dot(ego_xy - route.points[i], route.forward[i])) > 0:
-            out = i
-    return out
+    last = route.last_passed(index, window, ego_xy)
+    return index if last is None else last
 
 
 @dataclass

@@ -51,6 +51,15 @@ class Route:
         """Polyline length (m)."""
         return float(self.cum_m[-1])
 
+    def last_passed(self, start: int, window: int, ego_xy: F64) -> int | None:
+        """The last of points ``start`` .. ``start + window`` the ego at ``ego_xy`` (2,) has passed
+        ((ego - p) . forward > 0), or None when it passed none of them (the leaderboard's window scans)."""
+        out = None
+        for i in range(start, min(start + window + 1, len(self.points))):
+            if float(np.dot(ego_xy - self.points[i], self.forward[i])) > 0:
+                out = i
+        return out
+
 
 @dataclass
 class RouteCompletion:
@@ -66,9 +75,9 @@ class RouteCompletion:
         completion in percent (2 decimals), 100 once the rounded completion is > 99 % and the ego is within 10 m of
         the last point."""
         r = self.route
-        for i in range(self.index, min(self.index + WINDOWS_SIZE + 1, len(r.points))):
-            if float(np.dot(ego_xy - r.points[i], r.forward[i])) > 0:
-                self.index = i + 1
+        last = r.last_passed(self.index, WINDOWS_SIZE, ego_xy)
+        if last is not None:
+            self.index = last + 1
         passed = self.index - 1
         frac = r.cum_m[passed] / r.length_m if passed >= 0 else 0.0
         self.completion = round(100.0 * frac, 2)
