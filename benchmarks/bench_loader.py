@@ -8,7 +8,8 @@ measures in the same run, each with 2 worker processes, images / s:
       what the loader uses for resize factors <= 0.5) and nothing else, in 2 processes;
   (b) the naive pipeline (mmdet3d's): full-size decode, ``cv2.resize`` to int(W r) x int(H r), crop to 640 x 352;
   (c) the loader: ``ClipDataset`` (train augmentation: resize [0.40, 0.47], crop 640 x 352, flip) through
-      ``DataLoader(num_workers=2, persistent_workers=True)`` with ``TemporalBatchSampler`` and ``collate``.
+      ``DataLoader(num_workers=2, persistent_workers=True)`` with ``TemporalBatchSampler`` and ``collate``,
+      then the same with ``image_blocks=0`` (a fresh shared-memory block per batch, as before recycling).
 and prints loader / floor (goal >= 0.80) and loader / naive (goal >= 1.5). Then: sample assembly without images
 (ms per sample, wall and CPU; goal < 2 ms), opening a clip for random access (``ClipStore.open``) against a bare
 ``pyarrow.ipc`` memory-mapped open of the same file (+ ``get_batch(0)``) and the validated full read (goal
@@ -73,14 +74,15 @@ def _in_two_processes(fn: object, chunks: list[object], reps: int) -> float:
         return n / (time.perf_counter() - t)
 
 
-def _loader_rate(cache: Path, data: Path, epochs: int) -> tuple[float, int]:
+def _loader_rate(cache: Path, data: Path, epochs: int, image_blocks: int = 8) -> tuple[float, int]:
     from torch.utils.data import DataLoader
 
     from hipad_data.loader.collate import collate
     from hipad_data.loader.dataset import ClipDataset
     from hipad_data.loader.sampler import TemporalBatchSampler
 
-    ds = ClipDataset(cache, config=LoaderConfig(image_root=str(data), train=True, flip=True))
+    ds = ClipDataset(cache, config=LoaderConfig(image_root=str(data), train=True, flip=True,
+                                                image_blocks=image_blocks))
     sampler = TemporalBatchSampler(ds, batch_size=2, seed=0)
     loader = DataLoader(ds, batch_sampler=sampler, collate_fn=collate, num_workers=2, persistent_workers=True,
                         prefetch_factor=4)
@@ -226,11 +228,14 @@ def main() -> None:
     floor = _in_two_processes(_floor, chunks, args.epochs)
     naive = _in_two_processes(_naive, [(c, i) for i, c in enumerate(chunks)], args.epochs)
     rate, n = _loader_rate(store.root, data, args.epochs)
+    rate0, _ = _loader_rate(store.root, data, args.epochs, image_blocks=0)
     floor2 = _in_two_processes(_floor, chunks, args.epochs)  # again after the loader: the machine is shared
     floor = max(floor, floor2)
     print(f"(a) decode floor (IMREAD_REDUCED_COLOR_2)   {floor:8.1f} images/s")
     print(f"(b) naive (full decode + cv2.resize + crop)  {naive:8.1f} images/s")
     print(f"(c) loader (ClipDataset + DataLoader)         {rate:8.1f} images/s  ({n} images)")
+    print(f"    the same without recycled image blocks    {rate0:8.1f} images/s  (image_blocks=0: ratio "
+          f"{rate / rate0:.2f})")
     print(f"loader / floor = {rate / floor:.2f}  (goal >= 0.80)")
     print(f"loader / naive = {rate / naive:.2f}  (goal >= 1.5)")
     f_ms, o_ms, n_ms = _cpu_per_image(store, data, paths)

@@ -24,6 +24,7 @@ from torch.utils.data import DataLoader  # noqa: E402
 
 from hipad_data.loader.collate import SHARED_MIN_BYTES, Batch, collate  # noqa: E402
 from hipad_data.loader.dataset import ClipDataset  # noqa: E402
+from hipad_data.loader.image_blocks import FREE, BlockPool, SentBlock, current_pool, received_images  # noqa: E402
 from hipad_data.loader.sampler import TemporalBatchSampler  # noqa: E402
 
 
@@ -97,4 +98,70 @@ def test_worker_batches_equal_in_process_batches(nus: tuple[Path, ClipStore]) ->
         assert list(g) == list(e)
         for key in e:
             _assert_same(e[key], g[key], key)
-        assert g["images"].is_shared()
+        assert g["images"].numel() == 2 * 6 * 3 * 352 * 640
+
+
+def test_a_block_is_reused_only_after_every_tensor_of_its_batch_is_gone() -> None:
+    pool = BlockPool(limit=2)
+    shape = (2, 6, 3, 4, 5)
+    a = pool.take(shape, torch.uint8)
+    a.fill_(7)
+    sent = _roundtrip(SentBlock(pool.block_of(a)))  # type: ignore[arg-type]
+    got = received_images(sent)  # type: ignore[arg-type]
+    del sent
+    assert got.shape == shape and got.dtype == torch.uint8 and int(got.sum()) == 7 * a.numel()
+    assert got.data_ptr() == a.data_ptr()  # the same memory (one process here: the same mapping)
+    row = got[1]  # a view keeps the batch alive
+    arr = row.numpy()  # and so does an array over it
+    del got, row
+    b = pool.take(shape, torch.uint8)
+    assert b.data_ptr() != a.data_ptr()  # a's block is still in use: a second block
+    del arr
+    c = pool.take(shape, torch.uint8)
+    assert c.data_ptr() == a.data_ptr()  # released by the last array: reused
+    d = pool.take(shape, torch.uint8)  # both pooled blocks busy, the limit reached: a fresh one
+    assert d.data_ptr() not in (a.data_ptr(), b.data_ptr()) and pool.fresh == 1 and len(pool) == 2
+    assert pool.take((1, 6, 3, 4, 5), torch.uint8).shape == (1, 6, 3, 4, 5)  # another shape, its own blocks
+    f = pool.take((2, 3), torch.float32)
+    assert f.dtype == torch.float32 and f.shape == (2, 3)
+    pool.give_back(b)  # a batch that failed before it was sent
+    assert pool.block_of(b) is not None and int(pool.block_of(b).raw[-64]) == FREE  # type: ignore[union-attr]
+
+
+def _collate_with_pool_stats(samples: list[dict[str, object]]) -> Batch:
+    batch = collate(samples)  # in the worker
+    pool = current_pool()
+    batch["pool_blocks"] = torch.tensor(len(pool) if pool is not None else -1)
+    batch["pool_fresh"] = torch.tensor(pool.fresh if pool is not None else -1)
+    return batch
+
+
+def test_workers_recycle_image_blocks_and_never_overwrite_a_held_batch(nus: tuple[Path, ClipStore]) -> None:
+    root, store = nus
+    ds = ClipDataset(store.root, config=LoaderConfig(image_root=str(root), train=True, flip=True, seed=6,
+                                                     image_blocks=2))
+    sampler = TemporalBatchSampler(ds, batch_size=1, seed=2)
+    loader = DataLoader(ds, batch_sampler=sampler, collate_fn=_collate_with_pool_stats, num_workers=1,
+                        persistent_workers=True, prefetch_factor=1)
+    expected = {}
+    for epoch in (1, 2, 3):
+        sampler.set_epoch(epoch)
+        expected[epoch] = [collate([ds[i] for i in b])["images"].numpy() for b in sampler]
+    sampler.set_epoch(1)
+    dropped = [(int(b["pool_blocks"]), int(b["pool_fresh"]), b["images"].numpy().copy()) for b in loader]
+    # each batch dropped before the next: the worker cycles through its two blocks (one in flight, one held)
+    assert max(n for n, _, _ in dropped) <= 2 and dropped[-1][1] == 0
+    for (_, _, got), exp in zip(dropped, expected[1], strict=True):
+        np.testing.assert_array_equal(got, exp)
+    sampler.set_epoch(2)
+    held = list(loader)  # every batch kept: the blocks run out, fresh ones are taken, nothing is overwritten
+    assert int(held[-1]["pool_blocks"]) == 2 and int(held[-1]["pool_fresh"]) >= len(held) - 3
+    for b, exp in zip(held, expected[2], strict=True):
+        np.testing.assert_array_equal(b["images"].numpy(), exp)
+    del held, b
+    sampler.set_epoch(3)
+    again = [(int(b["pool_fresh"]), b["images"].numpy().copy()) for b in loader]
+    fresh_before = again[0][0]
+    assert again[-1][0] == fresh_before  # the released blocks are used again: no more fresh ones
+    for (_, got), exp in zip(again, expected[3], strict=True):
+        np.testing.assert_array_equal(got, exp)

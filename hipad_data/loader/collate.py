@@ -5,8 +5,8 @@ Transfer from ``DataLoader`` workers. PyTorch sends every tensor of a batch thro
 (one segment, one file descriptor and one fresh set of page faults per tensor: about 0.5 ms per tensor here, and a
 batch has ~40 of them). :class:`Batch` sends small tensors (< :data:`SHARED_MIN_BYTES`) inline with the pickle
 instead and only the large ones (the images) through shared memory; inside a worker those are stacked straight
-into a shared-memory block, so they are copied once. The receiving process gets the same keys, tensors and
-dtypes (a :class:`Batch`).
+into a shared-memory block, so they are copied once, and that block is recycled once the consumer has dropped the
+batch (``loader.image_blocks``). The receiving process gets the same keys, tensors and dtypes (a :class:`Batch`).
 """
 
 from __future__ import annotations
@@ -17,6 +17,10 @@ from typing import Any
 import numpy as np
 import torch
 from torch.utils.data import get_worker_info
+
+from hipad_data.loader.image_blocks import SentBlock, current_pool, received_images, shared_empty
+
+__all__ = ["SHARED_MIN_BYTES", "VARIABLE_KEYS", "Batch", "collate", "shared_empty"]
 
 #: Fields whose first axis differs between samples (N boxes, K map vectors): always lists of tensors.
 VARIABLE_KEYS = frozenset({"gt_boxes", "gt_labels", "gt_track_ids", "gt_agent_future", "gt_agent_future_valid",
@@ -35,7 +39,11 @@ class Batch(dict[str, Any]):
 
 def _pack(v: Any) -> Any:
     if isinstance(v, torch.Tensor):
-        return _Inline(v.numpy()) if v.nbytes < SHARED_MIN_BYTES and v.device.type == "cpu" else v
+        if v.nbytes < SHARED_MIN_BYTES and v.device.type == "cpu":
+            return _Inline(v.numpy())
+        pool = current_pool()
+        block = pool.block_of(v) if pool is not None else None
+        return SentBlock(block) if block is not None else v
     if isinstance(v, list):
         return [_pack(x) for x in v]
     return v
@@ -53,6 +61,8 @@ class _Inline:
 def _unpack(v: Any) -> Any:
     if isinstance(v, _Inline):
         return torch.from_numpy(v.array)
+    if isinstance(v, SentBlock):
+        return received_images(v)
     if isinstance(v, list):
         return [_unpack(x) for x in v]
     return v
@@ -62,21 +72,14 @@ def _rebuild_batch(packed: dict[str, Any]) -> Batch:
     return Batch({k: _unpack(v) for k, v in packed.items()})
 
 
-def shared_empty(shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
-    """An uninitialised tensor in shared memory, allocated there directly (``share_memory_`` would allocate,
-    then copy)."""
-    storage = torch.empty(0, dtype=dtype)._typed_storage()._new_shared(  # type: ignore[no-untyped-call]
-        int(np.prod(shape)), device="cpu")
-    return torch.empty(0, dtype=dtype).new(storage).resize_(*shape)
-
-
 def _block(tensors: list[torch.Tensor]) -> torch.Tensor | None:
     """The (B, ...) tensor that ``tensors`` are consecutive rows of (``ClipDataset.__getitems__``'s image
     block), or None."""
     first = tensors[0]
     storage = first.untyped_storage()
     n = len(tensors)
-    if first.storage_offset() != 0 or storage.nbytes() != first.nbytes * n or not first.is_contiguous():
+    # the storage may be longer than the rows (a pooled image block's trailer, ``loader.image_blocks``)
+    if first.storage_offset() != 0 or storage.nbytes() < first.nbytes * n or not first.is_contiguous():
         return None
     for i, t in enumerate(tensors):
         if (t.untyped_storage().data_ptr() != storage.data_ptr() or t.dtype != first.dtype or t.shape != first.shape

@@ -91,6 +91,8 @@ class LoaderConfig:
     ``sequence_group`` (None: keyframe rate / 2 Hz, i.e. 1 on nuScenes, 5 on Bench2Drive) interleaved sequences per
     clip, ``max_sequence_len`` pieces (None: whole sequences). ``image_root``: folder that relative image paths
     are relative to (the converted dataset's root; lidar files too). ``seed``: augmentation seed.
+    ``clip_cache_size`` clips kept open per process; ``image_blocks`` shared-memory image blocks each
+    ``DataLoader`` worker recycles (0: a fresh block per batch; see ``loader.image_blocks``).
 
     Depth: ``depth_targets`` (default True) adds ``gt_depth_s4/s8/s16`` and ``focal_px`` to every sample whose
     keyframe has a lidar file (the cache's ``keyframes.extra["lidar_path"]``; samples of other clips never have
@@ -127,6 +129,7 @@ class LoaderConfig:
     sequence_group: int | None = None
     max_sequence_len: int | None = None
     clip_cache_size: int = 8
+    image_blocks: int = 8
     seed: int = 0
     depth_targets: bool = True
     depth_max_m: float = 60.0
@@ -180,6 +183,8 @@ class LoaderConfig:
                                   field="depth_max_m")
         if self.clip_cache_size < 1:
             raise HipadInputError(f"must be >= 1, got {self.clip_cache_size!r}", field="clip_cache_size")
+        if not isinstance(self.image_blocks, int) or self.image_blocks < 0:
+            raise HipadInputError(f"must be an integer >= 0, got {self.image_blocks!r}", field="image_blocks")
 
     @property
     def classes(self) -> tuple[str, ...]:

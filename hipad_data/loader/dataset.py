@@ -144,14 +144,23 @@ class ClipDataset(Dataset[dict[str, Any]]):
         block = self._image_block(indices)
         if block is None:
             return [self._sample(i) for i in indices]
-        samples = [self._sample(i, block[b].numpy()) for b, i in enumerate(indices)]
+        try:
+            samples = [self._sample(i, block[b].numpy()) for b, i in enumerate(indices)]
+        except BaseException:
+            from hipad_data.loader.image_blocks import current_pool
+
+            pool = current_pool()
+            if pool is not None:  # the batch is never sent: its block is free again
+                pool.give_back(block)
+            raise
         for b, s in enumerate(samples):
             s["images"] = block[b]
         return samples
 
     def _image_block(self, indices: list[int | tuple[int, int]]) -> Any:
-        """A (B, C, 3, H, W) tensor for the images of ``indices`` (shared memory in a worker), or None when the
-        batch has no images or its clips have different camera counts."""
+        """A (B, C, 3, H, W) tensor for the images of ``indices`` (in a worker: shared memory, a recycled block of
+        ``loader.image_blocks``), or None when the batch has no images or its clips have different camera
+        counts."""
         if not self.config.load_images or not indices:
             return None
         n_cams = {self._camera_count(int(self.sample_clip[self._index(i)[0]])) for i in indices}
@@ -160,12 +169,14 @@ class ClipDataset(Dataset[dict[str, Any]]):
         import torch
         from torch.utils.data import get_worker_info
 
-        from hipad_data.loader.collate import shared_empty
+        from hipad_data.loader.image_blocks import worker_pool
 
         fw, fh = self.config.final_wh
         dtype = torch.float32 if self.config.image_dtype == "float32" else torch.uint8
         shape = (len(indices), n_cams.pop(), 3, fh, fw)
-        return shared_empty(shape, dtype) if get_worker_info() is not None else torch.empty(shape, dtype=dtype)
+        if get_worker_info() is None:
+            return torch.empty(shape, dtype=dtype)
+        return worker_pool(self.config.image_blocks).take(shape, dtype)
 
     def _camera_count(self, clip_index: int) -> int:
         """The camera count of clip ``clip_index`` (opened without its ground truth, remembered per process)."""
