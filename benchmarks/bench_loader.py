@@ -65,16 +65,28 @@ def _naive(args: tuple[list[str], int]) -> int:
     return len(paths)
 
 
-def _in_two_processes(fn: object, chunks: list[object], reps: int) -> float:
-    """Images / s of ``fn`` over ``chunks`` in a pool of 2 (started and warmed before the clock)."""
+def _proc_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _in_two_processes(fn: object, chunks: list[object], reps: int) -> tuple[float, float]:
+    """Images / s of ``fn`` over ``chunks`` in a pool of 2 (started and warmed before the clock), and the pool's
+    CPU ms per image (robust to a shared machine)."""
     with get_context("fork").Pool(2) as pool:
         pool.map(fn, chunks[:2])  # type: ignore[arg-type]  # warm-up: page cache, imports
+        pids = [p.pid for p in pool._pool]  # type: ignore[attr-defined]
+        cpu = sum(_proc_cpu_s(p) for p in pids)
         t = time.perf_counter()
         n = sum(sum(pool.map(fn, chunks)) for _ in range(reps))  # type: ignore[arg-type]
-        return n / (time.perf_counter() - t)
+        rate = n / (time.perf_counter() - t)
+        return rate, (sum(_proc_cpu_s(p) for p in pids) - cpu) / n * 1e3
 
 
-def _loader_rate(cache: Path, data: Path, epochs: int, image_blocks: int = 8) -> tuple[float, int]:
+def _loader_rate(cache: Path, data: Path, epochs: int, image_blocks: int = 8) -> tuple[float, int, float]:
+    """Images / s through the DataLoader, the image count, and the CPU ms per image of the workers and the main
+    process together."""
     from torch.utils.data import DataLoader
 
     from hipad_data.loader.collate import collate
@@ -89,12 +101,15 @@ def _loader_rate(cache: Path, data: Path, epochs: int, image_blocks: int = 8) ->
     sampler.set_epoch(0)
     for _ in loader:  # warm-up epoch: worker start, clip and GT caches, page cache
         pass
+    pids = [w.pid for w in loader._iterator._workers]  # type: ignore[union-attr]
+    cpu = sum(_proc_cpu_s(p) for p in pids) + time.process_time()
     n, t = 0, time.perf_counter()
     for epoch in range(1, epochs + 1):
         sampler.set_epoch(epoch)
         for batch in loader:
             n += int(batch["images"].shape[0] * batch["images"].shape[1])
-    return n / (time.perf_counter() - t), n
+    rate = n / (time.perf_counter() - t)
+    return rate, n, (sum(_proc_cpu_s(p) for p in pids) + time.process_time() - cpu) / n * 1e3
 
 
 def _cpu_per_image(store: ClipStore, data: Path, paths: list[str]) -> tuple[float, float, float]:
@@ -225,12 +240,12 @@ def main() -> None:
     chunks = [paths[i::8] for i in range(8)]
     print(f"{len(paths)} JPEGs 1600 x 900 -> 640 x 352, 2 worker processes, cpu count {os.cpu_count()}, "
           f"load average {os.getloadavg()[0]:.1f}")
-    floor = _in_two_processes(_floor, chunks, args.epochs)
-    naive = _in_two_processes(_naive, [(c, i) for i, c in enumerate(chunks)], args.epochs)
-    rate, n = _loader_rate(store.root, data, args.epochs)
-    rate0, _ = _loader_rate(store.root, data, args.epochs, image_blocks=0)
-    floor2 = _in_two_processes(_floor, chunks, args.epochs)  # again after the loader: the machine is shared
-    floor = max(floor, floor2)
+    floor, floor_cpu = _in_two_processes(_floor, chunks, args.epochs)
+    naive, naive_cpu = _in_two_processes(_naive, [(c, i) for i, c in enumerate(chunks)], args.epochs)
+    rate, n, rate_cpu = _loader_rate(store.root, data, args.epochs)
+    rate0, _, rate0_cpu = _loader_rate(store.root, data, args.epochs, image_blocks=0)
+    floor2, floor2_cpu = _in_two_processes(_floor, chunks, args.epochs)  # again after the loader (shared machine)
+    floor, floor_cpu = max(floor, floor2), min(floor_cpu, floor2_cpu)
     print(f"(a) decode floor (IMREAD_REDUCED_COLOR_2)   {floor:8.1f} images/s")
     print(f"(b) naive (full decode + cv2.resize + crop)  {naive:8.1f} images/s")
     print(f"(c) loader (ClipDataset + DataLoader)         {rate:8.1f} images/s  ({n} images)")
@@ -238,6 +253,9 @@ def main() -> None:
           f"{rate / rate0:.2f})")
     print(f"loader / floor = {rate / floor:.2f}  (goal >= 0.80)")
     print(f"loader / naive = {rate / naive:.2f}  (goal >= 1.5)")
+    print(f"CPU ms per image in those runs (all processes): floor {floor_cpu:.2f}, naive {naive_cpu:.2f}, loader "
+          f"{rate_cpu:.2f} (without recycled blocks {rate0_cpu:.2f}): loader / floor = {floor_cpu / rate_cpu:.2f}, "
+          f"loader / naive = {naive_cpu / rate_cpu:.2f} (throughput ratios on an idle machine)")
     f_ms, o_ms, n_ms = _cpu_per_image(store, data, paths)
     print(f"one process, CPU time per image: decode floor {f_ms:.2f} ms, loader {o_ms:.2f} ms, naive {n_ms:.2f} ms: "
           f"loader / floor = {f_ms / o_ms:.2f}, loader / naive = {n_ms / o_ms:.2f} (throughput ratios)")

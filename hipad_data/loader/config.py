@@ -92,7 +92,8 @@ class LoaderConfig:
     clip, ``max_sequence_len`` pieces (None: whole sequences). ``image_root``: folder that relative image paths
     are relative to (the converted dataset's root; lidar files too). ``seed``: augmentation seed.
     ``clip_cache_size`` clips kept open per process; ``image_blocks`` shared-memory image blocks each
-    ``DataLoader`` worker recycles (0: a fresh block per batch; see ``loader.image_blocks``).
+    ``DataLoader`` worker recycles (0: a fresh block per batch; see ``loader.image_blocks``);
+    ``worker_malloc_tuning``: workers keep freed image buffers in the heap (glibc; ``loader.malloc_tuning``).
 
     Depth: ``depth_targets`` (default True) adds ``gt_depth_s4/s8/s16`` and ``focal_px`` to every sample whose
     keyframe has a lidar file (the cache's ``keyframes.extra["lidar_path"]``; samples of other clips never have
@@ -130,6 +131,7 @@ class LoaderConfig:
     max_sequence_len: int | None = None
     clip_cache_size: int = 8
     image_blocks: int = 8
+    worker_malloc_tuning: bool = True
     seed: int = 0
     depth_targets: bool = True
     depth_max_m: float = 60.0

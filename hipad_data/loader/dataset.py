@@ -105,6 +105,12 @@ class ClipDataset(Dataset[dict[str, Any]]):
                 import cv2
 
                 cv2.setNumThreads(1)
+            from torch.utils.data import get_worker_info
+
+            if self.config.worker_malloc_tuning and get_worker_info() is not None:
+                from hipad_data.loader.malloc_tuning import keep_freed_memory
+
+                keep_freed_memory()  # each image's buffers stay in the heap (``loader.malloc_tuning``)
             self._store = ClipStore(self.cache)
             self._cache = OrderedDict()
             self._reader = ImageReader(self.config.image_root)
