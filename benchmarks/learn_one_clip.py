@@ -14,6 +14,7 @@ import argparse
 import json
 import shutil
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -39,12 +40,16 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--work", type=Path, default=Path("/tmp/learn_one_clip"))
     ap.add_argument("--set", default="{}", help="JSON object of TrainConfig fields to override")
+    ap.add_argument("--frames", type=int, default=16, help="keyframes of the clip (the test's: 16)")
+    ap.add_argument("--model-set", default="{}", help="JSON object of ModelConfig fields of tiny to override "
+                    "(lists for tuples), e.g. '{\"image_hw\": [128, 256]}'")
     args = ap.parse_args()
     torch.set_num_threads(1)
     data, cache, anchors = args.work / "data", args.work / "cache", args.work / "anchors.safetensors"
-    cfg = get_config("tiny")
+    cfg = replace(get_config("tiny"), **{k: tuple(v) if isinstance(v, list) else v
+                                         for k, v in json.loads(args.model_set).items()})
     if not anchors.exists():
-        generate(data, SynthConfig(n_scenes=1, samples_per_scene=16, seed=1, with_images=True, with_lidar=True,
+        generate(data, SynthConfig(n_scenes=1, samples_per_scene=args.frames, seed=1, with_images=True, with_lidar=True,
                                    tracks_per_scene=30))
         run_conversion(nuscenes.convert, nuscenes.list_units(data, "v1.0-mini"), cache, executor="serial")
         save_anchors(anchors, compute_anchors(cache, None, cfg), cfg)
