@@ -147,3 +147,31 @@ def test_memory_warmup_trains_the_first_steps_without_the_det_memory(image_cache
     assert seen == [False, False, True, True]  # steps 0, 1 single-frame; step 2 gets step 1's cache
     with pytest.raises(HipadInputError, match="memory_warmup_steps"):
         TrainConfig(memory_warmup_steps=-1)
+
+
+def test_the_fused_adamw_makes_the_per_tensor_update() -> None:
+    from hipad_data.model.hipad import HipAD
+    from hipad_data.model.trainer import make_optimizer
+
+    torch.manual_seed(0)
+    tcfg = train_preset("tiny", steps=10)
+    fused_model, loop_model = HipAD(get_config("tiny")), HipAD(get_config("tiny"))
+    loop_model.load_state_dict(fused_model.state_dict())
+    start = [q.detach().clone() for q in fused_model.parameters()]
+    fused = make_optimizer(fused_model, tcfg)
+    assert all(g.get("fused") for g in fused.param_groups)
+    loop = torch.optim.AdamW([{k: v for k, v in g.items() if k != "params"} | {"params": list(lg["params"])}
+                              for g, lg in zip(fused.param_groups, make_optimizer(loop_model, tcfg).param_groups,
+                                               strict=True)], foreach=False)
+    for g in loop.param_groups:
+        g["fused"] = None
+    for _ in range(3):
+        for a, b in zip(fused_model.parameters(), loop_model.parameters(), strict=True):
+            a.grad = torch.randn_like(a)
+            b.grad = a.grad.clone()
+        fused.step()
+        loop.step()
+    for a, b in zip(fused_model.parameters(), loop_model.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)
+    moved = [bool((a != b).any()) for a, b in zip(fused_model.parameters(), start, strict=True) if a.requires_grad]
+    assert moved and all(moved)  # every trainable parameter moved

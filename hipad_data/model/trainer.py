@@ -145,7 +145,11 @@ def make_optimizer(model: HipAD, tcfg: TrainConfig) -> torch.optim.AdamW:
     rest = [p for n, p in model.named_parameters() if p.requires_grad and not n.startswith("img_backbone.")]
     slow = tcfg.lr * tcfg.backbone_lr_factor
     groups = [{"params": backbone, "lr": slow, "base_lr": slow}, {"params": rest, "lr": tcfg.lr, "base_lr": tcfg.lr}]
-    return torch.optim.AdamW(groups, lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+    # torch's fused kernel (CPU and CUDA): the same update as the per-tensor loop, which costs 33 ms a step on the
+    # 745 tensors of `tiny` on one CPU thread against 6 ms fused (about a tenth of its training step)
+    fused = all(p.device.type in ("cpu", "cuda") and p.dtype in (torch.float32, torch.float64)
+                for p in backbone + rest)
+    return torch.optim.AdamW(groups, lr=tcfg.lr, weight_decay=tcfg.weight_decay, fused=fused or None)
 
 
 def set_lr(opt: torch.optim.Optimizer, step: int, tcfg: TrainConfig) -> float:
