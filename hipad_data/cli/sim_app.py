@@ -15,7 +15,7 @@ app = typer.Typer(help="CARLA-free closed loop: log-replay routes on converted c
 
 #: ``--cameras``: None (the logged images) or the renderer factory (``module:callable``) that draws them.
 RENDERERS: dict[str, str | None] = {"log": None,
-                                    "render": "hipad_data.testing.nuscenes.sim_render:renderer_for_clip"}
+                                    "render": "hipad_data.testing.synthetic_cameras:renderer_for_clip"}
 
 
 @app.command("run")
@@ -29,7 +29,7 @@ def run_cmd(cache: Path = typer.Option(..., "--cache", help="clip cache folder")
             cameras: str = typer.Option(
                 "log", "--cameras", help="camera-based planners (uses_cameras = True): log (the logged images; the "
                 "run stops at the 2 m / 15 deg pose gate) | render (the six cameras re-drawn at the simulated pose "
-                "each tick by the synthetic renderer; synthetic nuScenes clips only; no gate)"),
+                "each tick by the synthetic renderer; synthetic nuScenes and Bench2Drive clips only; no gate)"),
             camera_hz: float = typer.Option(
                 0.0, "--camera-hz", help="with --cameras render: re-draw at this rate (e.g. 12, the nuScenes camera "
                 "rate; the images are held in between) instead of every 20 Hz tick (0, the default)")) -> None:

@@ -1,11 +1,12 @@
 """Camera images for camera-based planners in the log-replay loop: a renderer protocol and the per-tick schedule.
 
-A :class:`CameraRenderer` draws the clip's cameras from any ego pose (the implementation for synthetic clips lives
-beside the synthetic renderer, ``hipad_data.testing.nuscenes.sim_render``; ``hipad-sim run --cameras render``
-wires it). :class:`CameraFeed` calls it at the simulated pose every tick (or at a lower camera rate, holding the
-last images) and hands the planner a :class:`CameraFrame`: the images and their ``image_from_ego`` as the loader
-defines it (``hipad_data.loader.projection``: ``[u d, v d, d, 1] <- [x, y, z, 1]`` in the **current** simulated
-ego frame, so held images stay consistent with where the ego now is).
+A :class:`CameraRenderer` draws the clip's cameras from any ego pose (the implementations for synthetic clips live
+beside the synthetic generators, ``hipad_data.testing.nuscenes.sim_render`` and
+``hipad_data.testing.bench2drive_render``; ``hipad-sim run --cameras render`` wires them through
+``hipad_data.testing.synthetic_cameras``). :class:`CameraFeed` calls it at the simulated pose every tick (or at a
+lower camera rate, holding the last images) and hands the planner a :class:`CameraFrame`: the images and their
+``image_from_ego`` as the loader defines it (``hipad_data.loader.projection``: ``[u d, v d, d, 1] <- [x, y, z,
+1]`` in the **current** simulated ego frame, so held images stay consistent with where the ego now is).
 
 Frames: world right-handed, ego x forward / y left / z up, camera x right / y down / z forward; metres, seconds.
 """
@@ -54,7 +55,12 @@ class CameraRenderer(Protocol):
     def render(self, t_s: float, world_from_ego: F64, actors: TickActors | None) -> U8:
         """(C, H, W, 3) RGB uint8 images at time ``t_s`` (seconds since the clip's first ego pose) seen from
         ``world_from_ego`` (C, 4, 4): one ego pose per camera (the simulator passes the same pose C times).
-        ``actors``: the simulator's actors at ``t_s`` (None: the log's)."""
+        ``actors``: the simulator's actors at ``t_s`` (None: the log's).
+
+        A renderer whose world has a ground that is not flat may also define ``ground_pose(world_from_ego (4, 4))
+        -> (4, 4)``: the pose the car takes standing on that ground at the given position and heading (the
+        synthetic Bench2Drive renderer's sloped plane). :class:`CameraFeed` then draws from, and expresses
+        ``image_from_ego`` in, that pose (the simulator's own pose is flat: x, y, the log's z, yaw)."""
         ...
 
 
@@ -83,7 +89,7 @@ class CameraFrame:
     augmentation) = K_h @ camera_from_ego, camera_from_ego (C, 4, 4): camera <- current ego (the inverse
     extrinsic when the images were drawn this tick). intrinsics (C, 3, 3), ego_from_camera (C, 4, 4): the rig.
     rendered_t_s: when the images were drawn (= the tick's time unless the camera rate is below 20 Hz);
-    world_from_ego (4, 4): the current pose.
+    world_from_ego (4, 4): the current pose (the renderer's ``ground_pose`` of the simulated one, where it has one).
     """
 
     names: tuple[str, ...]
@@ -134,6 +140,9 @@ class CameraFeed:
 
     def frame(self, t_s: float, world_from_ego: F64, actors: TickActors | None) -> CameraFrame:
         """The :class:`CameraFrame` at tick time ``t_s`` (s) and simulated pose ``world_from_ego`` (4, 4)."""
+        ground_pose = getattr(self.renderer, "ground_pose", None)
+        if ground_pose is not None:  # the car standing on the renderer's ground (see CameraRenderer)
+            world_from_ego = np.asarray(ground_pose(world_from_ego), np.float64)
         period = -2 if self.rate_hz is None else math.floor(t_s * self.rate_hz + 1e-9)
         if self._images is None or period == -2 or period != self._period:
             r = self.renderer

@@ -68,6 +68,9 @@ CLIPS = (("ParkingCutIn", "12", "1711", "0", "straight"), ("TJunction", "05", "2
 #: heading, so that even the straight clips pitch and roll.
 SLOPES = ((0.06, 40.0), (0.05, -120.0), (0.04, 70.0))
 EGO_HALF_HEIGHT_M = 0.76
+#: The generator's mark in each clip folder (Bench2Drive never writes it): ``{"generator": GENERATOR}``.
+SYNTHETIC_MARKER = "hipad_synthetic.json"
+GENERATOR = "hipad-data synth bench2drive"
 
 
 @dataclass
@@ -300,52 +303,115 @@ def _write_clip(clip_dir: Path, cs: B2DClipSpec, n: int, images: bool) -> None:
                  "next_command": 4, "should_brake": 0, "only_ap_brake": 0, "weather": {"cloudiness": 10.0},
                  "sensors": _sensors(m_lh), "bounding_boxes": boxes}
         (clip_dir / "anno" / f"{i:05d}.json.gz").write_bytes(gzip.compress(json.dumps(frame).encode()))
+    # hipad-data's own mark (Bench2Drive never writes it): the converter records it, --cameras render requires it
+    (clip_dir / SYNTHETIC_MARKER).write_text(json.dumps({"generator": GENERATOR}))
     if images:
         _render(clip_dir, cs, n)
 
 
-def _fixed_actors(cs: B2DClipSpec) -> list[dict[str, Any]]:
-    """The parked car (wrong location / rotation, right world2vehicle), a traffic light and a stop sign."""
+def _fixed_truth(cs: B2DClipSpec) -> dict[str, tuple[F64, F64, F64]]:
+    """Right-handed (centre (3,), world_from_box rotation (3, 3), full length / width / height (3,)) of the parked
+    car (standing on the plane), the traffic light and the stop sign (upright, at the roadside; their trigger
+    volume, in the map, lies on the lane)."""
     px, py, pyaw = cs.parked_xy_yaw
     rot = cs.attitude(pyaw)
     ground = np.array([px, py, float(cs.ground_z(np.array([px, py])))])
-    centre = ground + 0.75 * rot[:, 2]
-    # The light and the stop sign stand at the roadside (their trigger volume, in the map, lies on the lane).
     (at, ), (ah, ) = cs.spec.motion.pose_at_s(np.array([25.0]))
     right = np.array([math.sin(ah), -math.cos(ah)])
     light, sign = at + 4.5 * right, at + 4.0 * right + 2.0 * np.array([math.cos(ah), math.sin(ah)])
     lz, sz = float(cs.ground_z(light)), float(cs.ground_z(sign))
+    c, s = math.cos(ah), math.sin(ah)
+    upright = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return {"parked": (ground + 0.75 * rot[:, 2], rot, np.array([4.8, 2.0, 1.5])),
+            "light": (np.array([light[0], light[1], lz + 3.0]), upright, np.array([0.6, 0.6, 2.0])),
+            "sign": (np.array([sign[0], sign[1], sz + 1.5]), upright, np.array([0.2, 0.8, 2.0]))}
+
+
+def _fixed_actors(cs: B2DClipSpec) -> list[dict[str, Any]]:
+    """The parked car (wrong location / rotation, right world2vehicle), a traffic light and a stop sign."""
+    truth = _fixed_truth(cs)
+    centre, rot, _ = truth["parked"]
+    (_, ), (ah, ) = cs.spec.motion.pose_at_s(np.array([25.0]))
     return [{"class": "vehicle", "state": "static", "id": "3000", "type_id": PARKED,
              "location": [0.0, 0.0, 0.0], "rotation": [0.0, 0.0, 0.0],  # wrong, as in the real data
              "center": _lh(centre), "extent": [2.4, 1.0, 0.75], "num_points": 120,
              "world2vehicle": np.linalg.inv(_actor_lh(centre, rot)).tolist()},
             {"class": "traffic_light", "id": "4000", "type_id": "traffic.traffic_light", "state": "Red",
-             "affects_ego": True, "center": _lh(np.array([light[0], light[1], lz + 3.0])),
+             "affects_ego": True, "center": _lh(truth["light"][0]),
              "rotation": [0.0, 0.0, -math.degrees(ah)], "extent": [0.3, 0.3, 1.0]},
             {"class": "traffic_sign", "id": "5000", "type_id": "traffic.stop",
-             "center": _lh(np.array([sign[0], sign[1], sz + 1.5])),
+             "center": _lh(truth["sign"][0]),
              "rotation": [0.0, 0.0, -math.degrees(ah)], "extent": [0.1, 0.4, 1.0]}]
+
+
+def frame_boxes(cs: B2DClipSpec, i: int) -> list[tuple[F64, tuple[int, int, int]]]:
+    """The boxes the generator draws in frame ``i``: ((8, 3) right-handed world corners, BGR colour) of every
+    annotated track (standing on the plane), the parked car, the traffic light and the stop sign."""
+    from hipad_data.testing.bench2drive_render import box_corners, class_color
+    from hipad_data.testing.nuscenes.render import box_color
+
+    t = np.array([i * 0.1])
+    out = []
+    for tr, _, _ in cs.boxes:
+        if i in tr.samples:
+            centre, rot = cs.box_truth(tr, t)
+            w, length, h = tr.size_wlh
+            out.append((box_corners(centre[0], np.array([length, w, h]), rot), box_color(tr.category)))
+    truth = _fixed_truth(cs)
+    for key, cls in (("parked", "vehicle"), ("light", "static"), ("sign", "static")):
+        centre, rot, size = truth[key]
+        out.append((box_corners(centre, size, rot), class_color(cls)))
+    return out
+
+
+def world_from_ego(cs: B2DClipSpec, i: int) -> F64:
+    """(4, 4) right-handed world_from_ego of frame ``i``: the ego on the plane, with its pitch and roll."""
+    ego = cs.ego_truth(np.array([i * 0.1]))
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = ego["rotation"][0], ego["position"][0]
+    return m
+
+
+def render_cameras(cs: B2DClipSpec, i: int) -> dict[str, NDArray[np.uint8]]:
+    """The generator's images (H, W, 3) BGR of every camera in frame ``i`` (before JPEG coding): drawn in 3-D
+    from the ego's true pose on the sloped plane (``bench2drive_render.draw_camera``), the boxes of
+    :func:`frame_boxes`, the road laid out across the HD map's ego-lane Center line as it is written (its 2-m
+    points joined by the arcs their vertex headings define, ``sim_render.PolylinePath``; straight past both ends,
+    as the ego path is), so that the road in the images is the map's road."""
+    from hipad_data.testing.bench2drive_render import cam_from_world, draw_camera
+    from hipad_data.testing.nuscenes.render import GroundPlane
+    from hipad_data.testing.nuscenes.sim_render import PolylinePath
+
+    g = cs.gradient
+    plane = GroundPlane(-(cs.origin_xy[0] * g[0] + cs.origin_xy[1] * g[1]), g)
+    path = PolylinePath(cs.spec.motion.pose_at_s(_map_arc_lengths(cs))[0])
+    pose = world_from_ego(cs, i)
+    s_now = path.project(pose[:2, 3])
+    boxes = frame_boxes(cs, i)
+    k = np.array(intrinsic())
+    return {name: draw_camera(path.pose_at_s, s_now, cam_from_world(pose, cs.camera_truth(name)), k, boxes, plane)
+            for name in CAMERA_MOUNTS}
 
 
 def _render(clip_dir: Path, cs: B2DClipSpec, n: int) -> None:
     import cv2
 
-    from hipad_data.testing.nuscenes.render import CameraShot, render_shot
-
     for name in CAMERA_MOUNTS:
-        ego_from_cam = cs.camera_truth(name)
-        folder = clip_dir / "camera" / FOLDERS[name]
-        folder.mkdir(parents=True, exist_ok=True)
-        for i in range(n):
-            shot = CameraShot(folder / f"{i:05d}.jpg", int(cs.spec.sample_us[i]), i, ego_from_cam,
-                              np.array(intrinsic()))
-            img = render_shot(cs.spec, shot)
-            cv2.imwrite(str(shot.path), img, [cv2.IMWRITE_JPEG_QUALITY, 85])
+        (clip_dir / "camera" / FOLDERS[name]).mkdir(parents=True, exist_ok=True)
+    for i in range(n):
+        for name, img in render_cameras(cs, i).items():
+            path = clip_dir / "camera" / FOLDERS[name] / f"{i:05d}.jpg"
+            cv2.imwrite(str(path), img, [cv2.IMWRITE_JPEG_QUALITY, 85])
+
+
+def _map_arc_lengths(cs: B2DClipSpec) -> F64:
+    """Arc lengths (m) along the ego path at which the HD map's lane lines have their points (2-m steps)."""
+    return np.arange(-40.0, cs.spec.motion.path_length_m * 0.3 + 80.0, 2.0)
 
 
 def _write_hd_map(path: Path, cs: B2DClipSpec) -> None:
     motion = cs.spec.motion
-    s = np.arange(-40.0, motion.path_length_m * 0.3 + 80.0, 2.0)
+    s = _map_arc_lengths(cs)
     xy, h = motion.pose_at_s(s)
     normal = np.stack([-np.sin(h), np.cos(h)], -1)
     lanes: dict[str, Any] = {}

@@ -60,6 +60,10 @@ FOLDER = re.compile(r"^(?P<scenario>.+)_Town(?P<town>\d+\w*?)_Route(?P<route>\d+
 CAMERAS = ("CAM_FRONT", "CAM_FRONT_LEFT", "CAM_FRONT_RIGHT", "CAM_BACK", "CAM_BACK_LEFT", "CAM_BACK_RIGHT")
 CAMERA_FOLDERS = {c: "rgb_" + c[4:].lower() for c in CAMERAS}
 DEFAULT_MAP_MARGIN_M = 60.0
+#: A file in a clip folder written by hipad-data's own generator (``hipad-data synth bench2drive``), never by
+#: Bench2Drive: ``{"generator": NAME}``; the clip's ``provenance.attributes["synthetic_generator"]`` records NAME
+#: (what ``hipad-sim run --cameras render`` requires: it re-draws only the generator's own scenes).
+SYNTHETIC_MARKER = "hipad_synthetic.json"
 
 
 @dataclass(frozen=True)
@@ -105,6 +109,9 @@ def list_units(root: str | Path, clips: str = "*", maps: str | Path | None = Non
         for f in sorted((d / "anno").glob("*.json.gz")):
             st = f.stat()
             h.update(f"{f.name}:{st.st_size}:{st.st_mtime_ns}".encode())
+        if (d / SYNTHETIC_MARKER).is_file():
+            st = (d / SYNTHETIC_MARKER).stat()
+            h.update(f"synthetic:{st.st_size}:{st.st_mtime_ns}".encode())
         if map_path is not None and map_path.is_file():
             st = map_path.stat()
             h.update(f"map:{st.st_size}:{st.st_mtime_ns}".encode())
@@ -247,10 +254,27 @@ def convert(u: ClipUnit) -> Clip:
             lidar = to_right_handed(lid.matrix("lidar2ego"))
     map_elements = _map(u, trans)
     scenario = SCENARIO_ALIASES.get(m["scenario"], m["scenario"])
-    prov = Provenance("bench2drive", "b2d", clip_dir.name, f"Town{m['town']}", __version__,
-                      attributes={"scenario_type": scenario, "route_id": m["route"], "weather_id": m["weather"],
-                                  "source_scenario": m["scenario"]})
+    attributes = {"scenario_type": scenario, "route_id": m["route"], "weather_id": m["weather"],
+                  "source_scenario": m["scenario"]}
+    generator = _synthetic_generator(clip_dir / SYNTHETIC_MARKER)
+    if generator is not None:
+        attributes["synthetic_generator"] = generator
+    prov = Provenance("bench2drive", "b2d", clip_dir.name, f"Town{m['town']}", __version__, attributes=attributes)
     return Clip(u.clip_id, prov, keyframes, ego_track, agents, map_elements, rig, lidar)
+
+
+def _synthetic_generator(marker: Path) -> str | None:
+    """The ``generator`` named by a clip folder's :data:`SYNTHETIC_MARKER` (None without one)."""
+    if not marker.is_file():
+        return None
+    try:
+        doc = json.loads(marker.read_bytes())
+    except (OSError, ValueError) as e:
+        raise HipadInputError(f"unreadable synthetic-clip marker ({e})", file=str(marker)) from e
+    name = doc.get("generator") if isinstance(doc, dict) else None
+    if not isinstance(name, str) or not name:
+        raise HipadInputError("expected a non-empty string", file=str(marker), field="generator")
+    return name
 
 
 _EXTRA = ("command_near", "command_far", "target_near_xy", "target_far_xy", "throttle", "steer", "brake")

@@ -74,13 +74,16 @@ PoseAtS = Callable[[F64], tuple[F64, F64]]
 WorldBox = tuple[F64, tuple[int, int, int]]
 
 
+_SKY, _GROUND = (235, 206, 135), (90, 120, 100)  # BGR
+
+
 @functools.lru_cache(maxsize=8)
 def _background(horizon: int) -> NDArray[np.uint8]:
     """(H, W, 3) BGR: sky above row ``horizon``, ground from it on (cached; callers copy it)."""
     w, h = IMAGE_SIZE
     img = np.empty((h, w, 3), np.uint8)
-    img[:horizon] = (235, 206, 135)  # sky (BGR)
-    img[horizon:] = (90, 120, 100)  # ground
+    img[:horizon] = _SKY
+    img[horizon:] = _GROUND
     img.flags.writeable = False
     return img
 
@@ -166,21 +169,90 @@ def render_shot(spec: SceneSpec, shot: CameraShot) -> NDArray[np.uint8]:
     return draw_view(spec.motion.pose_at_s, s_now, _cam_from_world(spec, shot), shot.intrinsic, boxes)
 
 
-def draw_view(pose_at_s: PoseAtS, s_now: float, cam_from_world: F64, k: F64,
-              boxes: list[WorldBox]) -> NDArray[np.uint8]:
-    """The synthetic scene seen by one camera, (H, W, 3) BGR uint8 at ``IMAGE_SIZE``: sky above the row of the
-    principal point, ground, the verge and road bands and the four lane lines of the generator's road layout
-    (offsets from the reference line ``pose_at_s``, drawn from ``s_now - 60`` to ``s_now + 120`` m in 2-m steps)
-    and ``boxes`` far to near. cam_from_world (4, 4): camera (x right, y down, z forward) <- world; k (3, 3)."""
+@dataclass(frozen=True)
+class RoadLayout:
+    """The road :func:`draw_view` lays out across its reference line: ``bands`` ((d0, d1) lateral offsets in
+    metres, left positive, BGR colour) filled in order, then ``lines`` (offset m, BGR colour) 3 px wide."""
+
+    bands: tuple[tuple[tuple[float, float], tuple[int, int, int]], ...]
+    lines: tuple[tuple[float, tuple[int, int, int]], ...]
+
+
+#: The synthetic nuScenes road (``map_writer``): verge, road, and its four lane lines (the road divider yellow).
+NUSCENES_ROAD = RoadLayout(
+    bands=(((ROAD[0] - 3.0, ROAD[1] + 3.0), (150, 150, 150)), (ROAD, (70, 70, 70))),
+    lines=((ROAD[0], (240, 240, 240)), (LANE_W / 2, (240, 240, 240)), (1.5 * LANE_W, (0, 200, 255)),
+           (ROAD[1], (240, 240, 240))))
+
+
+@dataclass(frozen=True)
+class GroundPlane:
+    """The ground z = ``z0`` + gx x + gy y (world, metres; ``gradient`` = (gx, gy) rise per metre)."""
+
+    z0: float
+    gradient: tuple[float, float]
+
+    def z(self, xy: F64) -> F64:
+        """(...,) ground height at world points ``xy`` (..., 2), metres."""
+        xy = np.asarray(xy, np.float64)
+        return np.asarray(self.z0 + xy[..., 0] * self.gradient[0] + xy[..., 1] * self.gradient[1])
+
+    def up(self) -> F64:
+        """(3,) the plane's unit upward normal (world)."""
+        gx, gy = self.gradient
+        return np.asarray(np.array([-gx, -gy, 1.0]) / float(np.sqrt(gx * gx + gy * gy + 1.0)))
+
+
+
+def _sky_over_plane(k: F64, cam_from_world: F64, up_world: F64) -> NDArray[np.uint8]:
+    """(H, W, 3) BGR: ground, and sky where a pixel's ray points above the ground plane (normal ``up_world``,
+    (3,)): beyond the plane's vanishing line l = K^-T R n (pixel p is sky where l . [u, v, 1] > 0), so the horizon
+    tilts and moves with the camera's pitch and roll."""
     import cv2
 
-    img = _background(round(float(k[1, 2]))).copy()
+    w, h = IMAGE_SIZE
+    img = _background(0).copy()  # all ground
+    line = np.linalg.inv(k).T @ (cam_from_world[:3, :3] @ up_world)
+    rect = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+    f = rect @ line[:2] + line[2]
+    poly = []
+    for i in range(4):  # Sutherland-Hodgman of the image rectangle against l . p >= 0
+        a, b, fa, fb = rect[i], rect[(i + 1) % 4], f[i], f[(i + 1) % 4]
+        if fa >= 0:
+            poly.append(a)
+        if (fa >= 0) != (fb >= 0):
+            poly.append(a + fa / (fa - fb) * (b - a))
+    if len(poly) >= 3:
+        cv2.fillConvexPoly(img, np.round(np.array(poly) * 4).astype(np.int32), _SKY, cv2.LINE_AA, shift=2)
+    return img
+
+
+def draw_view(pose_at_s: PoseAtS, s_now: float, cam_from_world: F64, k: F64,
+              boxes: list[WorldBox], *, layout: RoadLayout = NUSCENES_ROAD,
+              ground: GroundPlane | None = None) -> NDArray[np.uint8]:
+    """The synthetic scene seen by one camera, (H, W, 3) BGR uint8 at ``IMAGE_SIZE``: sky and ground, the bands
+    and lane lines of ``layout`` (offsets from the reference line ``pose_at_s``, drawn from ``s_now - 60`` to
+    ``s_now + 120`` m in 2-m steps) and ``boxes`` far to near. cam_from_world (4, 4): camera (x right, y down,
+    z forward) <- world; k (3, 3). ``ground`` None: the road at z = 0 and the sky above the row of the principal
+    point (the synthetic nuScenes images); a :class:`GroundPlane`: the road on the plane and the sky above its
+    vanishing line (the synthetic Bench2Drive images, whose ground slopes)."""
+    import cv2
+
+    if ground is None:
+        img = _background(round(float(k[1, 2]))).copy()
+    else:
+        img = _sky_over_plane(k, cam_from_world, ground.up())
 
     def to_cam(p: F64) -> F64:
+        if ground is not None:
+            p = np.concatenate([p[..., :2], ground.z(p[..., :2])[..., None]], axis=-1)
+        return np.asarray(p @ cam_from_world[:3, :3].T + cam_from_world[:3, 3])
+
+    def to_cam_box(p: F64) -> F64:
         return np.asarray(p @ cam_from_world[:3, :3].T + cam_from_world[:3, 3])
 
     s0, s1 = s_now - 60.0, s_now + 120.0
-    for (d0, d1), color in (((ROAD[0] - 3.0, ROAD[1] + 3.0), (150, 150, 150)), (ROAD, (70, 70, 70))):
+    for (d0, d1), color in layout.bands:
         quads = _band(pose_at_s, s0, s1, d0, d1)
         if not quads:
             continue
@@ -198,8 +270,7 @@ def draw_view(pose_at_s: PoseAtS, s_now: float, cam_from_world: F64, k: F64,
                     continue
                 uv = _project(k, poly)
             cv2.fillConvexPoly(img, uv, color, cv2.LINE_AA, shift=2)
-    for d, color in ((ROAD[0], (240, 240, 240)), (LANE_W / 2, (240, 240, 240)), (1.5 * LANE_W, (0, 200, 255)),
-                     (ROAD[1], (240, 240, 240))):
+    for d, color in layout.lines:
         pts = to_cam(_line(pose_at_s, s0, s1, d))
         front = pts[:, 2] >= NEAR_M
         uv_pts = _project(k, pts)
@@ -215,7 +286,7 @@ def draw_view(pose_at_s: PoseAtS, s_now: float, cam_from_world: F64, k: F64,
                     continue
                 uv = _project(k, np.stack(seg))
             cv2.line(img, tuple(uv[0]), tuple(uv[1]), color, 3, cv2.LINE_AA, shift=2)
-    cam_boxes = [(corners, to_cam(corners), color) for corners, color in boxes]
+    cam_boxes = [(corners, to_cam_box(corners), color) for corners, color in boxes]
     drawn = [(float(np.mean(cc[:, 2])), cc, color) for _, cc, color in cam_boxes]
     for _, corners, color in sorted(drawn, key=lambda b: -b[0]):  # far to near
         if (corners[:, 2] < NEAR_M).all():

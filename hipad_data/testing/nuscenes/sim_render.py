@@ -39,7 +39,8 @@ def _check_renderable(clip: Clip) -> None:
     desc = str(clip.provenance.attributes.get("description", ""))
     if clip.provenance.source != "nuscenes" or not desc.startswith(SYNTHETIC_MARK):
         raise HipadInputError(
-            f"--cameras render draws only synthetic nuScenes clips (hipad-data synth nuscenes); this is a "
+            f"--cameras render draws only synthetic nuScenes and Bench2Drive clips (hipad-data synth nuscenes / "
+            f"bench2drive); this is a "
             f"{clip.provenance.source} clip ({desc or 'no scene description'}): use --cameras log",
             **where, field="provenance")
     rig = clip.cameras
@@ -69,12 +70,15 @@ def _nearest(line: F64, p: F64) -> tuple[float, float, F64]:
     return float(dist[i]), s, d[i] / seg[i]
 
 
-def reference_line(clip: Clip) -> F64:
-    """(P, 2) the road's reference line in the world: the ``lane_centerline`` under the first logged ego pose
-    (within 0.5 m, heading within 25 deg), chained forward and backward through the centre lines that start
-    (end) within 5 cm of its end (start) in the same direction."""
+def reference_line(clip: Clip, lines: list[F64] | None = None) -> F64:
+    """(P, 2) the road's reference line in the world: the centre line under the first logged ego pose (within
+    0.5 m, heading within 25 deg), chained forward and backward through the centre lines that start (end) within
+    5 cm of its end (start) in the same direction. ``lines``: the candidate centre lines ((P_i, 2) world xy;
+    None: the clip's ``lane_centerline`` elements)."""
     m = clip.map
-    lines = [m.points(k)[:, :2] for k in range(len(m)) if m.kind[k] == "lane_centerline" and len(m.points(k)) >= 2]
+    if lines is None:
+        lines = [m.points(k)[:, :2] for k in range(len(m))
+                 if m.kind[k] == "lane_centerline" and len(m.points(k)) >= 2]
     p0 = clip.ego.translation_m[0, :2]
     h0 = float(yaw_from_quat(clip.ego.rotation_wxyz[:1])[0])
     heading = np.array([np.cos(h0), np.sin(h0)])
