@@ -124,9 +124,9 @@ def _check_renderable(clip: Clip) -> None:
     gen = str(clip.provenance.attributes.get("synthetic_generator", ""))
     if clip.provenance.source != "bench2drive" or gen != GENERATOR_NAME:
         raise HipadInputError(
-            f"--cameras render draws only synthetic Bench2Drive clips (hipad-data synth bench2drive); this "
-            f"{clip.provenance.source} clip has no synthetic_generator marker ({gen or 'not synthetic'}): use "
-            f"--cameras log", **where, field="provenance")
+            f"--cameras render draws only synthetic nuScenes and Bench2Drive clips (hipad-data synth nuscenes / "
+            f"bench2drive); this {clip.provenance.source} clip is not one (synthetic_generator "
+            f"{gen or 'absent'}): use --cameras log", **where, field="provenance")
     rig = clip.cameras
     if len(rig.name) == 0:
         raise HipadInputError("no camera rig to re-render", **where, field="cameras")
