@@ -96,6 +96,34 @@ def test_clips_carry_the_generators_mark(synth: dict[str, Any]) -> None:
         assert clip.provenance.attributes["synthetic_generator"] == GENERATOR_NAME
 
 
+def test_drawn_road_is_the_maps_road(synth: dict[str, Any]) -> None:
+    """The lines the renderer lays across the ego lane's Center line lie where the cache's lane lines are (so a
+    model sees the road its map targets describe), and the fitted ground is the generator's plane."""
+    from hipad_data.testing.bench2drive_render import B2D_ROAD, renderer_for_clip
+
+    want = {"Solid": -1.75, "Broken": 1.75, "SolidSolid": 5.75}
+    assert sorted(d for d, _ in B2D_ROAD.lines) == sorted(want.values())
+    for clip in synth["clips"].values():
+        r = renderer_for_clip(clip)
+        cs = synth["specs"][clip.provenance.scene_name]
+        np.testing.assert_allclose(r.ground.gradient, cs.gradient, atol=1e-9)
+        m = clip.map
+        seen = set()
+        for k in range(len(m)):
+            if m.kind[k] != "lane_line" or str(m.subtype[k]) not in want:
+                continue
+            for p in m.points(k)[::10]:
+                # the distance to the drawn reference curve (densely sampled near the point), signed left positive
+                grid = r.path.project(p[:2]) + np.arange(-3.0, 3.0, 0.002)
+                xy, h = r.path.pose_at_s(grid)
+                i = int(np.argmin(np.hypot(*(xy - p[:2]).T)))
+                offset = float((p[:2] - xy[i]) @ [-np.sin(h[i]), np.cos(h[i])])
+                assert abs(offset - want[str(m.subtype[k])]) < 0.005, (clip.clip_id, m.subtype[k], offset)
+                assert abs(p[2] - float(r.ground.z(p[:2]))) < 1e-6
+            seen.add(str(m.subtype[k]))
+        assert seen == set(want)
+
+
 @pytest.mark.parametrize("kind", ["straight", "left_turn", "stop_and_go"])
 def test_render_at_logged_pose_reproduces_generator_jpegs(synth: dict[str, Any], kind: str) -> None:
     from hipad_data.testing.bench2drive import render_cameras
