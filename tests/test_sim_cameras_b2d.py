@@ -8,7 +8,9 @@ standing on the plane); ``bench2drive_render.B2DCameraRenderer`` draws the same 
     shot against its JPEG, quality 85: 0.35-0.75 grey levels here) plus ``EXTRA_MAD`` = 0.01 (the re-render is
     pixel-identical to the raw image when measured, so 0.01 only leaves room for a few anti-aliased edge pixels
     to round the other way); the same camera drawn with the pose made flat (no pitch / roll: what the previous
-    generator did) is off by far more, so the tolerance separates the two. Every box corner is drawn where the
+    generator did) is off by 0.3-17 grey levels above the noise (asserted > 10 x EXTRA_MAD), and a ground 5 cm
+    too high or boxes without their pitch / roll by up to 3 (measured once), so the tolerance separates them. The
+    road the renderer lays out lies on the cache's lane lines. Every box corner is drawn where the
     loader's ``image_from_ego`` (``camera_from_keyframe_ego``) puts the cache's box corners;
 (b) at a pose 1 m to the left (handed to the feed flat, as the simulator does, and put on the ground by
     ``ground_pose``) each box is drawn where ``image_from_ego`` at that pose puts it, and not where it was;
