@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import typer
@@ -18,11 +19,39 @@ RENDERERS: dict[str, str | None] = {"log": None,
                                     "render": "hipad_data.testing.nuscenes.sim_render:renderer_for_clip"}
 
 
+#: ``--planner hipad``: the reference model's planner class (``hipad_data.model_planner``).
+HIPAD_PLANNER = "hipad_data.model_planner:HipadModelPlanner"
+
+
+def planner_spec(planner: str, checkpoint: Path | None, image_root: str) -> tuple[str, tuple[tuple[str, str], ...]]:
+    """(RunConfig.planner, RunConfig.planner_options) of the ``--planner`` / ``--checkpoint`` / ``--image-root``
+    options; ``--planner hipad`` needs a checkpoint, which no other planner takes."""
+    from hipad_data.errors import HipadInputError
+
+    if planner != "hipad":
+        if checkpoint is not None:
+            raise HipadInputError(f"only --planner hipad reads a checkpoint (got --planner {planner})",
+                                  field="--checkpoint")
+        return planner, ()
+    if checkpoint is None:
+        raise HipadInputError("--planner hipad needs --checkpoint model.safetensors", field="--checkpoint")
+    options = (("checkpoint", str(checkpoint)),) + ((("image_root", image_root),) if image_root else ())
+    return HIPAD_PLANNER, options
+
+
 @app.command("run")
 @handle_errors
 def run_cmd(cache: Path = typer.Option(..., "--cache", help="clip cache folder"),
             out: Path = typer.Option(..., "--out", help="results folder (results.json, routes/, metric/)"),
-            planner: str = typer.Option("expert", "--planner", help="constant-velocity | expert | module:Class"),
+            planner: str = typer.Option(
+                "expert", "--planner", help="constant-velocity | expert | hipad (the reference HiP-AD model of "
+                "--checkpoint; camera-based) | module:Class"),
+            checkpoint: Path | None = typer.Option(
+                None, "--checkpoint", help="with --planner hipad: the model.safetensors (its model.json beside it) "
+                "that hipad-model train writes"),
+            image_root: str = typer.Option(
+                "", "--image-root", help="with --planner hipad --cameras log: the folder the cache's relative image "
+                "paths start from (the source data root)"),
             agents: str = typer.Option("log", "--agents", help="log (non-reactive replay) | idm"),
             clips: str = typer.Option("*", "--clips", help="glob on clip ids"),
             workers: int = typer.Option(1, "--workers", help="worker processes (one route each at a time)"),
@@ -32,7 +61,13 @@ def run_cmd(cache: Path = typer.Option(..., "--cache", help="clip cache folder")
                 "each tick by the synthetic renderer; synthetic nuScenes clips only; no gate)"),
             camera_hz: float = typer.Option(
                 0.0, "--camera-hz", help="with --cameras render: re-draw at this rate (e.g. 12, the nuScenes camera "
-                "rate; the images are held in between) instead of every 20 Hz tick (0, the default)")) -> None:
+                "rate; the images are held in between) instead of every 20 Hz tick (0, the default)"),
+            speed_limit_kmh: float | None = typer.Option(
+                None, "--speed-limit-kmh", help="road speed limit (km/h) of the route timeout (300 s + metres "
+                "advanced / 10 percent of it); default 30, CARLA's (the cache has no speed limits)"),
+            max_ticks: int | None = typer.Option(
+                None, "--max-ticks", help="stop a route with TickRuntime after this many 20 Hz ticks; "
+                "default 4000 = 200 s, the leaderboard's")) -> None:
     """One 20 Hz log-replay route per clip (the logged ego path is the route). Scores are "log-replay DS / SR",
     not comparable with CARLA's."""
     from rich.progress import Progress
@@ -45,8 +80,15 @@ def run_cmd(cache: Path = typer.Option(..., "--cache", help="clip cache folder")
         raise HipadInputError(f"unknown camera mode {cameras!r} ({' or '.join(RENDERERS)})", field="--cameras")
     if not camera_hz >= 0:
         raise HipadInputError(f"must be >= 0, got {camera_hz}", field="--camera-hz")
-    cfg = RunConfig(planner=planner, clips=clips, renderer=RENDERERS[cameras],
-                    sim=SimConfig(agents=agents, camera_hz=camera_hz or None))
+    if speed_limit_kmh is not None and not (speed_limit_kmh > 0 and math.isfinite(speed_limit_kmh)):
+        raise HipadInputError(f"must be a positive speed in km/h, got {speed_limit_kmh}", field="--speed-limit-kmh")
+    if max_ticks is not None and max_ticks < 1:
+        raise HipadInputError(f"must be >= 1, got {max_ticks}", field="--max-ticks")
+    spec, options = planner_spec(planner, checkpoint, image_root)
+    limits: dict[str, float | int] = {k: v for k, v in (("speed_limit_kmh", speed_limit_kmh),
+                                                         ("max_ticks", max_ticks)) if v is not None}
+    cfg = RunConfig(planner=spec, planner_options=options, clips=clips, renderer=RENDERERS[cameras],
+                    sim=SimConfig(agents=agents, camera_hz=camera_hz or None, **limits))  # type: ignore[arg-type]
     with Progress() as bar:
         task = bar.add_task("routes", total=None)
         records = run_cache(cache, out, cfg, progress=lambda i, n: bar.update(task, completed=i, total=n),

@@ -182,6 +182,15 @@ def run_route(clip: Clip, planner: Planner, cfg: SimConfig = SimConfig(),
     completion = RouteCompletion(route)
     controller = PIDController(cfg.controller)
     planner.reset()
+    prepare = getattr(planner, "prepare", None)
+    if callable(prepare):
+        try:
+            prepare(clip)
+        except HipadInputError:
+            raise
+        except Exception as e:  # a user planner: name the clip
+            raise HipadInputError(f"the planner's prepare raised {type(e).__name__}: {e}", file=clip.clip_id,
+                                  field="prepare") from e
     uses_cameras = bool(getattr(planner, "uses_cameras", False))
     feed = CameraFeed(renderer, cfg.camera_hz) if uses_cameras and renderer is not None else None
     log_z = ego_track.translation_m[:, 2]

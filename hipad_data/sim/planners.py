@@ -61,7 +61,9 @@ class PlannerOutput:
 class Planner(Protocol):
     """``plan(observation) -> PlannerOutput``; ``reset()`` before each route. A camera-based planner sets a class
     attribute ``uses_cameras = True``: it gets ``Observation.cameras`` when the simulator re-renders them, else it
-    reads the logged images and the simulator applies the pose gate."""
+    reads the logged images and the simulator applies the pose gate. A planner that needs the clip's log (its
+    logged images, source commands, route targets) may define ``prepare(clip)``: the simulator calls it after
+    ``reset()``, before the first tick (a ``HipadInputError`` it raises stops the run as it is)."""
 
     def reset(self) -> None:
         """Forget any state of the previous route."""
@@ -157,18 +159,19 @@ class Expert:
         return PlannerOutput(_interp_line(line, s, d), _interp_line(line, s, PATH_POINTS_M))
 
 
-def load_planner(spec: str) -> Planner:
-    """'constant-velocity', 'expert' or 'package.module:Class' (instantiated without arguments)."""
-    if spec == "constant-velocity":
-        return ConstantVelocity()
-    if spec == "expert":
-        return Expert()
+def load_planner(spec: str, options: tuple[tuple[str, str], ...] = ()) -> Planner:
+    """'constant-velocity', 'expert' or 'package.module:Class' (instantiated with the keyword arguments
+    ``options``, (name, value) string pairs; the built-in planners take none)."""
+    if spec in ("constant-velocity", "expert"):
+        if options:
+            raise ValueError(f"planner {spec!r} takes no options (got {', '.join(k for k, _ in options)})")
+        return ConstantVelocity() if spec == "constant-velocity" else Expert()
     if ":" not in spec:
         raise ValueError(f"unknown planner {spec!r} (constant-velocity, expert or module:Class)")
     import importlib
 
     mod, _, name = spec.partition(":")
-    obj = getattr(importlib.import_module(mod), name)()
+    obj = getattr(importlib.import_module(mod), name)(**dict(options))
     if not isinstance(obj, Planner):
         raise ValueError(f"{spec} has no plan(observation) / reset() methods")
     return obj

@@ -28,13 +28,16 @@ from hipad_data.sim.records import make_record, results_file
 
 @dataclass(frozen=True)
 class RunConfig:
-    """planner: 'constant-velocity', 'expert' or 'module:Class'; clips: fnmatch pattern on clip ids; sim.
+    """planner: 'constant-velocity', 'expert' or 'module:Class'; planner_options: (name, value) keyword arguments
+    of a 'module:Class' planner (``hipad-sim run --planner hipad`` passes the checkpoint this way); clips: fnmatch
+    pattern on clip ids; sim.
     renderer: None (camera-based planners read the log's images, under the pose gate) or 'module:callable', a
     :data:`~hipad_data.sim.cameras.RendererFactory` that draws each clip's cameras at the simulated pose
     (``hipad-sim run --cameras render`` names the synthetic one); only planners with ``uses_cameras = True`` get
     one (a BEV planner runs as without it)."""
 
     planner: str = "expert"
+    planner_options: tuple[tuple[str, str], ...] = ()
     clips: str = "*"
     sim: SimConfig = field(default_factory=SimConfig)
     renderer: str | None = None
@@ -53,7 +56,7 @@ def route_names(clip: Clip, index: int) -> tuple[str, str, str, str]:
 
 def run_one(clip: Clip, index: int, cfg: RunConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     """(record, metric_info) of one clip."""
-    planner = load_planner(cfg.planner)
+    planner = load_planner(cfg.planner, cfg.planner_options)
     uses_cameras = bool(getattr(planner, "uses_cameras", False))
     renderer = load_renderer(cfg.renderer, clip) if cfg.renderer and uses_cameras else None
     r = run_route(clip, planner, cfg.sim, renderer)
@@ -75,7 +78,7 @@ def run_cache(cache: str | Path, out: str | Path, cfg: RunConfig,
     ids = [c for c in store.clip_ids() if fnmatch.fnmatch(c, cfg.clips)]
     if not ids:
         raise HipadInputError(f"no clip matches {cfg.clips!r}", file=str(cache), field="--clips")
-    load_planner(cfg.planner)  # fail early on a bad planner spec
+    load_planner(cfg.planner, cfg.planner_options)  # fail early on a bad planner spec (or checkpoint)
     results: list[tuple[dict[str, Any], dict[str, Any]] | None] = [None] * len(ids)
     executor = make_executor("process", workers)
     try:
