@@ -129,14 +129,62 @@ def test_inputs_at_the_logged_pose_equal_the_loader(synth: dict[str, Any]) -> No
         # at the tiny model's 128 x 64 the loader's reduced JPEG decode (1/8 scale) against a resize of the full
         # image is most of the floor: 1 - 4.3 grey levels here
         assert (floor < 6.0 * GREY).all() and (mad <= floor + 0.05 * GREY).all(), (mad / GREY, floor / GREY)
+    # held images (a lower camera rate): the same array seen from a later pose is not resized again, and its
+    # image_from_ego follows the frame's camera_from_ego
+    later = np.linalg.inv(frame.ego_from_camera) @ np.linalg.inv(matrix_from_pose(
+        np.array([1.0, 0.2, 0.0]), np.array([np.cos(0.05), 0.0, 0.0, np.sin(0.05)])))
+    held = dataclasses.replace(frame, camera_from_ego=later, image_from_ego=image_from_ego(r.intrinsics, later))
+    first = planner.model_inputs(_obs_at_keyframe(clip, 6, frame))
+    got_held = planner.model_inputs(_obs_at_keyframe(clip, 6, held))
+    assert got_held["images"] is first["images"]  # held: not resized again
+    from hipad_data.sim.camera_inputs import network_inputs
+
+    want_held = network_inputs(held, cfg)
+    np.testing.assert_allclose(got_held["image_from_ego"], want_held["image_from_ego"], atol=1e-9)
+    np.testing.assert_array_equal(got_held["images"], want_held["images"])
     # a pose 1 m to the left: the logged keyframe's images, their image_from_ego re-expressed in the new frame
     obs = _obs_at_keyframe(clip, 4)
     c, s = np.cos(obs.ego_yaw), np.sin(obs.ego_yaw)
-    moved = dataclasses.replace(obs, ego_xy=obs.ego_xy + [-s, c])
+    moved = dataclasses.replace(obs, ego_xy=obs.ego_xy + np.array([-s, c]))
     got = planner.model_inputs(moved)
     want = build_sample(clip, 4, None, cfg)
     np.testing.assert_allclose(got["image_from_ego"] @ [0.0, -1.0, 0.0, 1.0], want["image_from_ego"] @
                                [0.0, 0.0, 0.0, 1.0], atol=1e-6)
+
+
+def test_bench2drive_command_and_target_equal_the_loader(synth: dict[str, Any], tmp_path: Path) -> None:
+    """A 6-command, target-point model (``tiny-b2d``) on a clip carrying Bench2Drive's ``command_near`` and
+    ``target_near_xy`` extras: at each keyframe's logged pose the loader's one-hot (a negative or 0 command is
+    LANEFOLLOW) and ego-frame target; 1 m to the left the target moves 1 m to the right."""
+    from hipad_data.loader.sample import build_sample
+    from hipad_data.model.inputs import model_loader_config
+    from hipad_data.model_planner import HipadModelPlanner
+
+    clip = _clip(synth, "left_turn")
+    k_n = clip.n_frames
+    commands = np.array([1, 2, 3, 4, 5, 6, -1, 0, 2, 1][:k_n], np.int64)
+    targets = clip.keyframes.ego_translation_m[:, :2] + np.array([30.0, -7.0])
+    kf = dataclasses.replace(clip.keyframes, extra={**clip.keyframes.extra, "command_near": commands,
+                                                    "target_near_xy": targets})
+    clip = dataclasses.replace(clip, keyframes=kf)
+    ckpt = _save_variant(tmp_path / "b2d.safetensors", base="tiny-b2d")
+    planner = HipadModelPlanner(str(ckpt), image_root=str(synth["data"]))
+    planner.reset()
+    planner.prepare(clip)
+    cfg = model_loader_config(planner.model.cfg, (1600, 900), image_root=str(synth["data"]))
+    for k in range(k_n):
+        got = planner.model_inputs(_obs_at_keyframe(clip, k))
+        want = build_sample(clip, k, None, cfg)
+        np.testing.assert_array_equal(got["command"], want["command"])
+        np.testing.assert_allclose(got["target_point"], want["target_point"], atol=1e-5)
+    assert int(np.argmax(got["command"])) == 0 and int(np.argmax(
+        planner.model_inputs(_obs_at_keyframe(clip, 6))["command"])) == 3
+    obs = _obs_at_keyframe(clip, 2)
+    left = np.array([-np.sin(obs.ego_yaw), np.cos(obs.ego_yaw)])
+    moved = planner.model_inputs(dataclasses.replace(obs, ego_xy=obs.ego_xy + left))
+    np.testing.assert_allclose(moved["target_point"], planner.model_inputs(obs)["target_point"] - [0.0, 1.0],
+                               atol=1e-5)
+    assert planner.plan(obs).path_points.shape == (6, 2)
 
 
 # (b) ------------------------------------------------------------------------------------------------------------
@@ -319,12 +367,12 @@ def _bad_run(synth: dict[str, Any], tmp_path: Path, *extra: str, cache: Path | N
     return lines[0]
 
 
-def _save_variant(path: Path, **changes: Any) -> Path:
+def _save_variant(path: Path, base: str = "tiny", **changes: Any) -> Path:
     from hipad_data.model.checkpoint import save_checkpoint
-    from hipad_data.model.config import TINY
+    from hipad_data.model.config import get_config
     from hipad_data.model.hipad import HipAD
 
-    save_checkpoint(HipAD(dataclasses.replace(TINY, **changes)), path)
+    save_checkpoint(HipAD(dataclasses.replace(get_config(base), **changes)), path)
     return path
 
 

@@ -33,6 +33,7 @@ from hipad_data.errors import HipadInputError
 from hipad_data.geometry import invert_rigid, matrix_from_pose
 from hipad_data.gt.config import GTConfig
 from hipad_data.loader.config import LoaderConfig
+from hipad_data.loader.projection import image_from_ego as loader_image_from_ego
 from hipad_data.model.checkpoint import load_checkpoint
 from hipad_data.model.closed_loop import RoundRobinPlanner
 from hipad_data.model.config import ModelConfig
@@ -47,7 +48,7 @@ from hipad_data.model_planner.route_inputs import (
     target_point_ego,
 )
 from hipad_data.sim.camera_inputs import network_inputs
-from hipad_data.sim.cameras import pose_matrix
+from hipad_data.sim.cameras import CameraFrame, pose_matrix
 from hipad_data.sim.planners import Observation, PlannerOutput
 
 F64 = NDArray[np.float64]
@@ -123,12 +124,13 @@ class HipadModelPlanner:
         self._loader_cfg: LoaderConfig | None = None
         self._source_wh = DEFAULT_SOURCE_WH
         self._logged: tuple[int, NDArray[Any], F64, F64] | None = None
+        self._held: tuple[NDArray[Any], NDArray[Any], F64] | None = None
         self._gt: Any = None
 
     def reset(self) -> None:
         """Fresh round-robin memories, no clip (``prepare`` gives the next one)."""
         self.round_robin = RoundRobinPlanner(self.model)
-        self._clip, self._logged, self._gt = None, None, None
+        self._clip, self._logged, self._held, self._gt = None, None, None, None
         self.ticks, self.inputs_s, self.model_s = 0, 0.0, 0.0
 
     def prepare(self, clip: Clip) -> None:
@@ -157,6 +159,14 @@ class HipadModelPlanner:
                             matrix_from_pose(kf.ego_translation_m[k], kf.ego_rotation_wxyz[k]))
         return self._logged[1], self._logged[2], self._logged[3]
 
+    def _network_images(self, frame: CameraFrame) -> tuple[NDArray[Any], F64]:
+        """(images (C, 3, H, W), augmented intrinsics (C, 3, 3)) of a frame through ``network_inputs``; images held
+        from an earlier tick (``--camera-hz``; the same array) are not resized again."""
+        if self._held is None or self._held[0] is not frame.images:
+            net = network_inputs(frame, self._loader_cfg)
+            self._held = (frame.images, net["images"], np.asarray(net["intrinsics"], np.float64))
+        return self._held[1], self._held[2]
+
     def model_inputs(self, obs: Observation) -> dict[str, Any]:
         """The observation dict ``RoundRobinPlanner.plan`` reads at this tick: ``images``, ``image_from_ego``,
         ``command``, ``target_point`` (configs that use it), ``timestamp_ns``, ``world_from_ego``; plus
@@ -178,8 +188,8 @@ class HipadModelPlanner:
             if (w, h) != self._source_wh:
                 raise HipadInputError(f"re-rendered images are {w} x {h}, the rig's {self._source_wh[0]} x "
                                       f"{self._source_wh[1]}", file=clip.clip_id, field="cameras")
-            net = network_inputs(obs.cameras, self._loader_cfg)
-            images, image_from_ego = net["images"], net["image_from_ego"]
+            images, k_aug = self._network_images(obs.cameras)
+            image_from_ego = loader_image_from_ego(k_aug, obs.cameras.camera_from_ego)
         else:
             images, ife_kf, world_from_kf = self._logged_keyframe(int(obs.keyframe))
             image_from_ego = ife_kf @ invert_rigid(world_from_kf) @ world_from_ego

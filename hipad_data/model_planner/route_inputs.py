@@ -49,7 +49,7 @@ def progress_time_ns(log_t_ns: I64, log_xy: F64, ego_xy: F64, t_ns: int) -> int:
     t0, t1 = log_t_ns[cand].astype(np.float64), log_t_ns[cand + 1].astype(np.float64)
     # a segment where the log stood still covers its whole time span
     t_c = np.where(l2[cand] > 0, t0 + u[cand] * (t1 - t0), np.clip(float(t_ns), t0, t1))
-    return int(round(float(t_c[np.argmin(np.abs(t_c - t_ns))])))
+    return round(float(t_c[np.argmin(np.abs(t_c - t_ns))]))
 
 
 def nuscenes_command(log_t_ns: I64, log_xyz: F64, origin_ns: int, ego_from_world: F64,
