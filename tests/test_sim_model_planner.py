@@ -39,6 +39,16 @@ cv2 = pytest.importorskip("cv2")
 GREY = 1.0 / 57.12
 
 
+@pytest.fixture(scope="module", autouse=True)
+def one_torch_thread() -> Any:
+    """One intra-op thread while this module runs: on a shared 2-core machine two threads ran the tiny network
+    about 10x slower than one."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
 @pytest.fixture(scope="module")
 def synth(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     from hipad_data.converters import nuscenes
