@@ -63,9 +63,10 @@ def main() -> None:
             seen: list[dict[str, object]] = []
             plan_inputs = planner.model_inputs
 
-            def keep(obs: object, _f: object = plan_inputs) -> dict[str, object]:
+            def keep(obs: object, _f: object = plan_inputs, _seen: list[dict[str, object]] = seen
+                     ) -> dict[str, object]:
                 out = _f(obs)  # type: ignore[operator]
-                seen.append(out)
+                _seen.append(out)
                 return out  # type: ignore[no-any-return]
 
             run_route(clip, planner, SimConfig(max_ticks=2), renderer_for_clip(clip))  # warm-up
@@ -90,9 +91,10 @@ def main() -> None:
                     decode(out, model.cfg)
             floor = (time.perf_counter() - c0) / len(seen)
             tick = wall / n
+            rest = (wall - planner.inputs_s - planner.model_s) / n
             print(f"{name:15s} {model.cfg.image_hw[1]} x {model.cfg.image_hw[0]}: {n} ticks, "
                   f"{tick * 1e3:8.1f} ms per tick (inputs {planner.inputs_s / n * 1e3:6.1f}, network "
-                  f"{planner.model_s / n * 1e3:8.1f}, render + rest {(wall - planner.inputs_s - planner.model_s) / n * 1e3:6.1f}); "
+                  f"{planner.model_s / n * 1e3:8.1f}, render + rest {rest * 1e3:6.1f}); "
                   f"floor (forward + decode) {floor * 1e3:8.1f} ms; tick / floor {tick / floor:5.2f}x; "
                   f"{0.05 / tick:.3f}x real time")
 
