@@ -335,3 +335,61 @@ def test_the_converter_reads_the_mark(synth: dict[str, Any], tmp_path: Path) -> 
     with pytest.raises(HipadInputError) as err:
         bench2drive.convert(bench2drive.list_units(data)[0])
     assert SYNTHETIC_MARKER in str(err.value) and "generator" in str(err.value)
+
+
+def test_the_reference_model_sees_in_the_loop_what_the_loader_gave_it(synth: dict[str, Any], tmp_path: Path) -> None:
+    """``--planner hipad`` on a re-rendered Bench2Drive clip: at a keyframe's logged position and heading (the
+    simulator's flat pose, stood on the ground by the renderer) a ``tiny-b2d`` model gets the loader's
+    ``image_from_ego``, command and target point for that keyframe, and images within the JPEG noise of the loader's;
+    then the whole CLI run writes a record without the pose gate."""
+    torch = pytest.importorskip("torch")
+    from hipad_data.cli.sim_app import app as sim_app
+    from hipad_data.geometry import yaw_from_quat
+    from hipad_data.loader.sample import build_sample
+    from hipad_data.model.checkpoint import save_checkpoint
+    from hipad_data.model.config import get_config
+    from hipad_data.model.hipad import HipAD
+    from hipad_data.model.inputs import model_loader_config
+    from hipad_data.model_planner import HipadModelPlanner
+    from hipad_data.sim.planners import Observation
+    from hipad_data.testing.bench2drive_render import renderer_for_clip
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        torch.manual_seed(0)
+        ckpt = tmp_path / "tiny-b2d.safetensors"
+        save_checkpoint(HipAD(get_config("tiny-b2d")), ckpt)
+        clip = _clip(synth, "left_turn")
+        planner = HipadModelPlanner(str(ckpt), image_root=str(synth["data"]))
+        planner.reset()
+        planner.prepare(clip)
+        w, h = (int(v) for v in clip.cameras.image_size[0])
+        cfg = model_loader_config(planner.model.cfg, (w, h), image_root=str(synth["data"]))
+        r = renderer_for_clip(clip)
+        kf = clip.keyframes
+        z2 = np.zeros((1, 2))
+        for k in (5, 20, 33):
+            yaw = float(yaw_from_quat(kf.ego_rotation_wxyz[k:k + 1])[0])
+            x, y, z = (float(v) for v in kf.ego_translation_m[k])
+            frame = CameraFeed(r).frame(_t(clip, k), pose_matrix(x, y, z, yaw), None)
+            obs = Observation(_t(clip, k), np.array([x, y]), yaw, 0.0, z2, np.zeros((0, 5)), np.zeros(1), z2,
+                              np.zeros(1), k, frame)
+            got = planner.model_inputs(obs)
+            want = build_sample(clip, k, None, cfg)
+            np.testing.assert_allclose(got["image_from_ego"], want["image_from_ego"], atol=1e-6)
+            np.testing.assert_array_equal(got["command"], want["command"])
+            # the target is taken in the flat frame, the loader's in the sloped keyframe frame: a few cm at 6 %
+            np.testing.assert_allclose(got["target_point"], want["target_point"], atol=0.1)
+            grey = 1.0 / float(np.asarray(cfg.std).mean())  # one grey level in the normalised images
+            # 1.7-1.9 grey levels: the loader decodes the JPEG at 1/8 size, the adapter resizes the full render
+            assert np.abs(got["images"] - want["images"]).mean() < 3.0 * grey
+        out = tmp_path / "res"
+        res = CliRunner().invoke(sim_app, ["run", "--cache", str(synth["cache"]), "--out", str(out), "--clips",
+                                           clip.clip_id, "--planner", "hipad", "--checkpoint", str(ckpt),
+                                           "--cameras", "render", "--camera-hz", "2", "--max-ticks", "8"])
+        assert res.exit_code == 0, res.output
+        rec = json.loads((out / "results.json").read_text())["_checkpoint"]["records"][0]
+        assert rec["status"] == "Failed - TickRuntime"  # the tick limit, not the pose gate
+    finally:
+        torch.set_num_threads(threads)
