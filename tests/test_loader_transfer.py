@@ -138,8 +138,10 @@ def _collate_with_pool_stats(samples: list[dict[str, object]]) -> Batch:
 
 def test_workers_recycle_image_blocks_and_never_overwrite_a_held_batch(nus: tuple[Path, ClipStore]) -> None:
     root, store = nus
+    # 3 blocks: while the loop still holds batch i (its variable is rebound only after next() returns), batch i + 1
+    # arrives and the worker already takes a block for i + 2 (DataLoader sends that index on receiving i + 1)
     ds = ClipDataset(store.root, config=LoaderConfig(image_root=str(root), train=True, flip=True, seed=6,
-                                                     image_blocks=2))
+                                                     image_blocks=3))
     sampler = TemporalBatchSampler(ds, batch_size=1, seed=2)
     loader = DataLoader(ds, batch_sampler=sampler, collate_fn=_collate_with_pool_stats, num_workers=1,
                         persistent_workers=True, prefetch_factor=1)
@@ -149,13 +151,13 @@ def test_workers_recycle_image_blocks_and_never_overwrite_a_held_batch(nus: tupl
         expected[epoch] = [collate([ds[i] for i in b])["images"].numpy() for b in sampler]
     sampler.set_epoch(1)
     dropped = [(int(b["pool_blocks"]), int(b["pool_fresh"]), b["images"].numpy().copy()) for b in loader]
-    # each batch dropped before the next: the worker cycles through its two blocks (one in flight, one held)
-    assert max(n for n, _, _ in dropped) <= 2 and dropped[-1][1] == 0
+    # each batch dropped after the next arrived: the worker cycles through its three blocks, never a fresh one
+    assert max(n for n, _, _ in dropped) <= 3 and dropped[-1][1] == 0
     for (_, _, got), exp in zip(dropped, expected[1], strict=True):
         np.testing.assert_array_equal(got, exp)
     sampler.set_epoch(2)
     held = list(loader)  # every batch kept: the blocks run out, fresh ones are taken, nothing is overwritten
-    assert int(held[-1]["pool_blocks"]) == 2 and int(held[-1]["pool_fresh"]) >= len(held) - 3
+    assert int(held[-1]["pool_blocks"]) == 3 and int(held[-1]["pool_fresh"]) == len(held) - 3
     for b, exp in zip(held, expected[2], strict=True):
         np.testing.assert_array_equal(b["images"].numpy(), exp)
     del held, b
