@@ -149,18 +149,26 @@ def _assembly(store: ClipStore, reps: int) -> tuple[float, float]:
     return (time.perf_counter() - t) / n * 1e3, (time.process_time() - cpu) / n * 1e3
 
 
-def _open_times(store: ClipStore, reps: int) -> tuple[float, float, float, float, float]:
-    """Median us: ClipStore.open; bare pyarrow open + get_batch(0); the validated full read (mean); and the time to
-    the first array (open + the keyframe timestamps) ours vs bare (open + get_batch + that column to numpy)."""
+def _open_times(store: ClipStore, reps: int) -> tuple[float, float, float, float, float, float, float]:
+    """Median us: ClipStore.open; bare pyarrow open + get_batch(0) (``MemoryMappedFile``); the validated full read
+    (mean); the time to the first array (open + the keyframe timestamps) ours vs bare (open + get_batch + that
+    column to numpy); and both bare timings with the reader over the mapped buffer, as ``ClipStore.open`` reads."""
     paths = {c: str(store.root / store.rows()[c].file) for c in store.clip_ids()}
     ids = list(paths)
     rng = np.random.default_rng(0)
-    ours, bare, ours_first, bare_first = [], [], [], []
+    ours, bare, ours_first, bare_first, bare_buf, bare_buf_first = [], [], [], [], [], []
     for _ in range(reps):
         for cid in rng.permutation(ids):
             t = time.perf_counter()
             pa.ipc.open_file(pa.memory_map(paths[cid])).get_batch(0)
             bare.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            pa.ipc.open_file(pa.memory_map(paths[cid]).read_buffer()).get_batch(0)
+            bare_buf.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            batch = pa.ipc.open_file(pa.memory_map(paths[cid]).read_buffer()).get_batch(0)
+            batch.column(batch.schema.get_field_index("keyframes.timestamp_ns")).flatten().to_numpy()
+            bare_buf_first.append(time.perf_counter() - t)
             t = time.perf_counter()
             store.open(str(cid))
             ours.append(time.perf_counter() - t)
@@ -175,8 +183,8 @@ def _open_times(store: ClipStore, reps: int) -> tuple[float, float, float, float
     for cid in ids:
         store.read(cid, validate=True)
     full = (time.perf_counter() - t) / len(ids)
-    med = [float(np.median(x)) * 1e6 for x in (ours, bare, ours_first, bare_first)]
-    return med[0], med[1], full * 1e6, med[2], med[3]
+    med = [float(np.median(x)) * 1e6 for x in (ours, bare, ours_first, bare_first, bare_buf, bare_buf_first)]
+    return med[0], med[1], full * 1e6, med[2], med[3], med[4], med[5]
 
 
 def _rss_kb(pid: int) -> int:
@@ -225,6 +233,7 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=2)
     ap.add_argument("--memory-samples", type=int, default=10_000)
     ap.add_argument("--work", type=Path, default=None, help="keep the synthetic data here (default: a temp dir)")
+    ap.add_argument("--no-images", action="store_true", help="skip the image throughput runs (a, b, c)")
     args = ap.parse_args()
     from loader_fixtures import nuscenes_with_images
 
@@ -240,11 +249,18 @@ def main() -> None:
     chunks = [paths[i::8] for i in range(8)]
     print(f"{len(paths)} JPEGs 1600 x 900 -> 640 x 352, 2 worker processes, cpu count {os.cpu_count()}, "
           f"load average {os.getloadavg()[0]:.1f}")
-    floor, floor_cpu = _in_two_processes(_floor, chunks, args.epochs)
-    naive, naive_cpu = _in_two_processes(_naive, [(c, i) for i, c in enumerate(chunks)], args.epochs)
-    rate, n, rate_cpu = _loader_rate(store.root, data, args.epochs)
-    rate0, _, rate0_cpu = _loader_rate(store.root, data, args.epochs, image_blocks=0)
-    floor2, floor2_cpu = _in_two_processes(_floor, chunks, args.epochs)  # again after the loader (shared machine)
+    if not args.no_images:
+        _image_runs(store, data, paths, chunks, args.epochs)
+    _rest(store, args.memory_samples)
+
+
+def _image_runs(store: ClipStore, data: Path, paths: list[str], chunks: list[list[str]], epochs: int) -> None:
+    """(a) the floor, (b) the naive pipeline, (c) the loader; the CPU time per image in one process."""
+    floor, floor_cpu = _in_two_processes(_floor, chunks, epochs)
+    naive, naive_cpu = _in_two_processes(_naive, [(c, i) for i, c in enumerate(chunks)], epochs)
+    rate, n, rate_cpu = _loader_rate(store.root, data, epochs)
+    rate0, _, rate0_cpu = _loader_rate(store.root, data, epochs, image_blocks=0)
+    floor2, floor2_cpu = _in_two_processes(_floor, chunks, epochs)  # again after the loader (shared machine)
     floor, floor_cpu = max(floor, floor2), min(floor_cpu, floor2_cpu)
     print(f"(a) decode floor (IMREAD_REDUCED_COLOR_2)   {floor:8.1f} images/s")
     print(f"(b) naive (full decode + cv2.resize + crop)  {naive:8.1f} images/s")
@@ -259,16 +275,22 @@ def main() -> None:
     f_ms, o_ms, n_ms = _cpu_per_image(store, data, paths)
     print(f"one process, CPU time per image: decode floor {f_ms:.2f} ms, loader {o_ms:.2f} ms, naive {n_ms:.2f} ms: "
           f"loader / floor = {f_ms / o_ms:.2f}, loader / naive = {n_ms / o_ms:.2f} (throughput ratios)")
+
+
+def _rest(store: ClipStore, memory_samples: int) -> None:
+    """Sample assembly, clip open, worker memory."""
     wall, cpu = _assembly(store, reps=5)
     print(f"sample assembly without images: {wall:.3f} ms wall, {cpu:.3f} ms CPU per sample (goal < 2 ms)")
-    ours, bare, full, ours_first, bare_first = _open_times(store, reps=50)
-    print(f"clip open: ClipStore.open {ours:.0f} us (the record batch is read at the first array), bare "
-          f"pyarrow.ipc mmap open + get_batch {bare:.0f} us (ratio {ours / bare:.2f}); validated full read "
-          f"{full:.0f} us (median over {50 * len(store.clip_ids())} opens; goal <= 200 us)")
+    ours, bare, full, ours_first, bare_first, bare_buf, bare_buf_first = _open_times(store, reps=50)
+    print(f"clip open: ClipStore.open {ours:.0f} us (the record batch is read at the first array; goal <= 200 us), "
+          f"bare pyarrow.ipc open + get_batch {bare:.0f} us over the MemoryMappedFile (ratio {ours / bare:.2f}), "
+          f"{bare_buf:.0f} us over the mapped buffer (ratio {ours / bare_buf:.2f}); validated full read "
+          f"{full:.0f} us (medians over {50 * len(store.clip_ids())} opens)")
     print(f"open + first array (keyframe timestamps): ours {ours_first:.0f} us, bare pyarrow {bare_first:.0f} us "
-          f"(ratio {ours_first / bare_first:.2f})")
-    if args.memory_samples:
-        rows = _memory(store.root, args.memory_samples)
+          f"over the MemoryMappedFile (ratio {ours_first / bare_first:.2f}), {bare_buf_first:.0f} us over the mapped "
+          f"buffer (ratio {ours_first / bare_buf_first:.2f})")
+    if memory_samples:
+        rows = _memory(store.root, memory_samples)
         for seen, rss in rows:
             print(f"  after {seen:6d} samples: worker RSS {', '.join(f'{r / 1024:.1f}' for r in rss)} MiB")
         first, last = rows[1][1], rows[-1][1]  # rows[0] is taken before the workers warmed up

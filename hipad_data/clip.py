@@ -71,9 +71,21 @@ class _Part:
     def unchecked(cls: type[T], **values: Any) -> T:
         """Build without validation (for inspecting a possibly corrupt cache; never for converters)."""
         obj = object.__new__(cls)
-        for f in fields(cls):  # type: ignore[arg-type]
-            object.__setattr__(obj, f.name, values[f.name])
+        for name in _field_names(cls):
+            object.__setattr__(obj, name, values[name])
         return obj
+
+
+_FIELD_NAMES: dict[type[Any], tuple[str, ...]] = {}
+
+
+def _field_names(cls: type[Any]) -> tuple[str, ...]:
+    """The dataclass field names of ``cls``, kept per class (``dataclasses.fields`` rebuilds its tuple on every
+    call)."""
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in fields(cls))
+    return names
 
 
 @dataclass(frozen=True, slots=True, eq=False)

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
+import pyarrow as pa
 import pytest
 
 from hipad_data.cache import ClipStore
@@ -33,6 +35,32 @@ def test_lazy_arrays_are_zero_copy_and_cached(small_cache: ClipStore) -> None:
     # dataclasses.replace builds an ordinary, validated part from the lazy one
     moved = dataclasses.replace(clip.agents, center_m=np.asarray(a) + 1.0)
     np.testing.assert_allclose(moved.center_m, a + 1.0)
+
+
+def _mapped_ranges(path: str) -> list[tuple[int, int]]:
+    """Address ranges of this process's memory mappings of ``path`` (Linux /proc/self/maps)."""
+    out = []
+    with open("/proc/self/maps") as f:
+        for line in f:
+            parts = line.split()
+            if len(parts) >= 6 and parts[5] == path:
+                lo, hi = (int(x, 16) for x in parts[0].split("-"))
+                out.append((lo, hi))
+    return out
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/maps"), reason="needs Linux /proc/self/maps")
+def test_lazy_arrays_live_in_the_mapped_file(small_cache: ClipStore) -> None:
+    cid = small_cache.clip_ids()[0]
+    clip = small_cache.open(cid)
+    before = pa.total_allocated_bytes()
+    arrays = [clip.agents.center_m, clip.keyframes.timestamp_ns, clip.ego.translation_m]
+    assert pa.total_allocated_bytes() == before  # nothing copied into Arrow's memory pool
+    ranges = _mapped_ranges(str(small_cache._path_of(cid).resolve()))
+    assert ranges, "the clip file is not memory-mapped"
+    for a in arrays:
+        addr = a.__array_interface__["data"][0]
+        assert any(lo <= addr < hi for lo, hi in ranges), "array is not a view of the mapped file"
 
 
 def test_open_checks_the_file(small_cache: ClipStore, tmp_path) -> None:  # type: ignore[no-untyped-def]

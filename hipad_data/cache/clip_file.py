@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 import pyarrow as pa
 from numpy.typing import NDArray
 
@@ -93,6 +94,14 @@ def clip_to_bytes(clip: Clip, fingerprint: str = "") -> bytes:
     return bytes(sink.getvalue())
 
 
+def open_ipc(path: Path) -> pa.ipc.RecordBatchFileReader:
+    """The Arrow IPC file reader of a clip file over its memory-mapped bytes. The reader reads from the mapped
+    *buffer*, not from the ``MemoryMappedFile``: the same zero-copy arrays (every buffer is a slice of the
+    mapping, which it keeps alive) for about 60 % of the open's cost (benchmarks/bench_loader.py, "clip open").
+    Raises what ``pyarrow`` raises (``ArrowInvalid``, ``OSError``)."""
+    return pa.ipc.open_file(pa.memory_map(str(path)).read_buffer())
+
+
 def _check_version(path: Path, schema: pa.Schema) -> dict[str, Any]:
     meta = schema.metadata or {}
     if META_VERSION not in meta or META_CLIP not in meta:
@@ -103,21 +112,20 @@ def _check_version(path: Path, schema: pa.Schema) -> dict[str, Any]:
                          f"(which reads version {CACHE_SCHEMA_VERSION}); re-convert the cache with --overwrite "
                          "(version 2 added the drivable_area, lane and intersection map layers)",
                          file=str(path), field="hipad.schema_version")
-    header: dict[str, Any] = json.loads(meta[META_CLIP])
+    header: dict[str, Any] = orjson.loads(meta[META_CLIP])
     return header
 
 
 def read_clip_header(path: Path) -> dict[str, Any]:
     """The JSON header of a clip file (clip id, provenance, fingerprint, summary) without reading its arrays."""
     try:
-        with pa.memory_map(str(path)) as mm:
-            return _check_version(path, pa.ipc.open_file(mm).schema)
+        return _check_version(path, open_ipc(path).schema)
     except (pa.ArrowInvalid, OSError, json.JSONDecodeError) as e:
         raise CacheError(f"unreadable clip file ({e})", file=str(path)) from e
 
 
 def _to_numpy(path: Path, field: pa.Field, col: pa.Array) -> NDArray[Any]:
-    shape = tuple(json.loads((field.metadata or {})[b"shape"]))
+    shape = tuple(orjson.loads((field.metadata or {})[b"shape"]))
     try:
         arr = as_numpy(col.flatten())
     except (ValueError, TypeError) as e:
@@ -133,8 +141,7 @@ def read_columns(path: Path, names: list[str], optional: tuple[str, ...] = ()) -
     """Selected columns of a clip file, without building a Clip: numeric ones as zero-copy numpy arrays of
     their full shape, string ones as flat Arrow arrays (no Python strings are made). Also returns the header."""
     try:
-        mm = pa.memory_map(str(path))
-        reader = pa.ipc.open_file(mm)
+        reader = open_ipc(path)
         header = _check_version(path, reader.schema)
         batch = reader.get_batch(0)
         out: dict[str, Any] = {}
@@ -149,7 +156,7 @@ def read_columns(path: Path, names: list[str], optional: tuple[str, ...] = ()) -
             if pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
                 out[name] = col
             else:
-                shape = tuple(json.loads((field.metadata or {})[b"shape"]))
+                shape = tuple(orjson.loads((field.metadata or {})[b"shape"]))
                 try:
                     out[name] = as_numpy(col).reshape(shape)
                 except (ValueError, TypeError) as e:
@@ -165,8 +172,7 @@ def read_clip(path: Path, *, validate: bool = True) -> Clip:
     ``validate=False`` skips the data-model checks (``hipad-data validate`` uses it to report every problem).
     """
     try:
-        mm = pa.memory_map(str(path))
-        reader = pa.ipc.open_file(mm)
+        reader = open_ipc(path)
         header = _check_version(path, reader.schema)
         batch = reader.get_batch(0)
         cols = {f.name: _to_numpy(path, f, batch.column(i)) for i, f in enumerate(batch.schema)}

@@ -18,7 +18,7 @@ import numpy as np
 import pyarrow as pa
 from numpy.typing import NDArray
 
-from hipad_data.cache.clip_file import _CALIB, _PARTS, _check_version, _to_numpy
+from hipad_data.cache.clip_file import _CALIB, _PARTS, _check_version, _to_numpy, open_ipc
 from hipad_data.clip import Clip, Provenance
 from hipad_data.errors import CacheError
 
@@ -27,13 +27,13 @@ class _Columns:
     """The open Arrow IPC file of one clip; its record batch is read on the first column access (an open that
     reads nothing pays only for the footer and the header)."""
 
-    __slots__ = ("_batch", "_index", "_reader", "path")
+    __slots__ = ("_batch", "_reader", "_schema", "path")
 
     def __init__(self, path: Path, reader: pa.ipc.RecordBatchFileReader) -> None:
         self.path = path
         self._reader = reader
+        self._schema = reader.schema
         self._batch: pa.RecordBatch | None = None
-        self._index: dict[str, int] | None = None
 
     @property
     def batch(self) -> pa.RecordBatch:
@@ -45,19 +45,12 @@ class _Columns:
                 raise CacheError(f"unreadable clip file ({e})", file=str(self.path)) from e
         return self._batch
 
-    @property
-    def index(self) -> dict[str, int]:
-        """Column name -> position (built on first use)."""
-        if self._index is None:
-            self._index = {name: i for i, name in enumerate(self._reader.schema.names)}
-        return self._index
-
     def array(self, name: str) -> NDArray[Any]:
-        i = self.index.get(name)
-        if i is None:
+        i = self._schema.get_field_index(name)  # -1 when absent (names are unique in a clip file)
+        if i < 0:
             raise CacheError(f"missing column {name!r}", file=str(self.path))
         try:
-            return _to_numpy(self.path, self.batch.schema.field(i), self.batch.column(i))
+            return _to_numpy(self.path, self._schema.field(i), self.batch.column(i))
         except (pa.ArrowInvalid, ValueError, KeyError, json.JSONDecodeError) as e:
             if isinstance(e, CacheError):
                 raise
@@ -65,7 +58,7 @@ class _Columns:
 
     def extra(self, part: str) -> dict[str, NDArray[Any]]:
         prefix = f"{part}.extra."
-        return {k[len(prefix):]: self.array(k) for k in self.index if k.startswith(prefix)}
+        return {k[len(prefix):]: self.array(k) for k in self._schema.names if k.startswith(prefix)}
 
 
 class _LazyField:
@@ -124,9 +117,9 @@ LazyKeyframes, LazyEgoTrack, LazyAgents, LazyMapElements, LazyCameraRig = (_LAZY
 def open_clip(path: str | Path) -> Clip:
     """The clip in the file at ``path``, opened lazily (see the module docstring); raises ``CacheError`` for a
     file that is not a clip file of this schema version. Array errors surface when the array is first read."""
-    path = Path(path)
+    path = path if isinstance(path, Path) else Path(path)
     try:
-        reader = pa.ipc.open_file(pa.memory_map(str(path)))
+        reader = open_ipc(path)
         header = _check_version(path, reader.schema)
         if reader.num_record_batches != 1:
             raise CacheError(f"{reader.num_record_batches} record batches, expected 1", file=str(path))

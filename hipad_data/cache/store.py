@@ -107,6 +107,7 @@ class ClipStore:
                 hint = " (it has clip files: run a conversion again to rebuild the index)"
             raise CacheError(f"not a hipad-data cache: {INDEX_FILE} is missing{hint}", file=str(self.root))
         self._rows: dict[str, IndexRow] | None = None
+        self._paths: dict[str, Path] = {}  # clip id -> file path, filled by _path_of
 
     # ---- index -------------------------------------------------------------------------------------------
     @property
@@ -150,6 +151,7 @@ class ClipStore:
             fsync_dir(self.clips_dir)
         atomic_write_bytes(self.index_path, bytes(sink.getvalue()))
         self._rows = dict(rows)
+        self._paths.clear()
 
     def commit(self, new_rows: list[IndexRow]) -> None:
         """Add or replace rows in the index (atomic rewrite)."""
@@ -183,10 +185,13 @@ class ClipStore:
         return open_clip(self._path_of(clip_id))
 
     def _path_of(self, clip_id: str) -> Path:
-        row = self.rows().get(clip_id)
-        if row is None:
-            raise CacheError(f"no clip {clip_id!r} in the index", file=str(self.index_path), record=clip_id)
-        return self.root / row.file
+        path = self._paths.get(clip_id)
+        if path is None:
+            row = self.rows().get(clip_id)
+            if row is None:
+                raise CacheError(f"no clip {clip_id!r} in the index", file=str(self.index_path), record=clip_id)
+            path = self._paths[clip_id] = self.root / row.file
+        return path
 
     def __iter__(self) -> Iterator[Clip]:
         for clip_id in self.clip_ids():
