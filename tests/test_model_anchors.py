@@ -267,7 +267,7 @@ def test_cli_anchors_end_to_end(b2d: Path, tmp_path: Path) -> None:
     out = tmp_path / "anchors.safetensors"
     res = runner.invoke(app, ["anchors", "--cache", str(b2d), "--config", "tiny-b2d", "--out", str(out), "--seed", "3"])
     assert res.exit_code == 0, res.output
-    assert "det" in res.output and "40 x 11" in res.output and "911 box centres" not in res.stderr
+    assert "det" in res.output and "200 x 11" in res.output and "911 box centres" not in res.stderr
     back = load_anchors(out)
     assert back.seed == 3 and back.config == "tiny-b2d"
     ref = compute_anchors(b2d, None, TINY, seed=3)

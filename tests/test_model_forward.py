@@ -55,9 +55,9 @@ def test_checkpoint_round_trip_and_errors(tmp_path) -> None:
     for (n, p), (_, q) in zip(model.state_dict().items(), back.state_dict().items(), strict=True):
         assert torch.equal(p, q), n
     doc = json.loads(config_path(path).read_text())
-    doc["num_det"] = 41
+    doc["num_det"] = 201
     config_path(path).write_text(json.dumps(doc))
-    with pytest.raises(HipadInputError, match=r"head\.det_instance_bank\.anchor: shape \(40, 11\) != \(41, 11\)"):
+    with pytest.raises(HipadInputError, match=r"head\.det_instance_bank\.anchor: shape \(200, 11\) != \(201, 11\)"):
         load_checkpoint(path)
     pth = tmp_path / "hipad_stage2.pth"
     pth.write_bytes(b"\x80\x04")

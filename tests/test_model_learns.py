@@ -1,9 +1,9 @@
 """It learns (issue 15): ``tiny`` trained on one synthetic clip (rendered cameras, lidar sweeps, 16 keyframes) with
 the real recipe (anchors clustered from the clip, HiP-AD's losses and matching, the temporal sampler carrying the
-det memory from the second step on) fits its plans, ego status and depth; map, motion and detection learn more
+det memory from the second step on) fits its plans, ego status, depth and motion; map and detection learn more
 slowly (asserted at the levels they reach; the issue's 80 % / mAP 0.3 goals for them are not met yet). The losses
 are measured before and after training by :func:`loss_on_cache` (eval mode, every keyframe in time order, every
-matched query regressed), not read from the noisy per-batch curve. 600 steps: about 3 minutes on one idle core."""
+matched query regressed), not read from the noisy per-batch curve. 600 steps: about 4 to 5 minutes on one idle core."""
 
 from __future__ import annotations
 
@@ -56,10 +56,11 @@ def test_tiny_fits_one_clip(tmp_path) -> None:
                                                                           OpenLoopMetric.DETECTION)))
     print("L2", report["planning"]["L2"], "mAP", report["detection"]["mAP"])
     assert report["planning"]["L2"]["avg"] < 0.5  # temporal 2 Hz, metres
-    for task in ("plan", "ego", "depth"):
+    for task in ("plan", "ego", "depth", "motion"):
         assert falls[task] >= 0.8, (task, falls)
-    # Not yet the issue's goal (>= 80 % for every task, detection mAP > 0.3 on the clip): in 600 steps (after the
-    # layer-1 det output fix) the map loss falls by about 74 %, motion by about 61 %, detection by about 55 %; the
-    # detection scores do not yet separate matched from unmatched queries (mAP ~0.001). See the README.
-    for task, least in (("map", 0.6), ("motion", 0.5), ("det", 0.4)):
+    # Not yet the issue's goal (>= 80 % for every task, detection mAP > 0.3 on the clip): in 600 steps tiny's det
+    # loss falls by about 80 % (79.6 %), the map loss by about 73 %, and detection mAP reaches about 0.035 (tiny as
+    # it was, 40 queries, 2 layers, DFA weight dropout 0.15: det -55 %, motion -61 %, mAP 0.001). See the README.
+    for task, least in (("det", 0.75), ("map", 0.65)):
         assert falls[task] >= least, (task, falls)
+    assert report["detection"]["mAP"] > 0.01
