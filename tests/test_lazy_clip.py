@@ -42,8 +42,8 @@ def _mapped_ranges(path: str) -> list[tuple[int, int]]:
     out = []
     with open("/proc/self/maps") as f:
         for line in f:
-            parts = line.split()
-            if len(parts) >= 6 and parts[5] == path:
+            parts = line.rstrip("\n").split(maxsplit=5)  # the path (6th field) may hold spaces
+            if len(parts) == 6 and parts[5] == path:
                 lo, hi = (int(x, 16) for x in parts[0].split("-"))
                 out.append((lo, hi))
     return out
