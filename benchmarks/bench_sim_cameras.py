@@ -28,23 +28,30 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=20)
     args = ap.parse_args()
-    from hipad_data.cache import ClipStore
-    from hipad_data.converters import nuscenes
-    from hipad_data.converters.driver import run_conversion
-    from hipad_data.testing.nuscenes.generator import SynthConfig, generate
     from hipad_data.testing.nuscenes.sim_render import renderer_for_clip
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        specs = generate(root / "data", SynthConfig(n_scenes=2, samples_per_scene=10, seed=3, tracks_per_scene=12,
-                                                    with_images=True))
-        run_conversion(nuscenes.convert, nuscenes.list_units(root / "data", "v1.0-mini"), root / "cache",
-                       executor="serial")
-        store = ClipStore(root / "cache")
-        turn = next(s.name for s in specs if s.kind == "left_turn")
-        clip = next(c for c in map(store.read, store.clip_ids()) if c.provenance.scene_name == turn)
+        clip = left_turn_clip(root)
         r = renderer_for_clip(clip)
         measure(clip, r, root / "data", args.ticks, "", 12.0)
+
+
+def left_turn_clip(root: Path) -> Any:
+    """The left-turn clip of a synthetic nuScenes set (2 scenes x 10 keyframes, 12 tracks, 1600 x 900 JPEGs, seed
+    3) written to ``root / "data"`` and converted to ``root / "cache"``; the clip these benchmarks drive."""
+    from hipad_data.cache import ClipStore
+    from hipad_data.converters import nuscenes
+    from hipad_data.converters.driver import run_conversion
+    from hipad_data.testing.nuscenes.generator import SynthConfig, generate
+
+    specs = generate(root / "data", SynthConfig(n_scenes=2, samples_per_scene=10, seed=3, tracks_per_scene=12,
+                                                with_images=True))
+    run_conversion(nuscenes.convert, nuscenes.list_units(root / "data", "v1.0-mini"), root / "cache",
+                   executor="serial")
+    store = ClipStore(root / "cache")
+    turn = next(s.name for s in specs if s.kind == "left_turn")
+    return next(c for c in map(store.read, store.clip_ids()) if c.provenance.scene_name == turn)
 
 def measure(clip: Any, r: Any, data_root: Path, ticks: int, label: str, low_hz: float,
             stand: Callable[[np.ndarray], np.ndarray] = lambda m: m) -> None:

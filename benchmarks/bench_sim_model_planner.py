@@ -32,29 +32,20 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=10)
     args = ap.parse_args()
     import torch
+    from bench_sim_cameras import left_turn_clip  # this folder: the clip the camera benchmark drives
 
-    from hipad_data.cache import ClipStore
-    from hipad_data.converters import nuscenes
-    from hipad_data.converters.driver import run_conversion
     from hipad_data.model.checkpoint import save_checkpoint
     from hipad_data.model.config import get_config
     from hipad_data.model.decode import decode
     from hipad_data.model.hipad import HipAD
     from hipad_data.model_planner import HipadModelPlanner
     from hipad_data.sim.log_replay import SimConfig, run_route
-    from hipad_data.testing.nuscenes.generator import SynthConfig, generate
     from hipad_data.testing.nuscenes.sim_render import renderer_for_clip
 
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        specs = generate(root / "data", SynthConfig(n_scenes=2, samples_per_scene=10, seed=3, tracks_per_scene=12,
-                                                    with_images=True))
-        run_conversion(nuscenes.convert, nuscenes.list_units(root / "data", "v1.0-mini"), root / "cache",
-                       executor="serial")
-        store = ClipStore(root / "cache")
-        turn = next(s.name for s in specs if s.kind == "left_turn")
-        clip = next(c for c in map(store.read, store.clip_ids()) if c.provenance.scene_name == turn)
+        clip = left_turn_clip(root)
         for name in args.configs.split(","):
             torch.manual_seed(0)
             ckpt = root / f"{name}.safetensors"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -13,13 +14,20 @@ from hipad_data.converters.driver import run_conversion
 
 def nuscenes_with_images(root: Path, n_scenes: int = 2, samples: int = 8, seed: int = 4) -> tuple[Path, ClipStore]:
     """(dataroot, cache) of a small synthetic nuScenes set with rendered camera images."""
+    return root / "data", synthetic_nuscenes(root, n_scenes, samples, seed)[1]
+
+
+def synthetic_nuscenes(root: Path, n_scenes: int, samples: int, seed: int, tracks: int = 12) -> tuple[list[Any],
+                                                                                                 ClipStore]:
+    """(the generator's scene specs, the cache) of a synthetic nuScenes set with rendered camera images, written
+    to ``root / "data"`` and converted to ``root / "cache"``."""
     from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
-    generate(root / "data", SynthConfig(n_scenes=n_scenes, samples_per_scene=samples, seed=seed, with_images=True,
-                                        tracks_per_scene=12))
+    specs = generate(root / "data", SynthConfig(n_scenes=n_scenes, samples_per_scene=samples, seed=seed,
+                                                with_images=True, tracks_per_scene=tracks))
     run_conversion(nuscenes.convert, nuscenes.list_units(root / "data", "v1.0-mini"), root / "cache",
                    executor="serial")
-    return root / "data", ClipStore(root / "cache")
+    return list(specs), ClipStore(root / "cache")
 
 
 def bench2drive_cache(root: Path, n_frames: int = 31, n_clips: int = 2) -> tuple[Path, ClipStore]:

@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from loader_fixtures import synthetic_nuscenes
+from render_checks import check_boxes_drawn_where_projected
 from typer.testing import CliRunner
 
 from hipad_data.cache import ClipStore
@@ -42,16 +44,8 @@ EXTRA_MAD = 0.05
 
 @pytest.fixture(scope="module")
 def synth(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    from hipad_data.converters import nuscenes
-    from hipad_data.converters.driver import run_conversion
-    from hipad_data.testing.nuscenes.generator import SynthConfig, generate
-
     root = tmp_path_factory.mktemp("simcam")
-    specs = generate(root / "data", SynthConfig(n_scenes=2, samples_per_scene=10, seed=3, tracks_per_scene=12,
-                                                with_images=True))
-    run_conversion(nuscenes.convert, nuscenes.list_units(root / "data", "v1.0-mini"), root / "cache",
-                   executor="serial")
-    store = ClipStore(root / "cache")
+    specs, store = synthetic_nuscenes(root, n_scenes=2, samples=10, seed=3, tracks=12)
     clips = {store.read(c).provenance.scene_name: store.read(c) for c in store.clip_ids()}
     return {"root": root, "data": root / "data", "cache": root / "cache", "specs": {s.name: s for s in specs},
             "clips": clips, "kinds": {s.name: s.kind for s in specs}}
@@ -128,44 +122,9 @@ def test_shifted_pose_moves_the_boxes_as_the_projection_predicts(synth: dict[str
             want_ife = image_from_ego(r.intrinsics, np.linalg.inv(r.ego_from_camera))
             np.testing.assert_allclose(frame.image_from_ego, want_ife, atol=1e-9)
             boxes = _box_corners_world(clip, k)
-            for c, _ in enumerate(r.names):
-                hulls = []
-                for cat, corners in boxes:
-                    uvd = []
-                    for pose in (shifted, logged):
-                        ego = (np.linalg.inv(pose) @ np.c_[corners, np.ones(8)].T).T
-                        p = (frame.image_from_ego[c] @ ego.T).T
-                        uvd.append((p[:, :2] / p[:, 2:3], p[:, 2]))
-                    hulls.append((cat, uvd[0], uvd[1]))
-                for j, (cat, (uv, d), (uv_old, _)) in enumerate(hulls):
-                    w, h = r.image_size
-                    if not ((d > 1.0).all() and (uv >= 5).all() and (uv[:, 0] < w - 5).all()
-                            and (uv[:, 1] < h - 5).all()):
-                        continue
-                    lo, hi = uv.min(0) - 6, uv.max(0) + 6
-                    others = [o for i, o in enumerate(hulls) if i != j and (o[1][1] > 0).all()
-                              and (o[1][0].max(0) >= lo).all() and (o[1][0].min(0) <= hi).all()]
-                    if others or (hi - lo).min() < 20:
-                        continue  # overlapped by another box, or too small to measure
-                    img = frame.images[c]
-                    edge = np.array(box_color(cat)[::-1])  # BGR -> RGB
-                    face = np.array([int(v * 0.7) for v in box_color(cat)][::-1])
-                    x0, y0 = np.maximum(lo, 0).astype(int)
-                    x1, y1 = np.minimum(hi, [w - 1, h - 1]).astype(int)
-                    win = img[y0:y1 + 1, x0:x1 + 1].astype(int)
-                    mask = (np.abs(win - edge).max(-1) == 0) | (np.abs(win - face).max(-1) == 0)
-                    hull = cv2.convexHull(uv.astype(np.float32))
-                    inside = np.zeros(mask.shape, np.uint8)
-                    cv2.fillConvexPoly(inside, np.round(hull[:, 0] - [x0, y0]).astype(np.int32), 1)
-                    area = float(inside.sum())
-                    drawn = float(mask.sum())
-                    assert drawn >= 0.6 * area, (kind, k, c, drawn, area)
-                    # the drawn pixels lie inside the predicted hull (grown by 2 px for the 2-px edges) ...
-                    grown = cv2.dilate(inside, np.ones((5, 5), np.uint8))
-                    assert (mask & (grown == 0)).sum() <= 0.01 * drawn, (kind, k, c)
-                    # ... and the box moved visibly: its centre shifted by > 5 px from the logged pose's
-                    assert np.hypot(*(uv.mean(0) - uv_old.mean(0))) > 5.0
-                    checked += 1
+            for c in range(len(r.names)):
+                checked += check_boxes_drawn_where_projected(frame.images[c], frame.image_from_ego[c], shifted,
+                                                             logged, boxes, box_color, (kind, k, c))
     assert checked >= 3
 
 

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import pytest
 from loader_fixtures import quat_matrix_loop
+from render_checks import check_boxes_drawn_where_projected
 from typer.testing import CliRunner
 
 from hipad_data.cache import ClipStore
@@ -201,40 +202,9 @@ def test_shifted_pose_moves_the_boxes_as_the_projection_predicts(synth: dict[str
                                                                             np.linalg.inv(r.ego_from_camera)),
                                        atol=1e-9)
             boxes = _boxes(clip, k)
-            w, h = r.image_size
             for c in range(len(r.names)):
-                hulls = []
-                for cat, corners in boxes:
-                    uvd = []
-                    for pose in (now, logged):
-                        p = (frame.image_from_ego[c] @ np.linalg.inv(pose) @ np.c_[corners, np.ones(8)].T).T
-                        uvd.append((p[:, :2] / p[:, 2:3], p[:, 2]))
-                    hulls.append((cat, uvd[0], uvd[1]))
-                for j, (cat, (uv, d), (uv_old, _)) in enumerate(hulls):
-                    if not ((d > 1.0).all() and (uv >= 5).all() and (uv[:, 0] < w - 5).all()
-                            and (uv[:, 1] < h - 5).all()):
-                        continue
-                    lo, hi = uv.min(0) - 6, uv.max(0) + 6
-                    others = [o for i, o in enumerate(hulls) if i != j and (o[1][1] > 0).all()
-                              and (o[1][0].max(0) >= lo).all() and (o[1][0].min(0) <= hi).all()]
-                    if others or (hi - lo).min() < 20:
-                        continue  # overlapped by another box, or too small to measure
-                    img = frame.images[c]
-                    edge = np.array(category_color(cat)[::-1])  # BGR -> RGB
-                    face = np.array([int(v * 0.7) for v in category_color(cat)][::-1])
-                    x0, y0 = np.maximum(lo, 0).astype(int)
-                    x1, y1 = np.minimum(hi, [w - 1, h - 1]).astype(int)
-                    win = img[y0:y1 + 1, x0:x1 + 1].astype(int)
-                    mask = (np.abs(win - edge).max(-1) == 0) | (np.abs(win - face).max(-1) == 0)
-                    hull = cv2.convexHull(uv.astype(np.float32))
-                    inside = np.zeros(mask.shape, np.uint8)
-                    cv2.fillConvexPoly(inside, np.round(hull[:, 0] - [x0, y0]).astype(np.int32), 1)
-                    area, drawn = float(inside.sum()), float(mask.sum())
-                    assert drawn >= 0.6 * area, (kind, k, c, drawn, area)
-                    grown = cv2.dilate(inside, np.ones((5, 5), np.uint8))
-                    assert (mask & (grown == 0)).sum() <= 0.01 * drawn, (kind, k, c)
-                    assert np.hypot(*(uv.mean(0) - uv_old.mean(0))) > 5.0  # and it moved visibly
-                    checked += 1
+                checked += check_boxes_drawn_where_projected(frame.images[c], frame.image_from_ego[c], now, logged,
+                                                             boxes, category_color, (kind, k, c))
     assert checked >= 3
 
 

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from loader_fixtures import synthetic_nuscenes
 from typer.testing import CliRunner
 
 from hipad_data.cache import ClipStore
@@ -51,19 +52,12 @@ def one_torch_thread() -> Any:
 
 @pytest.fixture(scope="module")
 def synth(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    from hipad_data.converters import nuscenes
-    from hipad_data.converters.driver import run_conversion
     from hipad_data.model.checkpoint import save_checkpoint
     from hipad_data.model.config import TINY
     from hipad_data.model.hipad import HipAD
-    from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 
     root = tmp_path_factory.mktemp("simmodel")
-    specs = generate(root / "data", SynthConfig(n_scenes=2, samples_per_scene=10, seed=3, tracks_per_scene=6,
-                                                with_images=True))
-    run_conversion(nuscenes.convert, nuscenes.list_units(root / "data", "v1.0-mini"), root / "cache",
-                   executor="serial")
-    store = ClipStore(root / "cache")
+    specs, store = synthetic_nuscenes(root, n_scenes=2, samples=10, seed=3, tracks=6)
     clips = {store.read(c).provenance.scene_name: store.read(c) for c in store.clip_ids()}
     torch.manual_seed(0)
     ckpt = root / "tiny.safetensors"
