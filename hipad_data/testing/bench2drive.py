@@ -347,7 +347,7 @@ def _fixed_actors(cs: B2DClipSpec) -> list[dict[str, Any]]:
 def frame_boxes(cs: B2DClipSpec, i: int) -> list[tuple[F64, tuple[int, int, int]]]:
     """The boxes the generator draws in frame ``i``: ((8, 3) right-handed world corners, BGR colour) of every
     annotated track (standing on the plane), the parked car, the traffic light and the stop sign."""
-    from hipad_data.testing.bench2drive_render import box_corners, class_color
+    from hipad_data.testing.bench2drive_render import box_corners, category_color
     from hipad_data.testing.nuscenes.render import box_color
 
     t = np.array([i * 0.1])
@@ -358,9 +358,9 @@ def frame_boxes(cs: B2DClipSpec, i: int) -> list[tuple[F64, tuple[int, int, int]
             w, length, h = tr.size_wlh
             out.append((box_corners(centre[0], np.array([length, w, h]), rot), box_color(tr.category)))
     truth = _fixed_truth(cs)
-    for key, cls in (("parked", "vehicle"), ("light", "static"), ("sign", "static")):
+    for key, cls in (("parked", "car"), ("light", "traffic_light"), ("sign", "traffic_sign")):
         centre, rot, size = truth[key]
-        out.append((box_corners(centre, size, rot), class_color(cls)))
+        out.append((box_corners(centre, size, rot), category_color(cls)))
     return out
 
 

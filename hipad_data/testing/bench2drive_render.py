@@ -39,6 +39,7 @@ from hipad_data.testing.carla_world import attitude_on_plane
 from hipad_data.testing.nuscenes.constants import IMAGE_SIZE
 from hipad_data.testing.nuscenes.render import (
     _COLORS,
+    CLASS_COLORS,
     GroundPlane,
     PoseAtS,
     RoadLayout,
@@ -60,21 +61,13 @@ WHITE, YELLOW = (240, 240, 240), (0, 200, 255)
 B2D_ROAD = RoadLayout(bands=(((SOLID_M - 3.0, SOLIDSOLID_M + 3.0), (150, 150, 150)), ((SOLID_M, SOLIDSOLID_M),
                                                                                       (70, 70, 70))),
                       lines=((SOLID_M, WHITE), (BROKEN_M, WHITE), (SOLIDSOLID_M, YELLOW)))
-#: Unified category -> the nuScenes generator's colour class.
-_CLASS_OF = {"car": "vehicle", "truck": "vehicle", "bus": "vehicle", "trailer": "vehicle",
-             "construction_vehicle": "vehicle", "bicycle": "cycle", "motorcycle": "cycle", "pedestrian": "ped"}
 PLANE_TOL_M = 0.01
 
 
-def class_color(motion_class: str) -> tuple[int, int, int]:
-    """BGR edge colour of a box of the generator's colour class (vehicle, cycle, ped, static)."""
-    c = _COLORS[motion_class]
-    return (int(c[0]), int(c[1]), int(c[2]))
-
-
 def category_color(category: str) -> tuple[int, int, int]:
-    """BGR edge colour of a box of unified ``category`` (anything not a vehicle, cycle or pedestrian: static)."""
-    return class_color(_CLASS_OF.get(category, "static"))
+    """BGR edge colour of a box of unified ``category``: its detection class's (``CLASS_COLORS``), else static."""
+    c = CLASS_COLORS.get(category, _COLORS["static"])
+    return (int(c[0]), int(c[1]), int(c[2]))
 
 
 def box_corners(center: F64, size_lwh: F64, rotation: F64) -> F64:

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hipad_data.categories import NUSCENES_TO_UNIFIED
 from hipad_data.geometry import invert_rigid, matrix_from_pose, quat_from_yaw
 from hipad_data.testing.nuscenes.constants import CATEGORIES, IMAGE_SIZE
 from hipad_data.testing.nuscenes.map_writer import LANE_W, ROAD
@@ -24,7 +25,16 @@ from hipad_data.testing.nuscenes.scenes import SceneSpec
 
 NEAR_M = 0.5
 F64 = NDArray[np.float64]
-_COLORS = {"vehicle": (60, 60, 220), "cycle": (40, 200, 240), "ped": (60, 200, 60), "static": (200, 140, 40)}
+#: BGR edge colour of each coarse class (vehicle, cycle, ped, static): the boxes of categories that no benchmark
+#: scores (``ignore`` in the unified taxonomy: animals, strollers, emergency vehicles, debris, ...).
+_COLORS = {"vehicle": (40, 40, 150), "cycle": (30, 130, 160), "ped": (40, 110, 40), "static": (160, 90, 90)}
+#: BGR edge colour of each unified detection class. Real classes differ in shape and texture (a bus is not a
+#: large car); the synthetic cuboids of a coarse class differ only in size, so each class has its own colour, as
+#: a class's appearance is its own in real images.
+CLASS_COLORS: dict[str, tuple[int, int, int]] = {
+    "car": (60, 60, 220), "truck": (0, 140, 255), "construction_vehicle": (40, 100, 150), "bus": (200, 60, 200),
+    "trailer": (170, 40, 100), "barrier": (200, 140, 40), "traffic_cone": (190, 120, 255),
+    "motorcycle": (40, 200, 240), "bicycle": (170, 200, 0), "pedestrian": (60, 200, 60)}
 
 
 @dataclass(frozen=True)
@@ -156,7 +166,7 @@ def box_corner_pixels(spec: SceneSpec, shot: CameraShot) -> list[F64]:
 
 def box_color(category: str) -> tuple[int, int, int]:
     """BGR edge colour of a box of nuScenes ``category`` (its faces are drawn at 0.7 of it)."""
-    c = _COLORS[CATEGORIES[category][1]]
+    c = CLASS_COLORS.get(NUSCENES_TO_UNIFIED.get(category, ""), _COLORS[CATEGORIES[category][1]])
     return (int(c[0]), int(c[1]), int(c[2]))
 
 
