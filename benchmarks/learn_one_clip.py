@@ -3,7 +3,7 @@
 before / after (``loss_on_cache``: eval mode, the det memory carried), planning L2 and detection mAP on the clip.
 The numbers of BENCHMARKS.md ("tiny on one clip") came from it.
 
-    .venv/bin/python benchmarks/learn_one_clip.py --steps 600 [--set '{"memory_warmup_steps": 200}']
+    .venv/bin/python benchmarks/learn_one_clip.py --steps 700 [--set '{"loss_weights": {"det_cls": 2.0}}']
 
 The clip, its cache and anchors are made once under ``--work`` and reused; each run trains into ``--work/run``.
 """
@@ -37,7 +37,7 @@ from hipad_data.testing.nuscenes.generator import SynthConfig, generate
 def main() -> None:
     """Parse the arguments, make the clip once, train, print before / after."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=600)
+    ap.add_argument("--steps", type=int, default=700, help="iterations (the test's: 700)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/learn_one_clip"))
     ap.add_argument("--set", default="{}", help="JSON object of TrainConfig fields to override")
     ap.add_argument("--frames", type=int, default=16, help="keyframes of the clip (the test's: 16)")

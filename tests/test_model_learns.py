@@ -1,9 +1,10 @@
 """It learns (issue 15): ``tiny`` trained on one synthetic clip (rendered cameras, lidar sweeps, 16 keyframes) with
-the real recipe (anchors clustered from the clip, HiP-AD's losses and matching, the temporal sampler carrying the
-det memory from the second step on) fits its plans, ego status, depth and motion; map and detection learn more
-slowly (asserted at the levels they reach; the issue's 80 % / mAP 0.3 goals for them are not met yet). The losses
-are measured before and after training by :func:`loss_on_cache` (eval mode, every keyframe in time order, every
-matched query regressed), not read from the noisy per-batch curve. 600 steps: about 4 to 5 minutes on one idle core."""
+the real recipe (anchors clustered from the clip, HiP-AD's losses and matching with ``tiny``'s loss weights, the
+temporal sampler carrying the det memory from the second step on) fits every task: each task loss falls by at
+least 80 %, planning L2 (temporal 2 Hz, avg) on the clip is below 0.5 m and detection mAP on the clip above 0.3.
+The losses are measured before and after training by :func:`loss_on_cache` with the paper's loss weights (eval
+mode, every keyframe in time order, every matched query regressed), not read from the noisy per-batch curve.
+700 steps: about 5 to 6 minutes on one idle core."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from hipad_data.model.trainer import train  # noqa: E402
 from hipad_data.model.validation import loss_on_cache, task_losses  # noqa: E402
 from hipad_data.testing.nuscenes.generator import SynthConfig, generate  # noqa: E402
 
-STEPS = 600
+STEPS = 700
 
 
 @pytest.mark.slow
@@ -56,11 +57,8 @@ def test_tiny_fits_one_clip(tmp_path) -> None:
                                                                           OpenLoopMetric.DETECTION)))
     print("L2", report["planning"]["L2"], "mAP", report["detection"]["mAP"])
     assert report["planning"]["L2"]["avg"] < 0.5  # temporal 2 Hz, metres
-    for task in ("plan", "ego", "depth", "motion"):
+    for task in ("det", "map", "motion", "plan", "ego", "depth"):
         assert falls[task] >= 0.8, (task, falls)
-    # Not yet the issue's goal (>= 80 % for every task, detection mAP > 0.3 on the clip): in 600 steps tiny's det
-    # loss falls by about 80 % (79.6 %), the map loss by about 73 %, and detection mAP reaches about 0.035 (tiny as
-    # it was, 40 queries, 2 layers, DFA weight dropout 0.15: det -55 %, motion -61 %, mAP 0.001). See the README.
-    for task, least in (("det", 0.75), ("map", 0.65)):
-        assert falls[task] >= least, (task, falls)
-    assert report["detection"]["mAP"] > 0.01
+    # 700 steps, tiny's loss weights (det classification 16, depth 0.4): det -85 %, map -83 %, depth -82 %, mAP
+    # 0.41 (BENCHMARKS.md "tiny on one clip"; with the paper's weights mAP stays at 0.003-0.04)
+    assert report["detection"]["mAP"] > 0.3

@@ -117,6 +117,33 @@ def test_train_cli_bad_inputs_are_one_line_errors(image_cache, tmp_path) -> None
     assert res.exit_code == 2 and "stage" in res.output
 
 
+def test_loss_weight_overrides_reach_the_criterion(image_cache, tmp_path) -> None:
+    from hipad_data.cli.model_app import app
+    from hipad_data.model.losses import LossWeights
+
+    tiny = {"det_cls": 16.0, "depth": 0.4}  # tiny's recipe; the paper's: 2.0, 0.2
+    assert train_preset("tiny").loss_weights == tiny
+    assert train_preset("paper-b2d").loss_weights == {} and (LossWeights().det_cls, LossWeights().depth) == (2.0, 0.2)
+    assert train_preset("tiny", loss_weights={"det_cls": 3.0}).loss_weights == {**tiny, "det_cls": 3.0}
+    with pytest.raises(HipadInputError, match="loss_weights"):
+        TrainConfig(loss_weights={"det_cls": float("nan")})
+    data, cache = image_cache
+    # det_cls=0 and map_cls=0: the logged (weighted) terms are exactly 0, the others are not
+    res = runner.invoke(app, ["train", "--cache", str(cache), "--out", str(tmp_path / "w"), "--steps", "1",
+                              "--image-root", str(data), "--loss-weight", "det_cls=0", "--loss-weight", "map_cls=0"])
+    assert res.exit_code == 0, res.output
+    row = json.loads((tmp_path / "w" / "metrics.jsonl").read_text().splitlines()[-1])
+    assert row["det_cls"] == 0.0 and row["map_cls"] == 0.0 and row["plan_reg"] > 0 and row["ego_status"] > 0
+    saved = json.loads((tmp_path / "w" / "run.json").read_text())["train_config"]["loss_weights"]
+    assert saved == {**tiny, "det_cls": 0.0, "map_cls": 0.0}  # merged into the preset
+    # an unknown or malformed weight: one line, exit 2, no run folder
+    for bad, said in (("det_reg_weights=1", "unknown loss weight 'det_reg_weights'"), ("det_cls", "NAME=WEIGHT")):
+        res = runner.invoke(app, ["train", "--cache", str(cache), "--out", str(tmp_path / "bad"), "--steps", "1",
+                                  "--loss-weight", bad])
+        assert res.exit_code == 2 and said in res.output and len(res.output.strip().splitlines()) == 1, res.output
+        assert not (tmp_path / "bad").exists()
+
+
 def test_a_gt_without_a_needed_granularity_is_named(image_cache, tmp_path) -> None:
     from hipad_data.model.trainer import check_gt_granularities
 

@@ -192,6 +192,9 @@ def train(
     device: Annotated[str | None, typer.Option("--device", help="cuda | cpu (default: cuda when available)")] = None,
     image_root: Annotated[str, typer.Option("--image-root", help="folder of relative image paths (the dataset "
                                             "root)")] = "",
+    loss_weight: Annotated[list[str] | None, typer.Option("--loss-weight", help="NAME=WEIGHT over the config's "
+                                                          "recipe, e.g. det_cls=2.0 (the paper's); repeatable")]
+    = None,
 ) -> None:
     """Train the reference model on CACHE: HiP-AD's losses and matching, AdamW with the backbone lr factor, warm-up
     and cosine schedule, gradient clipping, fp16 backbone on CUDA, a temporal batch sampler carrying the det cache.
@@ -210,7 +213,8 @@ def train(
         check_input_dir(val_cache, "--val-cache")
     cfg = _config(config)
     tcfg = train_preset(cfg.name, stage=stage, steps=steps, batch_size=batch_size, lr=lr, ckpt_every=ckpt_every,
-                        num_workers=workers, seed=seed, val_every=val_every)
+                        num_workers=workers, seed=seed, val_every=val_every,
+                        loss_weights=_loss_weights(loss_weight or []))
     columns = (TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                TextColumn("{task.fields[losses]}"))
     bar = Progress(*columns, console=out)  # started by the first step: the input checks print nothing else
@@ -230,6 +234,22 @@ def train(
         bar.stop()
     out.print(f"{result.step} steps; loss {result.losses.get('loss', float('nan')):.4f}; "
               f"model -> {out_dir / 'model.safetensors'}", markup=False)
+
+
+def _loss_weights(items: list[str]) -> dict[str, float]:
+    """``--loss-weight NAME=WEIGHT`` options -> {name: weight}; a malformed one is a ``HipadInputError``."""
+    from hipad_data.errors import HipadInputError
+
+    weights: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            weights[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise HipadInputError(f"expected NAME=WEIGHT (e.g. det_cls=2.0), got {item!r}", field="--loss-weight")
+    return weights
 
 
 app.command(name="demo")(demo)

@@ -139,11 +139,13 @@ PAPER_NUSCENES = ModelConfig(
 #: paired most queries with far objects), 3 decoder layers (2: too little refinement; 4: worse), and no DFA
 #: weight dropout (the paper's 0.15 regularises a network that has not fitted yet). Against 40 queries, 2 layers,
 #: dropout 0.15: det loss -80 % instead of -55 %, mAP on the clip 0.035 instead of 0.001, 1.3x the step time.
+#: 20 map queries (20 output) for the clip's up to 12 polylines (10: map loss -72 %; 20: -81 %, with the recipe's
+#: det classification weight, ``train_config.TINY_LOSS_WEIGHTS``).
 TINY = ModelConfig(
     name="tiny", image_hw=(64, 128), backbone_depths=(1, 1, 1, 1), backbone_width=8, embed_dims=64, num_groups=4,
-    num_decoder_layers=3, num_det=200, num_temp_det=100, num_map=10, num_plan_modes=4, ffn_dims=128,
+    num_decoder_layers=3, num_det=200, num_temp_det=100, num_map=20, num_plan_modes=4, ffn_dims=128,
     det_learn_points=2, ego_learn_points=2, map_points=8, map_heights_m=(0.0, 0.5), map_learn_points=1,
-    plan_heights_m=(0.0, 0.5), plan_learn_points=1, num_det_out=50, num_map_out=10,
+    plan_heights_m=(0.0, 0.5), plan_learn_points=1, num_det_out=50, num_map_out=20,
     det_classes=NUSCENES_DET_CLASSES, submission_names={c: c for c in NUSCENES_DET_CLASSES},
     static_classes=("barrier", "traffic_cone"), map_classes=("divider", "ped_crossing", "boundary"), num_commands=3,
     use_target_point=False, ego_size_lwh_m=(4.08, 1.73, 1.56), motion_steps=12, dfa_impl="grid", checkpoint_dfa=False,

@@ -24,12 +24,14 @@ Deviations from the official loss (all documented in the README):
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 
+from hipad_data.errors import HipadInputError
 from hipad_data.model.config import GROUP_GRANULARITY, ModelConfig
 from hipad_data.model.matching import (
     CONE_INSTANCE_WEIGHTS,
@@ -102,6 +104,17 @@ class LossWeights:
             return replace(cls(), plan_cls=0.0, plan_reg=0.0, plan_style_cls=0.0, plan_style_reg=0.0,
                            ego_status=0.0, motion_cls=0.0, motion_reg=0.0, motion=False)
         raise ValueError(f"stage must be 1 or 2, got {stage!r}")
+
+    def with_overrides(self, overrides: Mapping[str, float]) -> LossWeights:
+        """These weights with ``overrides`` (field name -> weight) replaced; a name that is not a scalar loss
+        weight is a :class:`HipadInputError` naming it."""
+        scalar = {f.name for f in fields(self) if f.type in (float, "float")}
+        for name in overrides:
+            if name not in scalar:
+                raise HipadInputError(f"unknown loss weight {name!r} (expected one of {', '.join(sorted(scalar))})",
+                                      field="loss_weights")
+        changes: dict[str, Any] = {k: float(v) for k, v in overrides.items()}
+        return replace(self, **changes)
 
 
 def sigmoid_focal_loss(logits: torch.Tensor, labels: torch.Tensor, alpha: float = FOCAL_ALPHA,

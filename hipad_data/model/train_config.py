@@ -3,14 +3,15 @@
 Defaults are HiP-AD's (``shared/reference/hipad-model.md`` §12): AdamW lr 2e-4, weight decay 1e-3, backbone lr
 x 0.5, gradient clipping at norm 25, cosine annealing per iteration to 1e-3 x lr with a linear warm-up over 500
 iterations from lr / 3. :func:`train_preset` gives the recipe of a model config (``tiny`` trains on a CPU in
-minutes: a shorter warm-up and a higher lr, chosen on the training loss only).
+minutes: a shorter warm-up, a higher lr, heavier det classification and depth losses, chosen on the training clip
+only).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from hipad_data.errors import HipadInputError
@@ -38,6 +39,8 @@ class TrainConfig:
     so the temporal layers first see caches of a network that already localises; after it the memory is carried
     as usual. For CPU budgets of a few hundred iterations, where early caches of random boxes are otherwise what
     the temporal layers learn from.
+    ``loss_weights``: overrides of the stage's official loss weights (:class:`~hipad_data.model.losses.LossWeights`
+    field -> weight), e.g. ``{"det_cls": 16.0}``; empty: the paper's weights.
     """
 
     steps: int = 1000
@@ -61,6 +64,7 @@ class TrainConfig:
     reg_score_threshold: float = 0.05
     threads: int = 0
     memory_warmup_steps: int = 0
+    loss_weights: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         """Check every field; a :class:`HipadInputError` names the first bad one."""
@@ -78,6 +82,14 @@ class TrainConfig:
                 raise HipadInputError(f"must be a finite number >= 0, got {v!r}", field=name)
         if self.stage not in (1, 2):
             raise HipadInputError(f"must be 1 or 2, got {self.stage!r}", field="stage")
+        if not isinstance(self.loss_weights, dict):
+            raise HipadInputError(f"must be a mapping of loss names to weights, got {self.loss_weights!r}",
+                                  field="loss_weights")
+        for name, v in self.loss_weights.items():
+            if not isinstance(name, str) or isinstance(v, bool) or not isinstance(v, int | float) \
+                    or not math.isfinite(v) or v < 0:
+                raise HipadInputError(f"must map a loss name to a finite weight >= 0, got {name!r}: {v!r}",
+                                      field="loss_weights")
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict that :func:`train_config_from_json` reads back."""
@@ -93,18 +105,29 @@ def train_config_from_json(doc: dict[str, Any]) -> TrainConfig:
     return TrainConfig(**doc)
 
 
+#: ``tiny``'s loss weights over the paper's (det classification 2.0, depth 0.2): see :data:`PRESETS`.
+TINY_LOSS_WEIGHTS: dict[str, float] = {"det_cls": 16.0, "depth": 0.4}
 #: Per model config: the fields that differ from the paper recipe.
 PRESETS: dict[str, dict[str, Any]] = {
     "paper-b2d": {"batch_size": 6},
     "paper-nuscenes": {"batch_size": 6},
-    # 2 CPU cores, a few hundred iterations: the warm-up would never end at 500 iterations
-    "tiny": {"batch_size": 2, "lr": 2e-3, "warmup_iters": 20, "log_every": 5, "ckpt_every": 100, "threads": 1},
-    "tiny-b2d": {"batch_size": 2, "lr": 2e-3, "warmup_iters": 20, "log_every": 5, "ckpt_every": 100, "threads": 1},
+    # 2 CPU cores, a few hundred iterations: the warm-up would never end at 500 iterations. The det
+    # classification weighs 16 and the depth 0.4 (the paper's: 2.0, 0.2): with the paper's weights the
+    # regression terms (box, motion, plan) steer the shared features of the from-scratch network and its class
+    # scores stay near their constant optimum (mAP 0.003-0.04 on the training clip of tests/test_model_learns.py);
+    # the depth weight keeps the dense depth head learning beside the heavier classification. Chosen on that one
+    # training clip (BENCHMARKS.md, "tiny on one clip"), never on a validation split.
+    "tiny": {"batch_size": 2, "lr": 2e-3, "warmup_iters": 20, "log_every": 5, "ckpt_every": 100, "threads": 1,
+             "loss_weights": TINY_LOSS_WEIGHTS},
+    "tiny-b2d": {"batch_size": 2, "lr": 2e-3, "warmup_iters": 20, "log_every": 5, "ckpt_every": 100, "threads": 1,
+                 "loss_weights": TINY_LOSS_WEIGHTS},
 }
 
 
 def train_preset(config_name: str, **overrides: Any) -> TrainConfig:
     """The recipe of model config ``config_name`` (:data:`PRESETS` over the paper defaults), with ``overrides``
-    (None values ignored) on top."""
-    fields = {**PRESETS.get(config_name, {}), **{k: v for k, v in overrides.items() if v is not None}}
+    (None values ignored) on top; ``loss_weights`` overrides are merged into the preset's."""
+    preset = PRESETS.get(config_name, {})
+    fields = {**preset, **{k: v for k, v in overrides.items() if v is not None}}
+    fields["loss_weights"] = {**preset.get("loss_weights", {}), **(overrides.get("loss_weights") or {})}
     return TrainConfig(**fields)

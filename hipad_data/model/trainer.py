@@ -218,8 +218,9 @@ def _train(cfg: ModelConfig, tcfg: TrainConfig, cache: Path, run: Path, *, gt: s
            split: str | None, val_cache: str | Path | None, val_gt: str | Path | None, init: str | Path | None,
            anchors: str | Path | None, resume: bool, device: str | None, image_root: str, log: Log | None,
            on_step: Callable[[int, dict[str, float]], None] | None) -> TrainResult:
-    from hipad_data.model.losses import HipadLoss
+    from hipad_data.model.losses import HipadLoss, LossWeights
 
+    LossWeights().with_overrides(tcfg.loss_weights)  # an unknown name fails before anything is written
     say: Log = log if log is not None else (lambda _m: None)
     gt_path = Path(gt) if gt is not None else None
     dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
@@ -286,7 +287,8 @@ def _train(cfg: ModelConfig, tcfg: TrainConfig, cache: Path, run: Path, *, gt: s
             _run_record(net_cfg, tcfg, cache, gt_path, split, Path(init) if init else None,
                         Path(anchors) if anchors else None), indent=1).encode())
     model.amp_backbone = scaler.is_enabled()
-    criterion = HipadLoss(net_cfg, stage=tcfg.stage, reg_score_threshold=tcfg.reg_score_threshold)
+    criterion = HipadLoss(net_cfg, stage=tcfg.stage, reg_score_threshold=tcfg.reg_score_threshold,
+                          weights=LossWeights.for_stage(tcfg.stage).with_overrides(tcfg.loss_weights))
     # The loader's own generator: creating its iterator draws a seed, which must not move the global RNG that
     # dropout reads (a resumed run creates it at another step than the straight run).
     loader = torch.utils.data.DataLoader(dataset, batch_sampler=_Batches(make_sampler, pos.epoch, pos.batch_in_epoch),
