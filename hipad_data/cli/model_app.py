@@ -242,13 +242,14 @@ def _loss_weights(items: list[str]) -> dict[str, float]:
 
     weights: dict[str, float] = {}
     for item in items:
-        name, sep, value = item.partition("=")
+        name, _, value = (part.strip() for part in item.partition("="))
         try:
-            weights[name.strip()] = float(value)
+            weight = float(value)
         except ValueError:
-            sep = ""
-        if not sep or not name.strip():
+            weight = None
+        if not name or weight is None:
             raise HipadInputError(f"expected NAME=WEIGHT (e.g. det_cls=2.0), got {item!r}", field="--loss-weight")
+        weights[name] = weight
     return weights
 
 
