@@ -53,8 +53,8 @@ def main() -> None:
                                    tracks_per_scene=30))
         run_conversion(nuscenes.convert, nuscenes.list_units(data, "v1.0-mini"), cache, executor="serial")
         save_anchors(anchors, compute_anchors(cache, None, cfg), cfg)
-    tcfg = train_preset("tiny", steps=args.steps, batch_size=1, augment=False, ckpt_every=0, log_every=50,
-                        **json.loads(args.set))
+    tcfg = train_preset("tiny", **{"steps": args.steps, "batch_size": 1, "augment": False, "ckpt_every": 0,
+                                   "log_every": 50, **json.loads(args.set)})
     torch.manual_seed(tcfg.seed)
     start = HipAD(cfg)
     apply_anchors(start, load_anchors(anchors))

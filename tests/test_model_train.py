@@ -17,6 +17,7 @@ from typer.testing import CliRunner  # noqa: E402
 
 from hipad_data.errors import HipadInputError  # noqa: E402
 from hipad_data.model.config import get_config  # noqa: E402
+from hipad_data.model.inputs import model_loader_config  # noqa: E402
 from hipad_data.model.schedule import scheduled_lr  # noqa: E402
 from hipad_data.model.train_config import TrainConfig, train_preset  # noqa: E402
 
@@ -142,6 +143,33 @@ def test_loss_weight_overrides_reach_the_criterion(image_cache, tmp_path) -> Non
                                   "--loss-weight", bad])
         assert res.exit_code == 2 and said in res.output and len(res.output.strip().splitlines()) == 1, res.output
         assert not (tmp_path / "bad").exists()
+
+
+def test_photometric_distortion_follows_the_recipe(image_cache, tmp_path, monkeypatch) -> None:
+    import hipad_data.model.trainer as trainer_module
+    from hipad_data.cli.model_app import app
+
+    assert train_preset("tiny").photometric is False and train_preset("tiny-b2d").photometric is False
+    assert train_preset("paper-nuscenes").photometric is True  # HiP-AD trains with it
+    data, cache = image_cache
+    seen: list[bool] = []
+    dataset = trainer_module.ClipDataset
+
+    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(kwargs["config"].photometric)
+        return dataset(*args, **kwargs)
+
+    monkeypatch.setattr(trainer_module, "ClipDataset", spy)
+    for flag, want in ((None, False), ("--photometric", True), ("--no-photometric", False)):
+        out = tmp_path / f"run{len(seen)}"
+        res = runner.invoke(app, ["train", "--cache", str(cache), "--out", str(out), "--steps", "1",
+                                  "--image-root", str(data), *([flag] if flag else [])])
+        assert res.exit_code == 0, res.output
+        assert seen[-1] is want, flag
+        assert json.loads((out / "run.json").read_text())["train_config"]["photometric"] is want
+    # without augmentation there is no photometric distortion, whatever the field says
+    assert model_loader_config(get_config("tiny"), train=False, photometric=True).photometric is False
+    assert model_loader_config(get_config("tiny"), train=True).photometric is True
 
 
 def test_a_gt_without_a_needed_granularity_is_named(image_cache, tmp_path) -> None:

@@ -195,6 +195,9 @@ def train(
     loss_weight: Annotated[list[str] | None, typer.Option("--loss-weight", help="NAME=WEIGHT over the config's "
                                                           "recipe, e.g. det_cls=2.0 (the paper's); repeatable")]
     = None,
+    photometric: Annotated[bool | None, typer.Option("--photometric/--no-photometric", help="photometric "
+                                                     "distortion in the training augmentation (default: the "
+                                                     "config's recipe; tiny: off, the paper's: on)")] = None,
 ) -> None:
     """Train the reference model on CACHE: HiP-AD's losses and matching, AdamW with the backbone lr factor, warm-up
     and cosine schedule, gradient clipping, fp16 backbone on CUDA, a temporal batch sampler carrying the det cache.
@@ -213,7 +216,7 @@ def train(
         check_input_dir(val_cache, "--val-cache")
     cfg = _config(config)
     tcfg = train_preset(cfg.name, stage=stage, steps=steps, batch_size=batch_size, lr=lr, ckpt_every=ckpt_every,
-                        num_workers=workers, seed=seed, val_every=val_every,
+                        num_workers=workers, seed=seed, val_every=val_every, photometric=photometric,
                         loss_weights=_loss_weights(loss_weight or []))
     columns = (TextColumn("[bold]train"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                TextColumn("{task.fields[losses]}"))

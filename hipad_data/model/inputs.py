@@ -53,17 +53,20 @@ def source_image_wh(cache: Any) -> tuple[int, int]:
 
 
 def model_loader_config(cfg: ModelConfig, source_wh: tuple[int, int] = DEFAULT_SOURCE_WH, *, train: bool = False,
-                        seed: int = 0, image_root: str = "", missing_images_black: bool = False) -> LoaderConfig:
+                        seed: int = 0, image_root: str = "", missing_images_black: bool = False,
+                        photometric: bool = True) -> LoaderConfig:
     """The :class:`LoaderConfig` whose samples ``cfg``'s network reads (float32 normalised images at
-    ``cfg.image_hw``, its classes and commands). ``source_wh``: the cameras' full image size (pixels)."""
+    ``cfg.image_hw``, its classes and commands). ``source_wh``: the cameras' full image size (pixels).
+    ``train``: the training augmentation, with the photometric distortion unless ``photometric`` is False."""
     h, w = cfg.image_hw
     scale = w / float(source_wh[0])
     top = max(0, round(source_wh[1] * scale) - h)
     return LoaderConfig(
         final_wh=(w, h), train=train, resize_range=(scale, scale * TRAIN_RESIZE_SPAN), test_resize=scale,
-        test_crop=(0, top, w, top + h), photometric=train, image_dtype="float32", n_commands=cfg.num_commands,
-        class_names=cfg.det_classes, map_classes=map_class_spec(cfg), map_points=cfg.map_points, seed=seed,
-        image_root=image_root, on_missing_image=OnMissingImage.BLACK if missing_images_black else OnMissingImage.ERROR)
+        test_crop=(0, top, w, top + h), photometric=train and photometric, image_dtype="float32",
+        n_commands=cfg.num_commands, class_names=cfg.det_classes, map_classes=map_class_spec(cfg),
+        map_points=cfg.map_points, seed=seed, image_root=image_root,
+        on_missing_image=OnMissingImage.BLACK if missing_images_black else OnMissingImage.ERROR)
 
 
 def network_batch(batch: dict[str, Any], cfg: ModelConfig, device: torch.device | str = "cpu") -> dict[str, Any]:

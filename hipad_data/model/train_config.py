@@ -3,8 +3,8 @@
 Defaults are HiP-AD's (``shared/reference/hipad-model.md`` §12): AdamW lr 2e-4, weight decay 1e-3, backbone lr
 x 0.5, gradient clipping at norm 25, cosine annealing per iteration to 1e-3 x lr with a linear warm-up over 500
 iterations from lr / 3. :func:`train_preset` gives the recipe of a model config (``tiny`` trains on a CPU in
-minutes: a shorter warm-up, a higher lr, heavier det classification and depth losses, chosen on the training clip
-only).
+minutes: a shorter warm-up, a higher lr, heavier det classification and depth losses, no photometric distortion,
+chosen on the training clip only).
 """
 
 from __future__ import annotations
@@ -30,7 +30,9 @@ class TrainConfig:
     ``log_every`` / ``val_every`` / ``ckpt_every``: iterations (0: never; the last step always checkpoints).
     ``num_workers``: DataLoader worker processes (0: in the main process). ``seed``: parameters, dropout,
     sampler and augmentation. ``augment``: the loader's training augmentation (resize / crop jitter, flips off
-    as HiP-AD). ``deterministic``: ``torch.use_deterministic_algorithms`` (what makes a resume exact on CPU).
+    as HiP-AD). ``photometric``: with ``augment``, also BEVFormer's photometric distortion (brightness, contrast,
+    saturation, hue), as HiP-AD trains. ``deterministic``: ``torch.use_deterministic_algorithms`` (what makes a
+    resume exact on CPU).
     ``reg_score_threshold``: matched predictions regress only above this max sigmoid score (0.05, §9).
     ``threads``: torch intra-op threads on CPU (0: torch's default; ``tiny``'s ops are too small to share: 1 is
     several times faster on a busy 2-core machine).
@@ -60,6 +62,7 @@ class TrainConfig:
     num_workers: int = 0
     seed: int = 0
     augment: bool = True
+    photometric: bool = True
     deterministic: bool = True
     reg_score_threshold: float = 0.05
     threads: int = 0
@@ -116,11 +119,13 @@ PRESETS: dict[str, dict[str, Any]] = {
     # regression terms (box, motion, plan) steer the shared features of the from-scratch network and its class
     # scores stay near their constant optimum (mAP 0.003-0.04 on the training clip of tests/test_model_learns.py);
     # the depth weight keeps the dense depth head learning beside the heavier classification. Chosen on that one
-    # training clip (BENCHMARKS.md, "tiny on one clip"), never on a validation split.
+    # training clip (BENCHMARKS.md, "tiny on one clip"), never on a validation split. No photometric distortion:
+    # on that clip it cut the 700-step mAP from 0.41 to 0.06 (the resize / crop jitter alone: 0.32); a few
+    # thousand CPU iterations are too few to learn colour invariance from scratch.
     "tiny": {"batch_size": 2, "lr": 2e-3, "warmup_iters": 20, "log_every": 5, "ckpt_every": 100, "threads": 1,
-             "loss_weights": TINY_LOSS_WEIGHTS},
+             "photometric": False, "loss_weights": TINY_LOSS_WEIGHTS},
     "tiny-b2d": {"batch_size": 2, "lr": 2e-3, "warmup_iters": 20, "log_every": 5, "ckpt_every": 100, "threads": 1,
-                 "loss_weights": TINY_LOSS_WEIGHTS},
+                 "photometric": False, "loss_weights": TINY_LOSS_WEIGHTS},
 }
 
 

@@ -244,7 +244,7 @@ def _train(cfg: ModelConfig, tcfg: TrainConfig, cache: Path, run: Path, *, gt: s
         check_cache_inputs(Path(val_cache), net_cfg, None, "--val-cache")
     torch.manual_seed(tcfg.seed)
     loader_cfg = model_loader_config(net_cfg, source_image_wh(cache), train=tcfg.augment, seed=tcfg.seed,
-                                     image_root=image_root)
+                                     image_root=image_root, photometric=tcfg.photometric)
     dataset = ClipDataset(cache, gt=gt_path, split=split, config=loader_cfg)
     probe = dataset[0]
     check_gt_granularities(probe, net_cfg, gt_path)
