@@ -17,13 +17,11 @@ import shutil
 import time
 from pathlib import Path
 
-from hipad_data.metrics.modes import OpenLoopMetric
-from hipad_data.metrics.open_loop import OpenLoopOptions, evaluate_open_loop
 from hipad_data.model.checkpoint import load_checkpoint
 from hipad_data.model.config import get_config
-from hipad_data.model.predict import predict_cache
 from hipad_data.model.train_config import train_preset
 from hipad_data.model.trainer import train
+from hipad_data.model.validation import validate
 
 
 def main() -> None:
@@ -45,13 +43,10 @@ def main() -> None:
     print(f"trained {tcfg.steps} steps in {time.perf_counter() - t0:.0f} s", flush=True)
     model = load_checkpoint(run / "model.safetensors")
     for split in ("mini_val", "mini_train"):
-        cache, gt, preds = demo / f"cache-{split}", demo / f"GT-{split}.parquet", args.work / f"preds-{split}.json"
-        predict_cache(model, cache, preds, gt, image_root=str(demo / "nuscenes"))
-        report, _ = evaluate_open_loop(cache, preds, OpenLoopOptions(
-            metrics=(OpenLoopMetric.PLANNING, OpenLoopMetric.DETECTION), gt_path=str(gt)))
-        plan, det = report["planning"], report["detection"]
-        print(f"{split}: L2 avg {plan['L2']['avg']:.3f} collision avg {100 * plan['collision']['avg']:.2f} % "
-              f"mAP {det['mAP']:.4f} NDS {det['NDS']:.4f}", flush=True)
+        v = validate(model, demo / f"cache-{split}", demo / f"GT-{split}.parquet", args.work / f"preds-{split}",
+                     tcfg.steps, image_root=str(demo / "nuscenes"))
+        print(f"{split}: L2 avg {v['L2_avg']:.3f} collision avg {100 * v['collision_avg']:.2f} % "
+              f"mAP {v['mAP']:.4f} NDS {v['NDS']:.4f}", flush=True)
 
 
 if __name__ == "__main__":
