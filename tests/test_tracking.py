@@ -311,3 +311,14 @@ def test_devkit_toy_cases(case: str) -> None:
     got = _run(c["samples"], gt, pred)["per_class"]["car"]
     for k, v in c["devkit"].items():
         assert got[k] == pytest.approx(v, abs=1e-12), (k, got[k], v)
+
+
+def test_track_mean_scores_of_no_boxes_is_empty() -> None:
+    # hypothesis found it (test_rigid_transform_invariance, seed=247): a class or scene without predicted boxes
+    from hipad_data.metrics.tracking.tracks import track_mean_scores
+
+    none = TrackBoxes.from_arrays(sample=[], cls=[], track=[], translation_m=np.zeros((0, 3)), score=[])
+    assert track_mean_scores(none, np.zeros(7, np.int64)).shape == (0,)
+    two = TrackBoxes.from_arrays(sample=[0, 1], cls=["car", "car"], track=[3, 3], translation_m=np.zeros((2, 3)),
+                                 score=[0.2, 0.6])
+    assert track_mean_scores(two, np.zeros(2, np.int64)).tolist() == [0.4, 0.4]

@@ -44,7 +44,7 @@ def track_mean_scores(boxes: TrackBoxes, scene_of_sample: I64) -> NDArray[np.flo
     scene = scene_of_sample[boxes.sample]
     order = np.lexsort((np.arange(len(boxes)), boxes.sample, boxes.track, scene))
     starts = _group_starts([scene[order], boxes.track[order]])
-    ends = np.append(starts[1:], len(order))
+    ends = np.append(starts, len(order))[1:]  # none for no boxes
     sorted_scores = boxes.score[order]
     out = np.empty(len(boxes))
     for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
